@@ -1,0 +1,7 @@
+//! The dexterous hand: URDF model and its instance in a physics world.
+
+mod model;
+mod rig;
+
+pub use model::{BodyPoint, HandBody, HandJoint, HandModel, HandShape, FINGERTIP_LINKS};
+pub use rig::{ActuatorConfig, HandRig, HandStructure, GROUP_HAND, GROUP_OBJECT, GROUP_TABLE};

@@ -1,0 +1,29 @@
+//! unidex-sim: the UniDexGrasp++ tabletop grasping environment on rapier3d.
+//!
+//! One rapier world per environment, built with `enhanced-determinism`; a batched
+//! [`VecEnv`] steps many worlds in parallel with results independent of the thread
+//! count; episodes are recorded to MCAP and replayed bit-exactly.
+
+// `!(x > 0.0)` is deliberate throughout: it rejects NaN as well as non-positive values.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+mod error;
+pub mod hand;
+pub mod objects;
+pub mod record;
+pub mod world;
+
+pub use error::{Result, SimError};
+pub mod config;
+pub mod env;
+pub mod observation;
+pub mod reward;
+pub mod rollout;
+pub mod scripted;
+pub mod task;
+pub mod vec_env;
+
+pub use config::EnvConfig;
+pub use env::{GraspEnv, StepResult};
+pub use task::{Task, TaskObject};
+pub use vec_env::VecEnv;

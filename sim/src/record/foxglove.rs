@@ -1,0 +1,180 @@
+//! Minimal JSON encodings of the Foxglove schemas the logs use.
+
+use rapier3d::math::Pose;
+use serde_json::{json, Value};
+
+use crate::env::GraspEnv;
+use crate::hand::HandShape;
+use crate::objects::ObjectShape;
+
+/// JSON schema text for a schema name (Foxglove matches on the name; the schema
+/// documents the fields we write).
+pub fn schema(name: &str) -> Vec<u8> {
+    let s = match name {
+        "foxglove.FrameTransforms" => {
+            json!({"type":"object","properties":{"transforms":{"type":"array"}}})
+        }
+        "foxglove.SceneUpdate" => {
+            json!({"type":"object","properties":{"deletions":{"type":"array"},"entities":{"type":"array"}}})
+        }
+        _ => json!({"type":"object"}),
+    };
+    serde_json::to_vec(&s).expect("static schema")
+}
+
+fn time(ns: u64) -> Value {
+    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+}
+
+fn pose(p: &Pose) -> Value {
+    let (t, r) = (p.translation, p.rotation);
+    json!({"position":{"x":t.x,"y":t.y,"z":t.z},"orientation":{"x":r.x,"y":r.y,"z":r.z,"w":r.w}})
+}
+
+/// Frame name of hand body `i`.
+pub fn body_frame(env: &GraspEnv, i: usize) -> String {
+    env.model().bodies[i].name.clone()
+}
+
+/// `foxglove.FrameTransforms` with every hand body and the object relative to `world`.
+pub fn frame_transforms(env: &GraspEnv, ns: u64) -> Value {
+    let w = env.world().expect("reset first");
+    let mut tfs = Vec::new();
+    for (i, h) in w.hand.bodies.iter().enumerate() {
+        let p = w.physics.bodies[*h].position();
+        tfs.push(json!({"timestamp":time(ns),"parent_frame_id":"world","child_frame_id":body_frame(env, i),
+            "translation":{"x":p.translation.x,"y":p.translation.y,"z":p.translation.z},
+            "rotation":{"x":p.rotation.x,"y":p.rotation.y,"z":p.rotation.z,"w":p.rotation.w}}));
+    }
+    let p = w.object_pose();
+    tfs.push(
+        json!({"timestamp":time(ns),"parent_frame_id":"world","child_frame_id":"object",
+        "translation":{"x":p.translation.x,"y":p.translation.y,"z":p.translation.z},
+        "rotation":{"x":p.rotation.x,"y":p.rotation.y,"z":p.rotation.z,"w":p.rotation.w}}),
+    );
+    json!({ "transforms": tfs })
+}
+
+fn entity(
+    frame: &str,
+    id: &str,
+    cubes: Vec<Value>,
+    spheres: Vec<Value>,
+    cylinders: Vec<Value>,
+    triangles: Vec<Value>,
+) -> Value {
+    json!({"timestamp":time(0),"frame_id":frame,"id":id,"lifetime":time(0),"frame_locked":true,"metadata":[],
+        "arrows":[],"cubes":cubes,"spheres":spheres,"cylinders":cylinders,"lines":[],"triangles":triangles,"texts":[],"models":[]})
+}
+
+fn size(x: f32, y: f32, z: f32) -> Value {
+    json!({"x":x,"y":y,"z":z})
+}
+
+/// `foxglove.SceneUpdate` drawing the table, the hand shapes and the object.
+pub fn scene(env: &GraspEnv, object: &ObjectShape) -> Value {
+    let skin = json!({"r":0.85,"g":0.7,"b":0.55,"a":1.0});
+    let mut entities = Vec::new();
+    let [hx, hy, hz] = crate::world::TABLE_HALF_EXTENTS;
+    entities.push(entity("world", "table", vec![json!({"pose":pose(&Pose::from_translation(rapier3d::math::Vector::new(0.0,0.0,-hz))),"size":size(2.0*hx,2.0*hy,2.0*hz),"color":{"r":0.4,"g":0.3,"b":0.2,"a":1.0}})], vec![], vec![], vec![]));
+    for (i, b) in env.model().bodies.iter().enumerate() {
+        let (mut cubes, mut spheres, mut cyls) = (vec![], vec![], vec![]);
+        for (p, s) in &b.shapes {
+            match *s {
+                HandShape::Cuboid { half_extents: h } => cubes.push(json!({"pose":pose(p),"size":size(2.0*h.x,2.0*h.y,2.0*h.z),"color":skin})),
+                HandShape::Ball { radius } => spheres.push(json!({"pose":pose(p),"size":size(2.0*radius,2.0*radius,2.0*radius),"color":skin})),
+                HandShape::CapsuleZ { half_height, radius } | HandShape::CylinderZ { half_height, radius } => {
+                    cyls.push(json!({"pose":pose(p),"size":size(2.0*radius,2.0*radius,2.0*half_height),"bottom_scale":1.0,"top_scale":1.0,"color":skin}));
+                    if matches!(s, HandShape::CapsuleZ { .. }) {
+                        for sgn in [-1.0f32, 1.0] {
+                            let end = *p * Pose::from_translation(rapier3d::math::Vector::new(0.0, 0.0, sgn * half_height));
+                            spheres.push(json!({"pose":pose(&end),"size":size(2.0*radius,2.0*radius,2.0*radius),"color":skin}));
+                        }
+                    }
+                }
+            }
+        }
+        entities.push(entity(
+            &body_frame(env, i),
+            &format!("hand/{}", b.name),
+            cubes,
+            spheres,
+            cyls,
+            vec![],
+        ));
+    }
+    // The object as a triangle list of its collision shape's mesh.
+    let shared = object.to_shared_shape();
+    let mut points = Vec::new();
+    if let Some(s) = shared {
+        let (vtx, idx) = mesh_of(&s);
+        for t in idx {
+            for k in t {
+                let v = vtx[k as usize];
+                points.push(json!({"x":v[0],"y":v[1],"z":v[2]}));
+            }
+        }
+    }
+    let tri = json!({"pose":pose(&Pose::IDENTITY),"points":points,"color":{"r":0.2,"g":0.5,"b":0.9,"a":1.0},"colors":[],"indices":[]});
+    entities.push(entity(
+        "object",
+        "object",
+        vec![],
+        vec![],
+        vec![],
+        vec![tri],
+    ));
+    json!({"deletions":[],"entities":entities})
+}
+
+/// Triangle mesh of a parry shape (compounds: all parts in the object frame).
+fn mesh_of(s: &rapier3d::parry::shape::SharedShape) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+    use rapier3d::parry::shape::TypedShape;
+    let (mut v, mut i) = (Vec::new(), Vec::new());
+    let mut push = |pv: Vec<rapier3d::math::Vector>, pi: Vec<[u32; 3]>, pose: &Pose| {
+        let base = v.len() as u32;
+        v.extend(pv.into_iter().map(|p| {
+            let q = *pose * p;
+            [q.x, q.y, q.z]
+        }));
+        i.extend(
+            pi.into_iter()
+                .map(|t| [t[0] + base, t[1] + base, t[2] + base]),
+        );
+    };
+    match s.as_typed_shape() {
+        TypedShape::Compound(c) => {
+            for (p, part) in c.shapes() {
+                if let Some((pv, pi)) = (**part).to_trimesh_opt() {
+                    push(pv, pi, p);
+                }
+            }
+        }
+        _ => {
+            if let Some((pv, pi)) = (**s).to_trimesh_opt() {
+                push(pv, pi, &Pose::IDENTITY);
+            }
+        }
+    }
+    (v, i)
+}
+
+/// Converts shapes that parry can triangulate.
+trait ToTrimeshOpt {
+    fn to_trimesh_opt(&self) -> Option<(Vec<rapier3d::math::Vector>, Vec<[u32; 3]>)>;
+}
+
+impl ToTrimeshOpt for dyn rapier3d::parry::shape::Shape {
+    fn to_trimesh_opt(&self) -> Option<(Vec<rapier3d::math::Vector>, Vec<[u32; 3]>)> {
+        use rapier3d::parry::shape::TypedShape;
+        Some(match self.as_typed_shape() {
+            TypedShape::Cuboid(c) => c.to_trimesh(),
+            TypedShape::Ball(b) => b.to_trimesh(12, 12),
+            TypedShape::Cylinder(c) => c.to_trimesh(16),
+            TypedShape::Cone(c) => c.to_trimesh(16),
+            TypedShape::Capsule(c) => c.to_trimesh(12, 8),
+            TypedShape::ConvexPolyhedron(c) => c.to_trimesh(),
+            _ => return None,
+        })
+    }
+}

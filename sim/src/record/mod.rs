@@ -1,0 +1,24 @@
+//! MCAP episode logs: record a rollout, read it back, replay it bit-exactly.
+//!
+//! Channels (JSON messages with JSON schemas, so Foxglove can plot and show them):
+//! - `/unidex/action`: `{step, action[24]}`, the clipped action applied at `step`.
+//! - `/unidex/observation`: `{step, obs[273]}`, the observation after the step.
+//! - `/unidex/reward`: `{step, reach, lift, moving, total, success}` (eqs. 6-9).
+//! - `/unidex/state_hash`: `{step, hash}`, sha256 of the full body state (hex).
+//! - `/tf` (`foxglove.FrameTransforms`): the pose of every hand body and the object.
+//! - `/scene` (`foxglove.SceneUpdate`, once): hand shapes and object, locked to those frames.
+//!
+//! The metadata record `unidex.episode` holds the [`EpisodeHeader`]: format version,
+//! env config, seed, task, object description and the hand URDF hash.
+
+mod foxglove;
+mod header;
+mod reader;
+mod replay;
+mod scan;
+mod writer;
+
+pub use header::{EpisodeHeader, LOG_FORMAT_VERSION};
+pub use reader::{EpisodeLog, LoggedStep};
+pub use replay::{replay, ReplayReport};
+pub use writer::{header_for, EpisodeRecorder};

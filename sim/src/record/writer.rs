@@ -1,0 +1,177 @@
+//! Writes one episode to MCAP (temp file, renamed on finish: a kill never leaves
+//! a half-written log under the final name).
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use serde_json::json;
+
+use super::foxglove;
+use super::header::{hex, EpisodeHeader};
+use crate::env::{GraspEnv, StepResult};
+use crate::error::{Result, SimError};
+
+/// Nanoseconds of simulated time per control step.
+fn step_ns(env: &GraspEnv) -> u64 {
+    (1e9 / env.config().control_hz as f64).round() as u64
+}
+
+/// An episode being recorded.
+pub struct EpisodeRecorder {
+    writer: mcap::Writer<BufWriter<File>>,
+    tmp: PathBuf,
+    path: PathBuf,
+    ch: BTreeMap<&'static str, u16>,
+    seq: u32,
+}
+
+impl EpisodeRecorder {
+    /// Creates `path` (through `path.tmp`), writes the header metadata, the scene
+    /// and the initial transforms and state hash (step 0).
+    pub fn create(path: &Path, header: &EpisodeHeader, env: &GraspEnv) -> Result<Self> {
+        let tmp = path.with_extension("mcap.tmp");
+        let file = File::create(&tmp).map_err(|e| SimError::io(&tmp, e))?;
+        let merr = |e: mcap::McapError| SimError::Mcap {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+            complete_steps: 0,
+        };
+        let mut writer = mcap::Writer::new(BufWriter::new(file)).map_err(merr)?;
+        let mut ch = BTreeMap::new();
+        for (topic, schema) in [
+            ("/unidex/action", "unidex.Action"),
+            ("/unidex/observation", "unidex.Observation"),
+            ("/unidex/reward", "unidex.Reward"),
+            ("/unidex/state_hash", "unidex.StateHash"),
+            ("/tf", "foxglove.FrameTransforms"),
+            ("/scene", "foxglove.SceneUpdate"),
+        ] {
+            let sid = writer
+                .add_schema(schema, "jsonschema", &foxglove::schema(schema))
+                .map_err(merr)?;
+            let cid = writer
+                .add_channel(sid, topic, "json", &BTreeMap::new())
+                .map_err(merr)?;
+            ch.insert(topic, cid);
+        }
+        let mut meta = BTreeMap::new();
+        meta.insert(
+            "header".to_string(),
+            serde_json::to_string(header).expect("header serialises"),
+        );
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: "unidex.episode".into(),
+                metadata: meta,
+            })
+            .map_err(merr)?;
+        let mut rec = EpisodeRecorder {
+            writer,
+            tmp,
+            path: path.to_path_buf(),
+            ch,
+            seq: 0,
+        };
+        let desc = header.object_shape.clone();
+        rec.write("/scene", 0, &foxglove::scene(env, &desc))?;
+        rec.write("/tf", 0, &foxglove::frame_transforms(env, 0))?;
+        rec.write(
+            "/unidex/state_hash",
+            0,
+            &json!({"step": 0, "hash": hex(&env.state_hash())}),
+        )?;
+        Ok(rec)
+    }
+
+    fn write(&mut self, topic: &'static str, ns: u64, v: &serde_json::Value) -> Result<()> {
+        let data = serde_json::to_vec(v).expect("json values serialise");
+        self.seq += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: self.ch[topic],
+            sequence: self.seq,
+            log_time: ns,
+            publish_time: ns,
+        };
+        self.writer
+            .write_to_known_channel(&header, &data)
+            .map_err(|e| SimError::Mcap {
+                path: self.path.clone(),
+                message: e.to_string(),
+                complete_steps: 0,
+            })
+    }
+
+    /// Records control step `env.steps()`: the applied (clipped) action, then the
+    /// resulting observation, reward, transforms and state hash.
+    pub fn record_step(
+        &mut self,
+        env: &GraspEnv,
+        action: &[f32],
+        result: &StepResult,
+        obs: &[f32],
+    ) -> Result<()> {
+        let step = env.steps();
+        let ns = step as u64 * step_ns(env);
+        let clipped: Vec<f32> = action.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
+        self.write(
+            "/unidex/action",
+            ns,
+            &json!({"step": step, "action": clipped}),
+        )?;
+        self.write(
+            "/unidex/observation",
+            ns,
+            &json!({"step": step, "obs": obs}),
+        )?;
+        let r = result.reward;
+        self.write(
+            "/unidex/reward",
+            ns,
+            &json!({"step": step, "reach": r.reach, "lift": r.lift, "moving": r.moving, "total": r.total, "success": result.success}),
+        )?;
+        self.write("/tf", ns, &foxglove::frame_transforms(env, ns))?;
+        self.write(
+            "/unidex/state_hash",
+            ns,
+            &json!({"step": step, "hash": hex(&env.state_hash())}),
+        )
+    }
+
+    /// Finishes the file and renames it into place.
+    pub fn finish(mut self) -> Result<()> {
+        self.writer.finish().map_err(|e| SimError::Mcap {
+            path: self.path.clone(),
+            message: e.to_string(),
+            complete_steps: 0,
+        })?;
+        drop(self.writer);
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| SimError::io(&self.path, e))
+    }
+}
+
+/// Builds the header of an episode on `env`'s current task.
+pub fn header_for(
+    env: &GraspEnv,
+    seed: u64,
+    object: &crate::task::TaskObject,
+    urdf_text: &str,
+    policy: &str,
+) -> EpisodeHeader {
+    use sha2::Digest;
+    EpisodeHeader {
+        format_version: super::header::LOG_FORMAT_VERSION,
+        config_toml: toml::to_string(env.config()).expect("config serialises to TOML"),
+        seed,
+        task: env.task().expect("reset first"),
+        object_name: object.name.clone(),
+        object_category: object.category.clone(),
+        object_shape: object.description.clone(),
+        object_mass: object.mass,
+        object_friction: object.friction,
+        object_hash: hex(&object.content_hash),
+        urdf_hash: hex(&sha2::Sha256::digest(urdf_text.as_bytes())),
+        policy: policy.into(),
+    }
+}

@@ -1,0 +1,160 @@
+//! `unidex`: the command-line entry point (rollout, replay; training comes with the trainer).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use rand::{Rng, SeedableRng};
+use unidex_sim::config::asset_path;
+use unidex_sim::hand::HandModel;
+use unidex_sim::objects::{Category, LibraryConfig, ObjectLibrary, Split};
+use unidex_sim::rollout::run_episode;
+use unidex_sim::scripted::ScriptedGrasp;
+use unidex_sim::task::{Task, TaskObject};
+use unidex_sim::{EnvConfig, GraspEnv};
+
+#[derive(Parser)]
+#[command(
+    name = "unidex",
+    version,
+    about = "Universal dexterous grasping: simulate, record, replay"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a policy in the grasping env and optionally record MCAP episodes.
+    Rollout {
+        /// Policy: `scripted` (privileged top-down grasp).
+        #[arg(long, default_value = "scripted")]
+        policy: String,
+        /// Number of episodes.
+        #[arg(long, default_value_t = 3)]
+        episodes: usize,
+        /// Seed for task sampling.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Object categories to sample from (comma separated).
+        #[arg(long, default_value = "box,cylinder,sphere")]
+        categories: String,
+        /// Record to this MCAP file (with several episodes: FILE-000.mcap, FILE-001.mcap, ...).
+        #[arg(long)]
+        record: Option<PathBuf>,
+        /// Environment config (TOML); defaults are used when omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Re-simulate a recorded MCAP episode and verify every state hash bit-exactly.
+    Replay {
+        /// The MCAP file.
+        file: PathBuf,
+    },
+}
+
+fn episode_path(base: &Path, k: usize, n: usize) -> PathBuf {
+    if n == 1 {
+        return base.to_path_buf();
+    }
+    let stem = base
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "episode".into());
+    base.with_file_name(format!("{stem}-{k:03}.mcap"))
+}
+
+fn rollout(
+    policy: &str,
+    episodes: usize,
+    seed: u64,
+    categories: &str,
+    record: Option<PathBuf>,
+    config: Option<PathBuf>,
+) -> Result<()> {
+    if policy != "scripted" {
+        bail!("--policy {policy}: only `scripted` is available until the trainer lands");
+    }
+    let cfg = match &config {
+        Some(p) => EnvConfig::from_toml_file(p)?,
+        None => EnvConfig::default(),
+    };
+    let urdf = asset_path(&cfg.hand_urdf);
+    let urdf_text = std::fs::read_to_string(&urdf)
+        .with_context(|| format!("reading hand URDF {}", urdf.display()))?;
+    let model = Arc::new(HandModel::from_urdf_str(&urdf_text, &urdf)?);
+    let cats: Vec<Category> = categories
+        .split(',')
+        .map(|c| {
+            Category::from_name(c.trim())
+                .with_context(|| format!("--categories: unknown category `{c}`"))
+        })
+        .collect::<Result<_>>()?;
+    let lib = ObjectLibrary::generate(&LibraryConfig {
+        seed,
+        ..Default::default()
+    })?;
+    let pool: Vec<_> = lib
+        .split(Split::Train)
+        .filter(|s| s.category.is_some_and(|c| cats.contains(&c)))
+        .collect();
+    if pool.is_empty() {
+        bail!("--categories {categories}: no training objects in these categories");
+    }
+    let cache = unidex_sim::objects::default_cache_dir();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut env = GraspEnv::new(cfg, model);
+    let mut ok = 0;
+    for k in 0..episodes {
+        let spec = pool[rng.random_range(0..pool.len())];
+        let object = TaskObject::from_spec(spec, Some(&cache))?;
+        let task = Task::random(0, &mut rng);
+        let path = record.as_ref().map(|r| episode_path(r, k, episodes));
+        let out = run_episode(
+            &mut env,
+            task,
+            &object,
+            &mut ScriptedGrasp::default(),
+            seed,
+            path.as_deref().map(|p| (p, urdf_text.as_str())),
+        )?;
+        ok += out.success as usize;
+        println!(
+            "episode {k}: {:<14} success={} reward={:.2} object z={:.3} m{}",
+            object.name,
+            out.success,
+            out.total_reward,
+            out.final_object_z,
+            path.map(|p| format!(" -> {}", p.display()))
+                .unwrap_or_default()
+        );
+    }
+    println!("success {ok}/{episodes}");
+    Ok(())
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Rollout {
+            policy,
+            episodes,
+            seed,
+            categories,
+            record,
+            config,
+        } => rollout(&policy, episodes, seed, &categories, record, config),
+        Command::Replay { file } => {
+            let r = unidex_sim::record::replay(&file)?;
+            println!(
+                "{}: {} steps replayed bit-exactly (final state {})",
+                file.display(),
+                r.steps,
+                &r.final_hash[..16]
+            );
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! unidex-trainer: networks, PPO, distillation and export (filled by the trainer issues).

@@ -132,7 +132,11 @@ finger("LF", (0, 0, PALM_LEN - 0.030 - 0.004), parent="lfmetacarpal")
 # (opposition), THJ4/THJ3/THJ1 flex about d x (0,-1,0), THJ2 abducts about the palm normal.
 D = (1 / math.sqrt(2), 0, 1 / math.sqrt(2))
 FLEX = (D[2], 0, -D[0])  # d x (0,-1,0)
-TH_BASE = (0.034, -0.012, 0.030)
+# The thenar base sits at the wrist line (z = 0) on the thumb side, under the palm:
+# with THJ5 at its lower limit and THJ4 near its upper limit the thumb then reaches
+# under the palm to about 5 cm ahead of the wrist, opposite the curled fingers, so
+# 5-9 cm objects fit between thumb and fingers (at z = 0.030 it only reached 8 cm).
+TH_BASE = (0.034, -0.012, 0.0)
 TH_PROX, TH_MID, TH_DIST = 0.038, 0.032, 0.0275
 joint("THJ5", "revolute", "palm", "thbase", TH_BASE, D, -60, 60, 3.0, VEL)
 link("thbase", 0.010, (0, 0, 0), (3e-7, 3e-7, 3e-7), [])

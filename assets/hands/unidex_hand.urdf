@@ -347,7 +347,7 @@
   <joint name="THJ5" type="revolute">
     <parent link="palm"/>
     <child link="thbase"/>
-    <origin xyz="0.034 -0.012 0.03" rpy="0 0 0"/>
+    <origin xyz="0.034 -0.012 0" rpy="0 0 0"/>
     <axis xyz="0.707107 0 0.707107"/>
     <limit lower="-1.0472" upper="1.0472" effort="3" velocity="2"/>
   </joint>

@@ -21,15 +21,31 @@ fn action(t: usize) -> [f32; ACTION_DIM] {
 }
 
 fn setup() -> (EnvConfig, Arc<HandModel>, TaskObject) {
-    let cfg = EnvConfig { hand_start: [-0.09, 0.0, 0.12], episode_length: usize::MAX, ..Default::default() };
+    let cfg = EnvConfig {
+        hand_start: [-0.09, 0.0, 0.12],
+        episode_length: usize::MAX,
+        ..Default::default()
+    };
     let model = Arc::new(HandModel::from_urdf_file(&asset_path(&cfg.hand_urdf)).unwrap());
-    let obj = TaskObject::new("cube", "box", ObjectShape::Cuboid { half_extents: [0.03; 3] }, 0.1, 1.0).unwrap();
+    let obj = TaskObject::new(
+        "cube",
+        "box",
+        ObjectShape::Cuboid {
+            half_extents: [0.03; 3],
+        },
+        0.1,
+        1.0,
+    )
+    .unwrap();
     (cfg, model, obj)
 }
 
 fn bench(c: &mut Criterion) {
     let (cfg, model, obj) = setup();
-    let task = Task { object: 0, rotation: [0.0, 0.0, 0.0, 1.0] };
+    let task = Task {
+        object: 0,
+        rotation: [0.0, 0.0, 0.0, 1.0],
+    };
     let mut g = c.benchmark_group("sim");
     g.throughput(Throughput::Elements(1));
     let mut env = GraspEnv::new(cfg.clone(), model.clone());

@@ -8,7 +8,7 @@ use clap::{Parser, Subcommand};
 use rand::{Rng, SeedableRng};
 use unidex_sim::config::asset_path;
 use unidex_sim::hand::HandModel;
-use unidex_sim::objects::{Category, LibraryConfig, ObjectLibrary, Split};
+use unidex_sim::objects::{Category, LibraryConfig, ObjectLibrary, Split, UserMesh};
 use unidex_sim::rollout::run_episode;
 use unidex_sim::scripted::ScriptedGrasp;
 use unidex_sim::task::{Task, TaskObject};
@@ -47,6 +47,15 @@ enum Command {
         /// Environment config (TOML); defaults are used when omitted.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Your own object meshes (.obj or .stl, repeatable); rollouts then use only these.
+        #[arg(long)]
+        mesh: Vec<PathBuf>,
+        /// A folder of .obj/.stl meshes to use as objects.
+        #[arg(long)]
+        mesh_dir: Option<PathBuf>,
+        /// Scale of user meshes (file units to metres).
+        #[arg(long, default_value_t = 1.0)]
+        mesh_scale: f32,
     },
     /// Re-simulate a recorded MCAP episode and verify every state hash bit-exactly.
     Replay {
@@ -66,6 +75,42 @@ fn episode_path(base: &Path, k: usize, n: usize) -> PathBuf {
     base.with_file_name(format!("{stem}-{k:03}.mcap"))
 }
 
+/// User meshes from `--mesh` and `--mesh-dir` (sorted by path, so the order is stable).
+fn user_meshes(mesh: &[PathBuf], mesh_dir: Option<&Path>, scale: f32) -> Result<Vec<UserMesh>> {
+    let mut paths: Vec<PathBuf> = mesh.to_vec();
+    if let Some(dir) = mesh_dir {
+        let rd = std::fs::read_dir(dir).with_context(|| format!("--mesh-dir {}", dir.display()))?;
+        for e in rd {
+            let p = e
+                .with_context(|| format!("--mesh-dir {}", dir.display()))?
+                .path();
+            let ext = p.extension().map(|e| e.to_string_lossy().to_lowercase());
+            if matches!(ext.as_deref(), Some("obj") | Some("stl")) {
+                paths.push(p);
+            }
+        }
+        if paths.is_empty() {
+            bail!(
+                "--mesh-dir {}: no .obj or .stl files in this folder",
+                dir.display()
+            );
+        }
+    }
+    paths.sort();
+    Ok(paths
+        .into_iter()
+        .map(|path| UserMesh {
+            path,
+            category_name: "user".into(),
+            scale,
+            mass: 0.2,
+            friction: 0.9,
+            split: Split::Train,
+        })
+        .collect())
+}
+
+#[allow(clippy::too_many_arguments)]
 fn rollout(
     policy: &str,
     episodes: usize,
@@ -73,6 +118,7 @@ fn rollout(
     categories: &str,
     record: Option<PathBuf>,
     config: Option<PathBuf>,
+    meshes: Vec<UserMesh>,
 ) -> Result<()> {
     if policy != "scripted" {
         bail!("--policy {policy}: only `scripted` is available until the trainer lands");
@@ -92,13 +138,21 @@ fn rollout(
                 .with_context(|| format!("--categories: unknown category `{c}`"))
         })
         .collect::<Result<_>>()?;
+    let use_user = !meshes.is_empty();
     let lib = ObjectLibrary::generate(&LibraryConfig {
         seed,
+        user_meshes: meshes,
         ..Default::default()
     })?;
     let pool: Vec<_> = lib
         .split(Split::Train)
-        .filter(|s| s.category.is_some_and(|c| cats.contains(&c)))
+        .filter(|s| {
+            if use_user {
+                s.category.is_none()
+            } else {
+                s.category.is_some_and(|c| cats.contains(&c))
+            }
+        })
         .collect();
     if pool.is_empty() {
         bail!("--categories {categories}: no training objects in these categories");
@@ -145,7 +199,13 @@ fn main() -> Result<()> {
             categories,
             record,
             config,
-        } => rollout(&policy, episodes, seed, &categories, record, config),
+            mesh,
+            mesh_dir,
+            mesh_scale,
+        } => {
+            let meshes = user_meshes(&mesh, mesh_dir.as_deref(), mesh_scale)?;
+            rollout(&policy, episodes, seed, &categories, record, config, meshes)
+        }
         Command::Replay { file } => {
             let r = unidex_sim::record::replay(&file)?;
             println!(

@@ -11,13 +11,28 @@ fn unidex() -> Command {
 fn rollout_records_and_replay_verifies() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("demo.mcap");
-    let out = unidex().args(["rollout", "--episodes", "1", "--seed", "4", "--record"]).arg(&log).output().unwrap();
-    assert!(out.status.success(), "rollout failed: {}", String::from_utf8_lossy(&out.stderr));
+    let out = unidex()
+        .args(["rollout", "--episodes", "1", "--seed", "4", "--record"])
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "rollout failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stdout).contains("success"));
     let out = unidex().arg("replay").arg(&log).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "replay failed: {}", String::from_utf8_lossy(&out.stderr));
-    assert!(stdout.contains("200 steps replayed bit-exactly"), "{stdout}");
+    assert!(
+        out.status.success(),
+        "replay failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("200 steps replayed bit-exactly"),
+        "{stdout}"
+    );
 
     let bytes = std::fs::read(&log).unwrap();
     let cut = dir.path().join("cut.mcap");
@@ -25,12 +40,18 @@ fn rollout_records_and_replay_verifies() {
     let out = unidex().arg("replay").arg(&cut).output().unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("cut.mcap") && err.contains("complete steps"), "{err}");
+    assert!(
+        err.contains("cut.mcap") && err.contains("complete steps"),
+        "{err}"
+    );
 }
 
 #[test]
 fn unknown_category_is_a_clear_error() {
-    let out = unidex().args(["rollout", "--episodes", "1", "--categories", "teapot"]).output().unwrap();
+    let out = unidex()
+        .args(["rollout", "--episodes", "1", "--categories", "teapot"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown category `teapot`"));
 }

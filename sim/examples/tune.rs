@@ -1,7 +1,7 @@
 //! scripted_check with policy parameters from the command line (key=value ...), for tuning.
-use std::sync::Arc;
 use rand::{Rng, SeedableRng};
 use rapier3d::parry::shape::SharedShape;
+use std::sync::Arc;
 use unidex_sim::hand::HandModel;
 use unidex_sim::scripted::ScriptedGrasp;
 use unidex_sim::task::{Task, TaskObject};
@@ -14,7 +14,11 @@ fn main() {
     let mut verbose = false;
     for a in std::env::args().skip(1) {
         let (k, v) = a.split_once('=').unwrap_or((a.as_str(), ""));
-        let f: Vec<f32> = v.split(',').filter(|s| !s.is_empty()).map(|s| s.parse().unwrap()).collect();
+        let f: Vec<f32> = v
+            .split(',')
+            .filter(|s| !s.is_empty())
+            .map(|s| s.parse().unwrap())
+            .collect();
         match k {
             "n" => n = f[0] as usize,
             "v" => verbose = true,
@@ -37,7 +41,9 @@ fn main() {
             _ => panic!("unknown {k}"),
         }
     }
-    let model = Arc::new(HandModel::from_urdf_file(&unidex_sim::config::asset_path(&cfg.hand_urdf)).unwrap());
+    let model = Arc::new(
+        HandModel::from_urdf_file(&unidex_sim::config::asset_path(&cfg.hand_urdf)).unwrap(),
+    );
     let mut env = GraspEnv::new(cfg, model);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let t0 = std::time::Instant::now();
@@ -48,11 +54,22 @@ fn main() {
         for i in 0..n {
             let s: f32 = rng.random_range(0.025..0.04);
             let shape = match kind {
-                "box" => SharedShape::cuboid(s, rng.random_range(0.025..0.045), rng.random_range(0.025..0.04)),
+                "box" => SharedShape::cuboid(
+                    s,
+                    rng.random_range(0.025..0.045),
+                    rng.random_range(0.025..0.04),
+                ),
                 "cylinder" => SharedShape::cylinder(rng.random_range(0.03..0.06), s),
                 _ => SharedShape::ball(s),
             };
-            let obj = TaskObject { name: format!("{kind}{i}"), category: kind.into(), shape, mass: 0.1, friction: 1.0, content_hash: [i as u8; 32] };
+            let obj = TaskObject {
+                name: format!("{kind}{i}"),
+                category: kind.into(),
+                shape,
+                mass: 0.1,
+                friction: 1.0,
+                content_hash: [i as u8; 32],
+            };
             let task = Task::random(0, &mut rng);
             let mut obs = env.reset(task, &obj);
             let mut pol = pol0;
@@ -68,9 +85,19 @@ fn main() {
                 obs = o;
                 steps += 1;
                 success = r.success;
-                if t == 110 { zmax = obs[193]; }
-                if t == 74 { for k in 0..3 { d75[k] = obs[191 + k] - o0[k]; } }
-                if t == 109 { for k in 0..3 { d110[k] = obs[191 + k] - o0[k]; } }
+                if t == 110 {
+                    zmax = obs[193];
+                }
+                if t == 74 {
+                    for k in 0..3 {
+                        d75[k] = obs[191 + k] - o0[k];
+                    }
+                }
+                if t == 109 {
+                    for k in 0..3 {
+                        d110[k] = obs[191 + k] - o0[k];
+                    }
+                }
             }
             ok += success as usize;
             if verbose {
@@ -83,5 +110,8 @@ fn main() {
         }
         line += &format!("{kind}: {ok}/{n}  ");
     }
-    println!("{line} {:.0} steps/s", steps as f64 / t0.elapsed().as_secs_f64());
+    println!(
+        "{line} {:.0} steps/s",
+        steps as f64 / t0.elapsed().as_secs_f64()
+    );
 }

@@ -136,23 +136,35 @@ impl ScriptedGrasp {
 
     /// The action for the current observation at control step `t`.
     pub fn act(&mut self, env: &GraspEnv, obs: &[f32; OBS_DIM], t: usize) -> [f32; ACTION_DIM] {
-        let v3 = |r: std::ops::Range<usize>| Vector::new(obs[r.start], obs[r.start + 1], obs[r.start + 2]);
+        let v3 = |r: std::ops::Range<usize>| {
+            Vector::new(obs[r.start], obs[r.start + 1], obs[r.start + 2])
+        };
         let obj = v3(layout::OBJ_POS);
         let wrist = v3(layout::ROOT_POS);
         let above = self.object_top + PALM_HALF_THICKNESS;
-        let (t_app, t_desc, t_close) = (self.approach_steps, self.approach_steps + self.descend_steps, self.approach_steps + self.descend_steps + self.close_steps);
+        let (t_app, t_desc, t_close) = (
+            self.approach_steps,
+            self.approach_steps + self.descend_steps,
+            self.approach_steps + self.descend_steps + self.close_steps,
+        );
         let grasp_z = (above - self.press_depth).max(self.object_bottom + self.thumb_reach);
         let yaw_rot = Rotation::from_rotation_z(self.yaw);
         // Finger direction u and thumb direction v in the world (hand z and x).
         let (u, v) = (yaw_rot * Vector::X, yaw_rot * Vector::Y);
         let half_along = self.half_along;
-        let g = obj + u * (self.wrist_offset_x + self.wrist_offset_per_hx * half_along) + v * self.wrist_offset_y;
+        let g = obj
+            + u * (self.wrist_offset_x + self.wrist_offset_per_hx * half_along)
+            + v * self.wrist_offset_y;
         let (gx, gy) = (g.x, g.y);
         let target = if t < t_app {
             Vector::new(gx, gy, above + self.approach_clearance)
         } else if t < t_desc {
             let s = (t - t_app) as f32 / self.descend_steps as f32;
-            Vector::new(gx, gy, above + self.approach_clearance * (1.0 - s) - self.press_depth * s)
+            Vector::new(
+                gx,
+                gy,
+                above + self.approach_clearance * (1.0 - s) - self.press_depth * s,
+            )
         } else if t < t_close {
             Vector::new(gx, gy, grasp_z)
         } else {
@@ -172,11 +184,24 @@ impl ScriptedGrasp {
         };
         let f = (self.kp * (target - wrist) - self.kd * linvel) / act.root_max_force;
         let rot = Rotation::from_mat3(&rapier3d::math::Matrix::from_cols(
-            Vector::new(obs[layout::ROOT_ROT.start], obs[layout::ROOT_ROT.start + 3], obs[layout::ROOT_ROT.start + 6]),
-            Vector::new(obs[layout::ROOT_ROT.start + 1], obs[layout::ROOT_ROT.start + 4], obs[layout::ROOT_ROT.start + 7]),
-            Vector::new(obs[layout::ROOT_ROT.start + 2], obs[layout::ROOT_ROT.start + 5], obs[layout::ROOT_ROT.start + 8]),
+            Vector::new(
+                obs[layout::ROOT_ROT.start],
+                obs[layout::ROOT_ROT.start + 3],
+                obs[layout::ROOT_ROT.start + 6],
+            ),
+            Vector::new(
+                obs[layout::ROOT_ROT.start + 1],
+                obs[layout::ROOT_ROT.start + 4],
+                obs[layout::ROOT_ROT.start + 7],
+            ),
+            Vector::new(
+                obs[layout::ROOT_ROT.start + 2],
+                obs[layout::ROOT_ROT.start + 5],
+                obs[layout::ROOT_ROT.start + 8],
+            ),
         ));
-        let err = (rot * (yaw_rot * palm_down_pose(Vector::ZERO).rotation).inverse()).to_scaled_axis();
+        let err =
+            (rot * (yaw_rot * palm_down_pose(Vector::ZERO).rotation).inverse()).to_scaled_axis();
         let angvel = {
             let w = env.world().expect("reset first");
             w.physics.bodies[w.hand.bodies[0]].angvel()
@@ -186,7 +211,11 @@ impl ScriptedGrasp {
         for (i, v) in [f.x, f.y, f.z, tq.x, tq.y, tq.z].into_iter().enumerate() {
             a[i] = v.clamp(-1.0, 1.0);
         }
-        let close = if t < t_desc { 0.0 } else { ((t - t_desc) as f32 / (0.6 * self.close_steps as f32)).min(1.0) };
+        let close = if t < t_desc {
+            0.0
+        } else {
+            ((t - t_desc) as f32 / (0.6 * self.close_steps as f32)).min(1.0)
+        };
         let [th5, th4, th3, th1, th2o, th2c] = self.thumb;
         let [m0, m1, p1, ab] = self.fingers;
         let m1 = (m1 + self.mcp_per_half * (self.half_along - 0.035)).clamp(0.0, 1.0);

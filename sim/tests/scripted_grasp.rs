@@ -16,12 +16,23 @@ fn scripted_grasp_lifts_at_least_90_percent_of_primitive_tasks() {
     let mut report = Vec::new();
     let (mut ok, mut n) = (0, 0);
     for cat in [Category::Box, Category::Cylinder, Category::Sphere] {
-        let pool: Vec<_> = lib.split(Split::Train).filter(|s| s.category == Some(cat)).collect();
+        let pool: Vec<_> = lib
+            .split(Split::Train)
+            .filter(|s| s.category == Some(cat))
+            .collect();
         for _ in 0..12 {
             let spec = pool[rng.random_range(0..pool.len())];
             let object = TaskObject::from_spec(spec, None).unwrap();
             let task = Task::random(0, &mut rng);
-            let out = run_episode(&mut env, task, &object, &mut ScriptedGrasp::default(), 0, None).unwrap();
+            let out = run_episode(
+                &mut env,
+                task,
+                &object,
+                &mut ScriptedGrasp::default(),
+                0,
+                None,
+            )
+            .unwrap();
             n += 1;
             ok += out.success as usize;
             if !out.success {
@@ -30,5 +41,8 @@ fn scripted_grasp_lifts_at_least_90_percent_of_primitive_tasks() {
         }
     }
     let rate = ok as f32 / n as f32;
-    assert!(rate >= 0.9, "scripted grasp lifted {ok}/{n}; failed: {report:?}");
+    assert!(
+        rate >= 0.9,
+        "scripted grasp lifted {ok}/{n}; failed: {report:?}"
+    );
 }

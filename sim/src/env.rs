@@ -9,7 +9,7 @@ use sha2::{Digest, Sha256};
 
 use crate::config::EnvConfig;
 use crate::error::{Result, SimError};
-use crate::hand::{HandModel, GROUP_TABLE};
+use crate::hand::HandModel;
 use crate::observation::{layout, ACTION_DIM, GEOMETRY_DIM, NUM_FINGER_JOINTS, OBS_DIM};
 use crate::reward::{grasp_reward, RewardTerms};
 use crate::task::{lowest_z, Task, TaskObject};
@@ -373,6 +373,3 @@ pub fn object_collider(object: &TaskObject) -> ColliderBuilder {
         .mass(object.mass)
         .friction(object.friction)
 }
-
-/// The collision group of the table (re-exported for queries).
-pub const TABLE_GROUP: Group = GROUP_TABLE;

@@ -2,7 +2,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rapier3d::math::{Rotation, Vector};
+use rapier3d::math::Rotation;
 use rapier3d::parry::shape::SharedShape;
 use serde::{Deserialize, Serialize};
 
@@ -133,6 +133,3 @@ pub fn lowest_z(shape: &SharedShape, rotation: Rotation) -> f32 {
     let aabb = shape.compute_aabb(&rapier3d::math::Pose::from_rotation(rotation));
     aabb.mins.z
 }
-
-/// The up vector.
-pub const UP: Vector = Vector::Z;

@@ -79,7 +79,9 @@ impl PpoConfig {
         if self.num_envs == 0 || self.rollout_steps == 0 || self.epochs == 0 {
             return bad("num_envs/rollout_steps/epochs", "expected positive counts");
         }
-        if self.minibatches == 0 || (self.num_envs * self.rollout_steps) % self.minibatches != 0 {
+        if self.minibatches == 0
+            || !(self.num_envs * self.rollout_steps).is_multiple_of(self.minibatches)
+        {
             return bad("minibatches", "must divide num_envs × rollout_steps");
         }
         if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.gae_lambda) {

@@ -24,7 +24,7 @@ pub fn gae(
 ) -> Result<()> {
     let len = rewards.len();
     if n_envs == 0
-        || len % n_envs != 0
+        || !len.is_multiple_of(n_envs)
         || [values.len(), dones.len(), advantages.len(), returns.len()]
             .iter()
             .any(|&l| l != len)
@@ -38,9 +38,9 @@ pub fn gae(
         });
     }
     let steps = len / n_envs;
-    for e in 0..n_envs {
+    for (e, &last) in last_values.iter().enumerate() {
         let mut next_adv = 0.0f32;
-        let mut next_value = last_values[e];
+        let mut next_value = last;
         for t in (0..steps).rev() {
             let i = t * n_envs + e;
             let live = if dones[i] { 0.0 } else { 1.0 };

@@ -51,6 +51,8 @@ pub struct ScriptedGrasp {
     pub mcp_per_half: f32,
     /// Lowest wrist height above the object's bottom (m), so the thumb tip clears the table.
     pub thumb_reach: f32,
+    /// Finger spread: abduction fraction added to FFJ4, subtracted from LFJ4 (half of it from RFJ4), so the fingers fan out.
+    pub spread: f32,
     /// A yawed hand is used only when it narrows the object's half extent along the fingers by more than this (m).
     pub yaw_margin: f32,
     lift_start: Option<Vector>,
@@ -64,21 +66,22 @@ pub struct ScriptedGrasp {
 impl Default for ScriptedGrasp {
     fn default() -> Self {
         ScriptedGrasp {
-            wrist_offset_x: -0.065,
+            wrist_offset_x: -0.0592,
             wrist_offset_per_hx: -1.2,
             wrist_offset_y: 0.0,
             approach_clearance: 0.03,
             press_depth: 0.004,
             approach_steps: 45,
             descend_steps: 30,
-            close_steps: 35,
+            close_steps: 44,
             lift_steps: 50,
             kp: 200.0,
             kd: 20.0,
-            thumb: [0.0, 0.875, 0.5, 1.0, 0.4, 0.7],
-            fingers: [0.0, 0.33, 1.0, 0.5],
+            thumb: [0.0, 0.974, 0.707, 1.0, 0.511, 0.627],
+            fingers: [0.0, 0.388, 1.0, 0.534],
             mcp_per_half: -12.0,
-            thumb_reach: 0.07,
+            thumb_reach: 0.06,
+            spread: 0.18,
             yaw_margin: 0.005,
             lift_start: None,
             yaw: 0.0,
@@ -219,6 +222,7 @@ impl ScriptedGrasp {
         let [th5, th4, th3, th1, th2o, th2c] = self.thumb;
         let [m0, m1, p1, ab] = self.fingers;
         let m1 = (m1 + self.mcp_per_half * (self.half_along - 0.035)).clamp(0.0, 1.0);
+        let spread = self.spread;
         for (j, joint) in env.model().joints.iter().enumerate() {
             let frac = match joint.name.as_str() {
                 "THJ5" => th5,
@@ -227,6 +231,9 @@ impl ScriptedGrasp {
                 "THJ2" => th2o + (th2c - th2o) * close,
                 "THJ1" => th1,
                 "LFJ5" => 0.0,
+                "FFJ4" => (ab + spread).clamp(0.0, 1.0),
+                "RFJ4" => (ab - 0.5 * spread).clamp(0.0, 1.0),
+                "LFJ4" => (ab - spread).clamp(0.0, 1.0),
                 n if n.ends_with("J4") => ab,
                 n if n.ends_with("J3") => m0 + (m1 - m0) * close,
                 n if n.ends_with("J2") => p1 * close,

@@ -10,6 +10,8 @@ mod common;
 
 #[test]
 fn scripted_grasp_lifts_at_least_90_percent_of_primitive_tasks() {
+    // 40 random training objects per category with random drop rotations (seed fixed
+    // before tuning); 36 tasks were too few to resolve the rate (±5%).
     let lib = ObjectLibrary::generate(&LibraryConfig::default()).unwrap();
     let mut env = GraspEnv::new(EnvConfig::default(), common::model());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2024);
@@ -20,7 +22,7 @@ fn scripted_grasp_lifts_at_least_90_percent_of_primitive_tasks() {
             .split(Split::Train)
             .filter(|s| s.category == Some(cat))
             .collect();
-        for _ in 0..12 {
+        for _ in 0..40 {
             let spec = pool[rng.random_range(0..pool.len())];
             let object = TaskObject::from_spec(spec, None).unwrap();
             let task = Task::random(0, &mut rng);
@@ -41,6 +43,7 @@ fn scripted_grasp_lifts_at_least_90_percent_of_primitive_tasks() {
         }
     }
     let rate = ok as f32 / n as f32;
+    eprintln!("scripted grasp: {ok}/{n} lifted and held");
     assert!(
         rate >= 0.9,
         "scripted grasp lifted {ok}/{n}; failed: {report:?}"

@@ -1,0 +1,128 @@
+//! Int8 × int8 → int32 dot-product kernels, selected at run time.
+//!
+//! All kernels compute exact integer sums, so they are bit-identical by construction; the test
+//! suite checks it against [`crate::reference::forward_quantised`].
+
+mod cpu_features;
+mod portable;
+#[cfg(target_arch = "x86_64")]
+mod x86_avx2;
+#[cfg(target_arch = "x86_64")]
+mod x86_avx512;
+
+pub use cpu_features::CpuFeatures;
+
+/// A dot-product kernel implementation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum Kernel {
+    /// Plain Rust loops; runs everywhere.
+    Portable,
+    /// x86_64 AVX2: `vpsignb` + `vpmaddubsw` + `vpmaddwd`, 32 MACs per step.
+    Avx2,
+    /// x86_64 AVX-512BW + VNNI: masked negate + `vpdpbusd`, 64 MACs per step.
+    Avx512Vnni,
+}
+
+impl Kernel {
+    /// Every kernel, fastest last.
+    pub const ALL: [Kernel; 3] = [Kernel::Portable, Kernel::Avx2, Kernel::Avx512Vnni];
+
+    /// Whether `features` allow this kernel.
+    #[must_use]
+    pub const fn supported_by(self, features: CpuFeatures) -> bool {
+        match self {
+            Kernel::Portable => true,
+            Kernel::Avx2 => features.avx2,
+            Kernel::Avx512Vnni => features.avx512vnni,
+        }
+    }
+
+    /// Check this CPU (CPUID, a few hundred cycles: call at configuration time, not per tick).
+    ///
+    /// # Errors
+    /// Hands `self` back when the CPU or OS does not support it.
+    pub fn verify(self) -> Result<VerifiedKernel, Kernel> {
+        if self.supported_by(CpuFeatures::detect()) {
+            Ok(VerifiedKernel(self))
+        } else {
+            Err(self)
+        }
+    }
+
+    /// Stable numeric code (used by the C ABI): 0 portable, 1 AVX2, 2 AVX-512 VNNI.
+    #[must_use]
+    pub const fn code(self) -> u32 {
+        match self {
+            Kernel::Portable => 0,
+            Kernel::Avx2 => 1,
+            Kernel::Avx512Vnni => 2,
+        }
+    }
+
+    /// Inverse of [`Kernel::code`].
+    #[must_use]
+    pub const fn from_code(code: u32) -> Option<Kernel> {
+        match code {
+            0 => Some(Kernel::Portable),
+            1 => Some(Kernel::Avx2),
+            2 => Some(Kernel::Avx512Vnni),
+            _ => None,
+        }
+    }
+}
+
+/// A [`Kernel`] known to run on this CPU. Only [`Kernel::verify`], [`VerifiedKernel::best`] and
+/// [`VerifiedKernel::PORTABLE`] create one, which is what makes the SIMD dispatch sound.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct VerifiedKernel(Kernel);
+
+impl VerifiedKernel {
+    /// The portable kernel (always available).
+    pub const PORTABLE: VerifiedKernel = VerifiedKernel(Kernel::Portable);
+
+    /// Fastest kernel this CPU supports.
+    #[must_use]
+    pub fn best() -> VerifiedKernel {
+        let f = CpuFeatures::detect();
+        let mut best = Kernel::Portable;
+        for k in Kernel::ALL {
+            if k.supported_by(f) {
+                best = k;
+            }
+        }
+        VerifiedKernel(best)
+    }
+
+    /// The kernel.
+    #[must_use]
+    pub const fn kernel(self) -> Kernel {
+        self.0
+    }
+
+    /// `out[o] = Σ_i w[o · stride + i] · x[i]` for `o < out.len()`, `i < stride`, with weights
+    /// and activations as int8 (weights passed as their raw bytes).
+    ///
+    /// Requires `stride % 64 == 0`, `w.len() ≥ out.len() · stride`, `x.len() ≥ stride`, no weight
+    /// equal to -128 and `stride ≤ 4096` (then no sum can overflow). Panics if the lengths are
+    /// wrong (never reached from the controller, which checks them at load).
+    #[inline]
+    pub fn dot_rows(self, w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
+        assert!(
+            stride.is_multiple_of(64) && w.len() >= out.len() * stride && x.len() >= stride,
+            "dot_rows: bad shapes"
+        );
+        match self.0 {
+            Kernel::Portable => portable::dot_rows(w, stride, x, out),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: a VerifiedKernel(Avx2) exists only if CPUID reported AVX2 with OS support,
+            // and the shape assert above is the kernel's bounds precondition.
+            Kernel::Avx2 => unsafe { x86_avx2::dot_rows(w, stride, x, out) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above, for AVX-512F/BW/VNNI with ZMM state enabled by the OS.
+            Kernel::Avx512Vnni => unsafe { x86_avx512::dot_rows(w, stride, x, out) },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => portable::dot_rows(w, stride, x, out),
+        }
+    }
+}

@@ -1,0 +1,109 @@
+//! Every SIMD kernel gives bit-identical results to the portable kernel and to the scalar
+//! quantised reference, on random layers and on whole random networks (property tests).
+#![allow(clippy::needless_range_loop)] // index-parallel numeric loops
+mod common;
+
+use common::{Policy, Rng};
+use proptest::prelude::*;
+use unidex_runtime::reference::forward_quantised_q15;
+use unidex_runtime::{InferenceScratch, Kernel, PolicyBlob, VerifiedKernel};
+
+fn available() -> Vec<VerifiedKernel> {
+    Kernel::ALL.iter().filter_map(|k| k.verify().ok()).collect()
+}
+
+#[test]
+fn detection_agrees_with_std() {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let f = unidex_runtime::CpuFeatures::detect();
+        assert_eq!(f.avx2, std::is_x86_feature_detected!("avx2"));
+        let vnni = std::is_x86_feature_detected!("avx512f")
+            && std::is_x86_feature_detected!("avx512bw")
+            && std::is_x86_feature_detected!("avx512vnni");
+        assert_eq!(f.avx512vnni, vnni);
+    }
+    assert!(Kernel::Portable.verify().is_ok());
+    println!("kernels available here: {:?}", available());
+}
+
+fn scalar_dot(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
+    for (o, acc) in out.iter_mut().enumerate() {
+        *acc = (0..stride)
+            .map(|i| w[o * stride + i] as i8 as i32 * x[i] as i32)
+            .sum();
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+
+    /// Random int8 rows (weights in [-127, 127], activations over the full int8 range).
+    #[test]
+    fn dot_rows_matches_scalar(n_out in 1usize..23, blocks in 1usize..9, seed in any::<u64>(), extreme in any::<bool>()) {
+        let stride = 64 * blocks;
+        let mut rng = Rng(seed);
+        let w: Vec<u8> = (0..n_out * stride)
+            .map(|_| if extreme { [127i8, -127][rng.below(2)] as u8 } else { (rng.below(255) as i32 - 127) as i8 as u8 })
+            .collect();
+        let x: Vec<i8> = (0..stride)
+            .map(|_| if extreme { [127i8, -128][rng.below(2)] } else { rng.below(256) as i32 as u8 as i8 })
+            .collect();
+        let mut want = vec![0i32; n_out];
+        scalar_dot(&w, stride, &x, &mut want);
+        for k in available() {
+            let mut got = vec![0i32; n_out];
+            k.dot_rows(&w, stride, &x, &mut got);
+            prop_assert_eq!(&got, &want, "kernel {:?}", k.kernel());
+        }
+    }
+
+    /// Whole random networks: each kernel's Q15 actions equal the scalar reference's.
+    #[test]
+    fn networks_match_reference(depth in 1usize..5, width_sel in any::<u64>(), seed in any::<u64>()) {
+        let mut rng = Rng(width_sel);
+        let mut dims = vec![1 + rng.below(130)];
+        for _ in 1..depth {
+            dims.push(1 + rng.below(200));
+        }
+        dims.push(24);
+        let p = Policy::random(&dims, seed);
+        let bytes = p.blob();
+        let blob = PolicyBlob::parse(&bytes).unwrap();
+        let mut reference_scratch = vec![0i8; 2 * blob.max_width()];
+        let mut scratch = Box::new(InferenceScratch::<256>::new());
+        let mut orng = Rng(seed ^ 1);
+        for _ in 0..4 {
+            let obs = p.observation(&mut orng);
+            let mut want = [0i32; 24];
+            forward_quantised_q15(&blob, &obs, &mut reference_scratch, &mut want).unwrap();
+            for k in available() {
+                let mut got = [0i32; 24];
+                scratch.load_observation(&blob, &obs).unwrap();
+                scratch.run(&blob, k, &mut got).unwrap();
+                prop_assert_eq!(got, want, "kernel {:?} dims {:?}", k.kernel(), &dims);
+            }
+        }
+    }
+}
+
+#[test]
+fn paper_network_matches_reference_on_every_kernel() {
+    let p = Policy::random(&common::PAPER_DIMS, 21);
+    let bytes = p.blob();
+    let blob = PolicyBlob::parse(&bytes).unwrap();
+    let mut reference_scratch = vec![0i8; 2 * blob.max_width()];
+    let mut scratch = Box::new(InferenceScratch::<1024>::new());
+    let mut rng = Rng(99);
+    for _ in 0..3 {
+        let obs = p.observation(&mut rng);
+        let mut want = [0i32; 24];
+        forward_quantised_q15(&blob, &obs, &mut reference_scratch, &mut want).unwrap();
+        for k in available() {
+            let mut got = [0i32; 24];
+            scratch.load_observation(&blob, &obs).unwrap();
+            scratch.run(&blob, k, &mut got).unwrap();
+            assert_eq!(got, want, "kernel {:?}", k.kernel());
+        }
+    }
+}

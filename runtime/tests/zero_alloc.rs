@@ -1,0 +1,118 @@
+//! Proves the runtime never allocates: a counting global allocator sees zero allocations on the
+//! ticking thread across 10^5 ticks (small policy, every kernel) and 2,000 paper-size ticks.
+#![allow(clippy::needless_range_loop)] // index-parallel numeric loops
+mod common;
+
+use common::{hand_limits, Policy, Rng, N_ACT, PAPER_DIMS, SMALL_DIMS};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use unidex_runtime::{Controller, ControllerConfig, Instant, Kernel, Observation, PolicyBlob};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+// SAFETY: forwards to the system allocator; the counter is a side effect only.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.with(|c| c.set(true));
+    let r = f();
+    COUNTING.with(|c| c.set(false));
+    (r, ALLOCATIONS.load(Ordering::Relaxed) - before)
+}
+
+fn run<const W: usize>(bytes: &[u8], policy: &Policy, kernel: Kernel, ticks: usize) -> usize {
+    let blob = PolicyBlob::parse(bytes).unwrap();
+    let mut c = Box::new(Controller::<N_ACT, W>::new(
+        ControllerConfig::new(1000, 100),
+        hand_limits(),
+    ));
+    c.load_policy(blob).unwrap();
+    c.set_kernel(kernel).unwrap();
+    let mut rng = Rng(9);
+    let observations: Vec<Vec<f32>> = (0..64).map(|_| policy.observation(&mut rng)).collect();
+    let jp = [0.1f32; N_ACT];
+    let jv = [0.0f32; N_ACT];
+    let mut bad = observations[0].clone();
+    bad[1] = f32::NAN;
+    let ((), n) = count(|| {
+        for t in 0..ticks {
+            let now = (t as u64 + 1) * 1_000_000;
+            let values = if t % 997 == 500 {
+                &bad
+            } else {
+                &observations[t % 64]
+            };
+            let o = Observation {
+                stamp: Instant::from_nanos(now),
+                values,
+                joint_position: &jp,
+                joint_velocity: &jv,
+            };
+            let cmd = c.tick(Instant::from_nanos(now), &o);
+            if cmd.fault.is_some() {
+                c.clear_fault();
+            }
+            std::hint::black_box(cmd);
+        }
+    });
+    assert!(
+        c.policy_steps() > (ticks / 20) as u64,
+        "the policy actually ran"
+    );
+    n
+}
+
+#[test]
+fn ticking_never_allocates() {
+    let small = Policy::random(&SMALL_DIMS, 5);
+    let small_bytes = small.blob();
+    let paper = Policy::random(&PAPER_DIMS, 6);
+    let paper_bytes = paper.blob();
+    // Sanity: the counter does count on this thread.
+    let (_, n) = count(|| std::hint::black_box(vec![1u8; 16]));
+    assert_eq!(n, 1);
+    let mut total_ticks = 0;
+    for k in Kernel::ALL {
+        if k.verify().is_err() {
+            continue;
+        }
+        assert_eq!(
+            run::<64>(&small_bytes, &small, k, 100_000 / 3 + 1),
+            0,
+            "{k:?}"
+        );
+        assert_eq!(run::<1024>(&paper_bytes, &paper, k, 700), 0, "{k:?} paper");
+        total_ticks += 100_000 / 3 + 1 + 700;
+    }
+    assert!(total_ticks >= 100_000 || Kernel::Avx2.verify().is_err());
+}

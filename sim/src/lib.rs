@@ -22,8 +22,13 @@ pub mod rollout;
 pub mod scripted;
 pub mod task;
 pub mod vec_env;
+pub mod vision;
 
 pub use config::EnvConfig;
 pub use env::{GraspEnv, StepResult};
 pub use task::{Task, TaskObject};
 pub use vec_env::VecEnv;
+pub use vision::{
+    render_point_cloud, CameraConfig, CameraRig, PointCloud, PointLabel, VisionConfig,
+    VisionScratch,
+};

@@ -9,10 +9,10 @@ use rand::{Rng, SeedableRng};
 use unidex_sim::config::asset_path;
 use unidex_sim::hand::HandModel;
 use unidex_sim::objects::{Category, LibraryConfig, ObjectLibrary, Split};
-use unidex_sim::rollout::run_episode;
+use unidex_sim::rollout::run_episode_with_points;
 use unidex_sim::scripted::ScriptedGrasp;
 use unidex_sim::task::{Task, TaskObject};
-use unidex_sim::{EnvConfig, GraspEnv};
+use unidex_sim::{EnvConfig, GraspEnv, VisionConfig};
 
 #[derive(Parser)]
 #[command(
@@ -47,6 +47,10 @@ enum Command {
         /// Environment config (TOML); defaults are used when omitted.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Also record the five-camera scene point cloud of every step (`/unidex/points`,
+        /// foxglove.PointCloud); needs --record.
+        #[arg(long, requires = "record")]
+        record_points: bool,
     },
     /// Re-simulate a recorded MCAP episode and verify every state hash bit-exactly.
     Replay {
@@ -73,6 +77,7 @@ fn rollout(
     categories: &str,
     record: Option<PathBuf>,
     config: Option<PathBuf>,
+    record_points: bool,
 ) -> Result<()> {
     if policy != "scripted" {
         bail!("--policy {policy}: only `scripted` is available until the trainer lands");
@@ -106,19 +111,21 @@ fn rollout(
     let cache = unidex_sim::objects::default_cache_dir();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut env = GraspEnv::new(cfg, model);
+    let vision = record_points.then(VisionConfig::default);
     let mut ok = 0;
     for k in 0..episodes {
         let spec = pool[rng.random_range(0..pool.len())];
         let object = TaskObject::from_spec(spec, Some(&cache))?;
         let task = Task::random(0, &mut rng);
         let path = record.as_ref().map(|r| episode_path(r, k, episodes));
-        let out = run_episode(
+        let out = run_episode_with_points(
             &mut env,
             task,
             &object,
             &mut ScriptedGrasp::default(),
             seed,
             path.as_deref().map(|p| (p, urdf_text.as_str())),
+            vision.as_ref(),
         )?;
         ok += out.success as usize;
         println!(
@@ -145,7 +152,16 @@ fn main() -> Result<()> {
             categories,
             record,
             config,
-        } => rollout(&policy, episodes, seed, &categories, record, config),
+            record_points,
+        } => rollout(
+            &policy,
+            episodes,
+            seed,
+            &categories,
+            record,
+            config,
+            record_points,
+        ),
         Command::Replay { file } => {
             let r = unidex_sim::record::replay(&file)?;
             println!(

@@ -8,6 +8,7 @@ use crate::observation::{ACTION_DIM, OBS_DIM};
 use crate::record::{header_for, EpisodeRecorder};
 use crate::scripted::ScriptedGrasp;
 use crate::task::{Task, TaskObject};
+use crate::vision::VisionConfig;
 
 /// Anything that maps observations to actions in the grasping env.
 pub trait Policy {
@@ -53,6 +54,20 @@ pub fn run_episode(
     seed: u64,
     record: Option<(&Path, &str)>,
 ) -> Result<EpisodeOutcome> {
+    run_episode_with_points(env, task, object, policy, seed, record, None)
+}
+
+/// [`run_episode`]; when recording with `points` given, the log also holds the
+/// scene point cloud of every step on `/unidex/points`.
+pub fn run_episode_with_points(
+    env: &mut GraspEnv,
+    task: Task,
+    object: &TaskObject,
+    policy: &mut dyn Policy,
+    seed: u64,
+    record: Option<(&Path, &str)>,
+    points: Option<&VisionConfig>,
+) -> Result<EpisodeOutcome> {
     let mut obs = env.reset(task, object);
     policy.reset(env);
     let mut rec = match record {
@@ -63,6 +78,9 @@ pub fn run_episode(
         )?),
         None => None,
     };
+    if let (Some(rec), Some(vision)) = (rec.as_mut(), points) {
+        rec.record_points(env, vision.clone())?;
+    }
     let mut out = EpisodeOutcome {
         success: false,
         total_reward: 0.0,

@@ -6,6 +6,7 @@ use serde_json::{json, Value};
 use crate::env::GraspEnv;
 use crate::hand::HandShape;
 use crate::objects::ObjectShape;
+use crate::vision::PointCloud;
 
 /// JSON schema text for a schema name (Foxglove matches on the name; the schema
 /// documents the fields we write).
@@ -13,6 +14,11 @@ pub fn schema(name: &str) -> Vec<u8> {
     let s = match name {
         "foxglove.FrameTransforms" => {
             json!({"type":"object","properties":{"transforms":{"type":"array"}}})
+        }
+        "foxglove.PointCloud" => {
+            json!({"type":"object","properties":{"timestamp":{"type":"object"},"frame_id":{"type":"string"},
+                "pose":{"type":"object"},"point_stride":{"type":"integer"},"fields":{"type":"array"},
+                "data":{"type":"string","contentEncoding":"base64"}}})
         }
         "foxglove.SceneUpdate" => {
             json!({"type":"object","properties":{"deletions":{"type":"array"},"entities":{"type":"array"}}})
@@ -176,5 +182,66 @@ impl ToTrimeshOpt for dyn rapier3d::parry::shape::Shape {
             TypedShape::ConvexPolyhedron(c) => c.to_trimesh(),
             _ => return None,
         })
+    }
+}
+
+/// Bytes per point in [`point_cloud`] messages: x, y, z, label as little-endian f32.
+pub const POINT_STRIDE: usize = 16;
+
+/// `foxglove.PointCloud` of the valid (non-padding) points of `cloud` in the world
+/// frame, with fields x, y, z (m) and label (1 hand, 2 object), all FLOAT32 (type 7).
+pub fn point_cloud(cloud: &PointCloud, ns: u64) -> Value {
+    let mut data = Vec::with_capacity(cloud.valid * POINT_STRIDE);
+    for (p, l) in cloud.points.iter().zip(&cloud.labels).take(cloud.valid) {
+        for v in [p[0], p[1], p[2], l.value()] {
+            data.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let field = |name: &str, offset: usize| json!({"name": name, "offset": offset, "type": 7});
+    json!({"timestamp": time(ns), "frame_id": "world", "pose": pose(&Pose::IDENTITY),
+        "point_stride": POINT_STRIDE,
+        "fields": [field("x", 0), field("y", 4), field("z", 8), field("label", 12)],
+        "data": base64(&data)})
+}
+
+/// Standard base64 (RFC 4648, with padding): how Foxglove's JSON encoding carries bytes.
+pub fn base64(bytes: &[u8]) -> String {
+    const ABC: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
+    for chunk in bytes.chunks(3) {
+        let b = [
+            chunk[0],
+            *chunk.get(1).unwrap_or(&0),
+            *chunk.get(2).unwrap_or(&0),
+        ];
+        let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
+        for k in 0..4 {
+            if k <= chunk.len() {
+                out.push(ABC[(n >> (18 - 6 * k) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::base64;
+
+    #[test]
+    fn base64_matches_rfc4648_test_vectors() {
+        for (input, want) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ] {
+            assert_eq!(base64(input.as_bytes()), want);
+        }
     }
 }

@@ -7,6 +7,8 @@
 //! - `/unidex/state_hash`: `{step, hash}`, sha256 of the full body state (hex).
 //! - `/tf` (`foxglove.FrameTransforms`): the pose of every hand body and the object.
 //! - `/scene` (`foxglove.SceneUpdate`, once): hand shapes and object, locked to those frames.
+//! - `/unidex/points` (`foxglove.PointCloud`, optional, see
+//!   [`EpisodeRecorder::record_points`]): the valid points of P_t, fields x, y, z, label.
 //!
 //! The metadata record `unidex.episode` holds the [`EpisodeHeader`]: format version,
 //! env config, seed, task, object description and the hand URDF hash.

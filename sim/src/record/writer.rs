@@ -12,6 +12,7 @@ use super::foxglove;
 use super::header::{hex, EpisodeHeader};
 use crate::env::{GraspEnv, StepResult};
 use crate::error::{Result, SimError};
+use crate::vision::{VisionConfig, VisionScratch};
 
 /// Nanoseconds of simulated time per control step.
 fn step_ns(env: &GraspEnv) -> u64 {
@@ -25,6 +26,7 @@ pub struct EpisodeRecorder {
     path: PathBuf,
     ch: BTreeMap<&'static str, u16>,
     seq: u32,
+    points: Option<(VisionConfig, VisionScratch)>,
 }
 
 impl EpisodeRecorder {
@@ -73,6 +75,7 @@ impl EpisodeRecorder {
             path: path.to_path_buf(),
             ch,
             seq: 0,
+            points: None,
         };
         let desc = header.object_shape.clone();
         rec.write("/scene", 0, &foxglove::scene(env, &desc))?;
@@ -83,6 +86,36 @@ impl EpisodeRecorder {
             &json!({"step": 0, "hash": hex(&env.state_hash())}),
         )?;
         Ok(rec)
+    }
+
+    /// Also records the scene point cloud P_t of `vision` on `/unidex/points`
+    /// (`foxglove.PointCloud`): now (step 0) and after every recorded step.
+    pub fn record_points(&mut self, env: &GraspEnv, vision: VisionConfig) -> Result<()> {
+        let merr = |e: mcap::McapError| SimError::Mcap {
+            path: self.path.clone(),
+            message: e.to_string(),
+            complete_steps: 0,
+        };
+        let schema = "foxglove.PointCloud";
+        let sid = self
+            .writer
+            .add_schema(schema, "jsonschema", &foxglove::schema(schema))
+            .map_err(merr)?;
+        let cid = self
+            .writer
+            .add_channel(sid, "/unidex/points", "json", &BTreeMap::new())
+            .map_err(merr)?;
+        self.ch.insert("/unidex/points", cid);
+        self.points = Some((vision, VisionScratch::default()));
+        self.write_points(env, env.steps() as u64 * step_ns(env))
+    }
+
+    fn write_points(&mut self, env: &GraspEnv, ns: u64) -> Result<()> {
+        let Some((vision, scratch)) = self.points.as_mut() else {
+            return Ok(());
+        };
+        let cloud = env.point_cloud(vision, scratch);
+        self.write("/unidex/points", ns, &foxglove::point_cloud(&cloud, ns))
     }
 
     fn write(&mut self, topic: &'static str, ns: u64, v: &serde_json::Value) -> Result<()> {
@@ -132,6 +165,7 @@ impl EpisodeRecorder {
             &json!({"step": step, "reach": r.reach, "lift": r.lift, "moving": r.moving, "total": r.total, "success": result.success}),
         )?;
         self.write("/tf", ns, &foxglove::frame_transforms(env, ns))?;
+        self.write_points(env, ns)?;
         self.write(
             "/unidex/state_hash",
             ns,

@@ -49,7 +49,7 @@ fn point_cloud(c: &mut Criterion) {
     let env = grasped_env();
     let world = env.world().unwrap();
     let mut scratch = VisionScratch::default();
-    for res in [32, 48, 64, 96] {
+    for res in [32, 40, 48, 64] {
         let cfg = VisionConfig {
             rig: CameraRig::default().with_resolution(res, res),
             ..Default::default()

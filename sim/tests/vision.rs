@@ -53,7 +53,12 @@ fn box_sdf(l: Vector) -> f32 {
 fn box_points_lie_on_its_surface_and_cover_every_face_not_on_the_table() {
     let world = box_world();
     let mut scratch = VisionScratch::default();
-    let fused = fuse_scene(&world, &VisionConfig::default(), 0, &mut scratch);
+    // Finer than the default so that every face gets many pixels.
+    let cfg = VisionConfig {
+        rig: CameraRig::default().with_resolution(64, 64),
+        ..Default::default()
+    };
+    let fused = fuse_scene(&world, &cfg, 0, &mut scratch);
     assert!(fused.len() > 500, "only {} points", fused.len());
     assert!(fused.labels.iter().all(|&l| l == PointLabel::Object));
     let inv = box_pose().inverse();
@@ -128,9 +133,9 @@ fn labels_name_the_collider_each_point_lies_on() {
             .fold(f32::INFINITY, f32::min)
     };
     let (mut hand, mut object) = (0, 0);
-    for i in 0..fused.len() {
+    for (i, label) in fused.labels.iter().enumerate() {
         let p = Vector::from(fused.points.get(i));
-        match fused.labels[i] {
+        match label {
             PointLabel::Hand => {
                 hand += 1;
                 let d = dist(&mut w.hand.colliders.iter().flatten(), p);
@@ -143,7 +148,7 @@ fn labels_name_the_collider_each_point_lies_on() {
             }
         }
     }
-    assert!(hand > 100 && object > 100, "hand {hand}, object {object}");
+    assert!(hand > 100 && object > 30, "hand {hand}, object {object}");
 }
 
 #[test]
@@ -211,9 +216,8 @@ fn fewer_points_than_requested_are_padded_by_cycling_the_fps_order() {
     assert!(n > 0 && n < 1024, "{n} points");
     assert_eq!((cloud.len(), cloud.valid), (1024, n));
     assert!(cloud.is_padded() && !cloud.is_empty());
-    for i in 0..1024 {
-        assert_eq!(cloud.points[i], cloud.points[i % n]);
-        assert_eq!(cloud.labels[i], cloud.labels[i % n]);
+    for (i, (p, l)) in cloud.points.iter().zip(&cloud.labels).enumerate() {
+        assert_eq!((*p, *l), (cloud.points[i % n], cloud.labels[i % n]));
     }
     let mut distinct: Vec<[u32; 3]> = cloud.points[..n]
         .iter()
@@ -344,7 +348,7 @@ fn recorded_episode_holds_one_foxglove_point_cloud_per_step() {
         assert_eq!(v["fields"][3]["offset"], 12);
         assert_eq!(v["fields"][3]["type"], 7);
         let data = decode_base64(v["data"].as_str().unwrap());
-        assert!(!data.is_empty() && data.len() % 16 == 0);
+        assert!(!data.is_empty() && data.len().is_multiple_of(16));
         for p in data.chunks(16) {
             let label = f32::from_le_bytes(p[12..16].try_into().unwrap());
             assert!(label == 1.0 || label == 2.0);

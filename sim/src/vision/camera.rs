@@ -23,10 +23,11 @@ pub struct CameraConfig {
     pub far: f32,
 }
 
-/// Default image side (pixels): the smallest square resolution that sees at
-/// least 1,024 hand + object points with the hand closed around a 6 cm cube
-/// (measured in `docs/benchmarks.md`, "Point cloud").
-pub const DEFAULT_RESOLUTION: usize = 64;
+/// Default image side (pixels). With the hand closed around a 6 cm cube the five
+/// cameras see 1,778 hand + object points at 40 × 40 (1,138 at 32 × 32, too close
+/// to 1,024 for other objects and poses), in 1.45 ms per frame with FPS
+/// (`docs/benchmarks.md`, "Point cloud").
+pub const DEFAULT_RESOLUTION: usize = 40;
 
 /// Default vertical field of view (degrees): at 0.5 m it frames 0.58 m, the
 /// table centre and the lift target above it.

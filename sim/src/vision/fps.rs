@@ -1,10 +1,9 @@
 //! Farthest-point sampling (FPS) over a struct-of-arrays point set.
 //!
 //! Each iteration updates every point's squared distance to the picked set with
-//! the newest pick and takes the farthest point as the next pick. The inner loop
-//! runs over `LANES` independent lanes so it vectorises; ties go to the lowest
-//! index, exactly as a scalar first-maximum scan would, so the result does not
-//! depend on the lane width.
+//! the newest pick and takes the farthest point as the next pick, in three
+//! streaming passes that vectorise (update, maximum, first index of the maximum).
+//! Ties go to the lowest index, exactly as a scalar first-maximum scan would.
 
 /// Points as three coordinate arrays (m), the layout FPS streams through.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -62,6 +61,8 @@ pub fn fps_start(seed: u64, n: usize) -> usize {
 /// Picks `min(k, points.len())` indices by farthest-point sampling, starting at
 /// [`fps_start`]`(seed, n)`; writes them in pick order into `picks`. `dist` is
 /// scratch (squared distances, m²).
+// Index loops over fixed-width lanes are what lets the update vectorise.
+#[allow(clippy::needless_range_loop)]
 pub fn farthest_point_sampling(
     points: &PointsSoa,
     k: usize,
@@ -82,43 +83,30 @@ pub fn farthest_point_sampling(
     picks.push(last as u32);
     for _ in 1..k {
         let (px, py, pz) = (xs[last], ys[last], zs[last]);
-        let mut best = [f32::NEG_INFINITY; LANES];
-        let mut best_i = [0u32; LANES];
-        let full = n / LANES * LANES;
-        for base in (0..full).step_by(LANES) {
-            let d = &mut dist[base..base + LANES];
-            let (x, y, z) = (
-                &xs[base..base + LANES],
-                &ys[base..base + LANES],
-                &zs[base..base + LANES],
-            );
+        // Pass 1: d_i = min(d_i, |p_i - p_last|²). A plain loop over zipped
+        // slices, which the loop vectoriser turns into SIMD.
+        for (((d, &x), &y), &z) in dist.iter_mut().zip(xs).zip(ys).zip(zs) {
+            let (dx, dy, dz) = (x - px, y - py, z - pz);
+            let dd = dx * dx + dy * dy + dz * dz;
+            // A plain comparison (not f32::min) maps to one SIMD instruction.
+            *d = if dd < *d { dd } else { *d };
+        }
+        // Pass 2: the maximum, in fixed-width lanes (a float max reduction is only
+        // vectorised when written lane-wise); pass 3: its first index.
+        let mut top = [f32::NEG_INFINITY; LANES];
+        let mut chunks = dist.chunks_exact(LANES);
+        for c in &mut chunks {
             for l in 0..LANES {
-                let (dx, dy, dz) = (x[l] - px, y[l] - py, z[l] - pz);
-                let dd = (dx * dx + dy * dy + dz * dz).min(d[l]);
-                d[l] = dd;
-                let better = dd > best[l];
-                best[l] = if better { dd } else { best[l] };
-                best_i[l] = if better { (base + l) as u32 } else { best_i[l] };
+                top[l] = if c[l] > top[l] { c[l] } else { top[l] };
             }
         }
-        for i in full..n {
-            let (dx, dy, dz) = (xs[i] - px, ys[i] - py, zs[i] - pz);
-            let dd = (dx * dx + dy * dy + dz * dz).min(dist[i]);
-            dist[i] = dd;
-            let l = i % LANES;
-            if dd > best[l] {
-                best[l] = dd;
-                best_i[l] = i as u32;
-            }
-        }
-        let mut arg = (best[0], best_i[0]);
-        for l in 1..LANES {
-            if best[l] > arg.0 || (best[l] == arg.0 && best_i[l] < arg.1) {
-                arg = (best[l], best_i[l]);
-            }
-        }
-        last = arg.1 as usize;
-        picks.push(arg.1);
+        let max = chunks
+            .remainder()
+            .iter()
+            .chain(&top)
+            .fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
+        last = dist.iter().position(|&d| d == max).unwrap_or(0);
+        picks.push(last as u32);
     }
 }
 
@@ -135,14 +123,14 @@ mod tests {
         while out.len() < k.min(n) {
             let q = p.get(last);
             let mut arg = (f32::NEG_INFINITY, 0);
-            for i in 0..n {
+            for (i, di) in d.iter_mut().enumerate() {
                 let a = p.get(i);
                 let dd = (a[0] - q[0]) * (a[0] - q[0])
                     + (a[1] - q[1]) * (a[1] - q[1])
                     + (a[2] - q[2]) * (a[2] - q[2]);
-                d[i] = d[i].min(dd);
-                if d[i] > arg.0 {
-                    arg = (d[i], i);
+                *di = di.min(dd);
+                if *di > arg.0 {
+                    arg = (*di, i);
                 }
             }
             last = arg.1;

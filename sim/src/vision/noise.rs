@@ -4,7 +4,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// Depth noise and pixel dropout, applied to every hit pixel before back-projection.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NoiseConfig {
     /// Standard deviation of zero-mean Gaussian noise added to each depth (m). Default 0 (off).
@@ -13,16 +13,6 @@ pub struct NoiseConfig {
     pub dropout: f32,
     /// Seed of the noise stream; mixed with the frame and camera index. Default 0.
     pub seed: u64,
-}
-
-impl Default for NoiseConfig {
-    fn default() -> Self {
-        NoiseConfig {
-            depth_sigma: 0.0,
-            dropout: 0.0,
-            seed: 0,
-        }
-    }
 }
 
 impl NoiseConfig {

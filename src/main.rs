@@ -212,7 +212,16 @@ fn main() -> Result<()> {
             record_points,
         } => {
             let meshes = user_meshes(&mesh, mesh_dir.as_deref(), mesh_scale)?;
-            rollout(&policy, episodes, seed, &categories, record, config, meshes, record_points)
+            rollout(
+                &policy,
+                episodes,
+                seed,
+                &categories,
+                record,
+                config,
+                meshes,
+                record_points,
+            )
         }
         Command::Replay { file } => {
             let r = unidex_sim::record::replay(&file)?;

@@ -1,0 +1,42 @@
+//! The one error type of `unidex-trainer`.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in the trainer. Each variant names the file and, where it applies, the
+/// tensor or field involved, so a message alone tells the user what to fix.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TrainError {
+    /// Reading or writing a file failed at the operating-system level.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file being read or written.
+        path: PathBuf,
+        /// The underlying I/O error.
+        source: std::io::Error,
+    },
+    /// A checkpoint file is not a valid safetensors file (truncated, corrupted header, bad offsets).
+    #[error("{path}: not a valid checkpoint: {reason}")]
+    CorruptCheckpoint {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// What the parser reported.
+        reason: String,
+    },
+    /// A checkpoint is readable but does not match what the caller expects (format, version, a missing tensor,
+    /// a wrong shape or dtype).
+    #[error("{path}: checkpoint does not match: {what}")]
+    CheckpointMismatch {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// Which tensor or metadata field differs, and how.
+        what: String,
+    },
+    /// A network was asked to be built with an impossible shape (e.g. a model width not divisible by the
+    /// number of attention heads).
+    #[error("invalid network configuration: {0}")]
+    InvalidNetwork(String),
+}
+
+/// The trainer's result type.
+pub type Result<T> = std::result::Result<T, TrainError>;

@@ -10,7 +10,8 @@ fn unidex() -> Command {
 #[test]
 fn rollout_records_and_replay_verifies() {
     let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("demo.mcap");
+    // A folder that does not exist yet, as in the README command (`runs/demo.mcap`).
+    let log = dir.path().join("runs").join("demo.mcap");
     let out = unidex()
         .args(["rollout", "--episodes", "1", "--seed", "4", "--record"])
         .arg(&log)

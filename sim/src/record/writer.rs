@@ -34,6 +34,9 @@ impl EpisodeRecorder {
     /// and the initial transforms and state hash (step 0).
     pub fn create(path: &Path, header: &EpisodeHeader, env: &GraspEnv) -> Result<Self> {
         let tmp = path.with_extension("mcap.tmp");
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| SimError::io(dir, e))?;
+        }
         let file = File::create(&tmp).map_err(|e| SimError::io(&tmp, e))?;
         let merr = |e: mcap::McapError| SimError::Mcap {
             path: path.to_path_buf(),

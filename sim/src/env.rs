@@ -13,7 +13,7 @@ use crate::hand::HandModel;
 use crate::observation::{layout, ACTION_DIM, GEOMETRY_DIM, NUM_FINGER_JOINTS, OBS_DIM};
 use crate::reward::{grasp_reward, RewardTerms};
 use crate::task::{lowest_z, Task, TaskObject};
-use crate::world::{palm_down_pose, GraspWorld, TABLE_HALF_EXTENTS};
+use crate::world::{insert_table, palm_down_pose, GraspWorld};
 
 /// The result of one control step.
 #[derive(Clone, Debug, PartialEq)]
@@ -90,13 +90,7 @@ impl GraspEnv {
         let mut physics = PhysicsWorld::new();
         physics.gravity = Vector::new(0.0, 0.0, -self.cfg.physics.gravity);
         physics.integration_parameters.dt = 1.0 / self.cfg.physics.physics_hz;
-        let [hx, hy, hz] = TABLE_HALF_EXTENTS;
-        let table =
-            physics.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -hz)));
-        physics.insert_collider(
-            ColliderBuilder::cuboid(hx, hy, hz).friction(1.0),
-            Some(table),
-        );
+        insert_table(&mut physics);
         let body = physics.insert_body(
             RigidBodyBuilder::dynamic().pose(Pose::from_parts(Vector::new(0.0, 0.0, z0), rot)),
         );
@@ -219,7 +213,11 @@ impl GraspEnv {
         self.last_action = a;
         self.step += 1;
         let obs = self.observe();
-        let tips = self.fingertip_positions();
+        // The fingertip positions were just written into the observation.
+        let t = layout::TIP_POS.start;
+        let tips: [Vector; 5] = std::array::from_fn(|k| {
+            Vector::new(obs[t + 3 * k], obs[t + 3 * k + 1], obs[t + 3 * k + 2])
+        });
         let obj = world_ref(&self.world).object_pose().translation;
         let reward = grasp_reward(&self.cfg.reward, &tips, obj, self.target, a[2]);
         let success = (obj - self.target).length() < self.cfg.reward.lambda_0;

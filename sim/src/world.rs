@@ -81,19 +81,7 @@ impl GraspWorld {
             config.contact_natural_frequency,
             config.contact_damping_ratio,
         );
-        let [hx, hy, hz] = TABLE_HALF_EXTENTS;
-        let table =
-            physics.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -hz)));
-        physics.insert_collider(
-            ColliderBuilder::cuboid(hx, hy, hz)
-                .friction(1.0)
-                .collision_groups(InteractionGroups::new(
-                    GROUP_TABLE,
-                    GROUP_HAND | GROUP_OBJECT,
-                    InteractionTestMode::And,
-                )),
-            Some(table),
-        );
+        insert_table(&mut physics);
         let object = physics.insert_body(
             RigidBodyBuilder::dynamic()
                 .pose(object_pose)
@@ -141,4 +129,21 @@ pub fn palm_down_pose(wrist: Vector) -> Pose {
     // Columns: images of hand x, y, z = world y, z, x.
     let m = rapier3d::math::Matrix::from_cols(Vector::Y, Vector::Z, Vector::X);
     Pose::from_parts(wrist, Rotation::from_mat3(&m))
+}
+
+/// Inserts the fixed table (top surface at z = 0, [`TABLE_HALF_EXTENTS`]) into `physics`.
+pub fn insert_table(physics: &mut PhysicsWorld) {
+    let [hx, hy, hz] = TABLE_HALF_EXTENTS;
+    let table =
+        physics.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -hz)));
+    physics.insert_collider(
+        ColliderBuilder::cuboid(hx, hy, hz)
+            .friction(1.0)
+            .collision_groups(InteractionGroups::new(
+                GROUP_TABLE,
+                GROUP_HAND | GROUP_OBJECT,
+                InteractionTestMode::And,
+            )),
+        Some(table),
+    );
 }

@@ -3,16 +3,20 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+mod export_cmd;
+mod train_cmd;
+
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use rand::{Rng, SeedableRng};
 use unidex_sim::config::asset_path;
 use unidex_sim::hand::HandModel;
 use unidex_sim::objects::{Category, LibraryConfig, ObjectLibrary, Split, UserMesh};
-use unidex_sim::rollout::run_episode_with_points;
+use unidex_sim::rollout::{run_episode_with_points, Policy};
 use unidex_sim::scripted::ScriptedGrasp;
 use unidex_sim::task::{Task, TaskObject};
 use unidex_sim::{EnvConfig, GraspEnv, VisionConfig};
+use unidex_trainer::runtime_policy::{CheckpointPolicy, RuntimePolicy};
 
 #[derive(Parser)]
 #[command(
@@ -29,7 +33,8 @@ struct Cli {
 enum Command {
     /// Run a policy in the grasping env and optionally record MCAP episodes.
     Rollout {
-        /// Policy: `scripted` (privileged top-down grasp).
+        /// Policy: `scripted` (privileged top-down grasp), an exported blob (`policy.udx`, run
+        /// through the runtime controller), or a run folder of `unidex train` (f32 checkpoint).
         #[arg(long, default_value = "scripted")]
         policy: String,
         /// Number of episodes.
@@ -60,6 +65,30 @@ enum Command {
         /// foxglove.PointCloud); needs --record.
         #[arg(long, requires = "record")]
         record_points: bool,
+    },
+    /// Train a state-based PPO grasping policy (checkpoints, metrics and evaluation in --out).
+    Train {
+        /// Training config (TOML), e.g. assets/configs/tiny.toml.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Run folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Continue from the newest complete checkpoint in --out.
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Quantise a run's policy to the runtime's int8 blob, with golden vectors beside it.
+    Export {
+        /// Run folder of `unidex train`.
+        #[arg(long)]
+        run: PathBuf,
+        /// Blob file to write (e.g. policy.udx); golden vectors go to <stem>.golden.json.
+        #[arg(long)]
+        out: PathBuf,
+        /// Episodes of the policy whose observations calibrate the int8 scales.
+        #[arg(long, default_value_t = 8)]
+        calibration_episodes: usize,
     },
     /// Re-simulate a recorded MCAP episode and verify every state hash bit-exactly.
     Replay {
@@ -125,12 +154,33 @@ fn rollout(
     meshes: Vec<UserMesh>,
     record_points: bool,
 ) -> Result<()> {
-    if policy != "scripted" {
-        bail!("--policy {policy}: only `scripted` is available until the trainer lands");
-    }
-    let cfg = match &config {
-        Some(p) => EnvConfig::from_toml_file(p)?,
-        None => EnvConfig::default(),
+    let run_cfg = if policy != "scripted" && Path::new(policy).is_dir() {
+        Some(
+            unidex_trainer::train::RunDir::new(Path::new(policy))
+                .load_config()
+                .with_context(|| format!("--policy {policy}"))?,
+        )
+    } else {
+        None
+    };
+    let cfg = match (&config, &run_cfg) {
+        (Some(p), _) => EnvConfig::from_toml_file(p)?,
+        (None, Some(r)) => r.env.clone(),
+        (None, None) => EnvConfig::default(),
+    };
+    let mut policy_impl: Box<dyn Policy> = match policy {
+        "scripted" => Box::new(ScriptedGrasp::default()),
+        p if run_cfg.is_some() => {
+            let (_, ac, _) = unidex_trainer::train::RunDir::new(Path::new(p))
+                .load_policy()
+                .with_context(|| format!("--policy {p}"))?;
+            Box::new(CheckpointPolicy { ac })
+        }
+        p => {
+            let bytes =
+                std::fs::read(p).with_context(|| format!("--policy {p}: reading the blob"))?;
+            Box::new(RuntimePolicy::new(bytes, p, cfg.control_hz)?)
+        }
     };
     let urdf = asset_path(&cfg.hand_urdf);
     let urdf_text = std::fs::read_to_string(&urdf)
@@ -176,7 +226,7 @@ fn rollout(
             &mut env,
             task,
             &object,
-            &mut ScriptedGrasp::default(),
+            policy_impl.as_mut(),
             seed,
             path.as_deref().map(|p| (p, urdf_text.as_str())),
             vision.as_ref(),
@@ -223,6 +273,16 @@ fn main() -> Result<()> {
                 record_points,
             )
         }
+        Command::Train {
+            config,
+            out,
+            resume,
+        } => train_cmd::train(config.as_deref(), &out, resume),
+        Command::Export {
+            run,
+            out,
+            calibration_episodes,
+        } => export_cmd::export(&run, &out, calibration_episodes),
         Command::Replay { file } => {
             let r = unidex_sim::record::replay(&file)?;
             println!(

@@ -40,7 +40,7 @@ impl Default for RewardConfig {
 }
 
 /// Task and episode parameters (UniDexGrasp++ sec. 3, B.1).
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EnvConfig {
     /// Hand URDF, relative to the assets folder or absolute. Default `hands/unidex_hand.urdf`.

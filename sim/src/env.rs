@@ -158,6 +158,12 @@ impl GraspEnv {
         self.step
     }
 
+    /// The action of the last step, clipped to [-1, 1] (after a reset: zero root wrench and the
+    /// finger actions that hold the initial joint positions).
+    pub fn last_action(&self) -> [f32; ACTION_DIM] {
+        self.last_action
+    }
+
     /// The lift target (m).
     pub fn target(&self) -> Vector {
         self.target

@@ -8,7 +8,7 @@ use crate::hand::{
 };
 
 /// Physics parameters of a world.
-#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhysicsConfig {
     /// Physics rate (Hz). Default 120.

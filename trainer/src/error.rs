@@ -46,6 +46,18 @@ pub enum TrainError {
         /// What was expected.
         message: String,
     },
+    /// The simulator rejected something (a config, an asset, an action).
+    #[error(transparent)]
+    Sim(#[from] unidex_sim::SimError),
+    /// A run folder is not what the command expects (no checkpoint to resume, a run made by another
+    /// config, a stage that has not run).
+    #[error("{path}: {message}")]
+    RunDir {
+        /// The file or folder.
+        path: PathBuf,
+        /// What is wrong and what was expected.
+        message: String,
+    },
     /// Shapes of inputs do not agree.
     #[error("shape mismatch in {what}: {message}")]
     Shape {

@@ -1,15 +1,22 @@
-//! unidex-trainer: networks, PPO, distillation and export.
+//! unidex-trainer: networks, PPO, training runs, evaluation and export.
 //!
-//! This crate is being filled in by the trainer issues. Today: [`nn`] holds the network
-//! layers on faer (Linear, ELU, LayerNorm, MLP, PointNet, attention, attention pooling),
-//! the Adam optimiser and safetensors checkpoints; [`ppo`] holds the network-independent
-//! part of PPO (Table 5 configuration, GAE, the observation normaliser).
+//! [`nn`] holds the network layers on faer (Linear, ELU, LayerNorm, MLP, PointNet, attention,
+//! attention pooling), Adam and safetensors checkpoints; [`ppo`] the PPO algorithm (Table 5 of
+//! UniDexGrasp++); [`runner`] runs policies in batched envs; [`train`] is `unidex train` (config, run
+//! folder, checkpoints, resume); [`export`] writes the runtime's int8 policy blob.
 
 // `!(x > 0.0)` is deliberate: it rejects NaN as well as non-positive values.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Index-parallel numeric loops over several arrays read better with an index.
+#![allow(clippy::needless_range_loop)]
 
 mod error;
+pub mod export;
 pub mod nn;
 pub mod ppo;
+pub mod runner;
+pub mod runtime_policy;
+pub mod tasks;
+pub mod train;
 
 pub use error::{Result, TrainError};

@@ -39,7 +39,7 @@ pub const GROUP_OBJECT: Group = Group::GROUP_2;
 pub const GROUP_TABLE: Group = Group::GROUP_3;
 
 /// Gains and limits of the hand actuators.
-#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ActuatorConfig {
     /// Finger PD stiffness (N m / rad). Default 3.0.

@@ -36,11 +36,12 @@ pub use checkpoint::{
 pub use elu::Elu;
 pub use exp::{fast_exp, fast_expm1};
 pub use faer::{Accum, Par};
-pub use init::{orthogonal, uniform, Init};
+pub use init::{normal, orthogonal, uniform, Init};
 pub use layer_norm::LayerNorm;
 pub use linear::Linear;
 pub use matmul::{matmul, Transpose};
 pub use mlp::Mlp;
+pub(crate) use param::join as join_name;
 pub use param::{Layer, Param, Parameters};
 pub use pointnet::PointNet;
 pub use softmax::{softmax_backward_in_place, softmax_in_place};

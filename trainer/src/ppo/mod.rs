@@ -1,10 +1,16 @@
-//! PPO pieces that do not depend on the networks: configuration, GAE and the
-//! running observation normaliser.
+//! PPO (UniDexGrasp++ sec. 4.1, Table 5): configuration, GAE, the observation normaliser, the
+//! Gaussian actor-critic, rollout storage and the clipped-surrogate update.
 
+mod actor_critic;
+mod buffer;
 mod config;
 mod gae;
 mod normalizer;
+mod update;
 
+pub use actor_critic::{gaussian_kl, gaussian_log_prob, ActorCritic, LN_SQRT_2PI};
+pub use buffer::RolloutBuffer;
 pub use config::PpoConfig;
 pub use gae::gae;
 pub use normalizer::RunningNorm;
+pub use update::{permutation, ppo_update, UpdateStats, LR_RANGE};

@@ -1,0 +1,80 @@
+//! `unidex train`: a PPO run with a progress bar.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use unidex_trainer::train::{
+    eval_markdown, train_ppo, IterationMetrics, Progress, RunDir, TrainConfig,
+};
+
+/// Draws an indicatif bar: iteration, success rate, episode reward, steps per second.
+struct Bar {
+    bar: ProgressBar,
+    last_success: Option<f64>,
+}
+
+impl Progress for Bar {
+    fn start(&mut self, first: usize, total: usize) {
+        self.bar.set_length(total as u64);
+        self.bar.set_position(first as u64);
+    }
+    fn iteration(&mut self, m: &IterationMetrics) {
+        if m.success_rate.is_some() {
+            self.last_success = m.success_rate;
+        }
+        self.bar.set_position(m.iteration as u64);
+        self.bar.set_message(format!(
+            "success {} | step reward {:.3} | kl {:.4} lr {:.1e} σ {:.2} | {:.0} steps/s | {} steps",
+            self.last_success
+                .map(|s| format!("{:.1}%", 100.0 * s))
+                .unwrap_or_else(|| "  -  ".into()),
+            m.step_reward,
+            m.update.kl,
+            m.update.learning_rate,
+            m.update.mean_std,
+            m.steps_per_s,
+            m.env_steps
+        ));
+    }
+    fn message(&mut self, text: &str) {
+        self.bar.println(text);
+    }
+}
+
+/// Runs `unidex train`.
+pub fn train(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
+    let cfg = match config {
+        Some(p) => TrainConfig::from_toml_file(p)?,
+        None if resume => RunDir::new(out).load_config().with_context(|| {
+            format!(
+                "--resume without --config reads {}/config.toml",
+                out.display()
+            )
+        })?,
+        None => anyhow::bail!("--config is required for a new run"),
+    };
+    let bar = ProgressBar::new(cfg.train.iterations as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} it  {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let mut p = Bar {
+        bar,
+        last_success: None,
+    };
+    let summary = train_ppo(&cfg, out, resume, None, &mut p)?;
+    p.bar.finish();
+    println!(
+        "{} iterations, {} env steps, {:.0} s of training; run folder {}",
+        summary.iterations,
+        summary.env_steps,
+        summary.wall_s,
+        out.display()
+    );
+    if !summary.eval.is_empty() {
+        print!("{}", eval_markdown(&summary.eval));
+    }
+    Ok(())
+}

@@ -1,0 +1,184 @@
+//! The trainer's CLI end to end on the smoke config: `unidex train` (killed with SIGKILL and resumed
+//! to the same weights as an uninterrupted run), `unidex export` (blob + golden vectors checked against
+//! the runtime on every kernel), `unidex rollout --policy` through the runtime controller, and replay.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use unidex_runtime::{InferenceScratch, Kernel, PolicyBlob};
+use unidex_trainer::export::GoldenVectors;
+use unidex_trainer::nn::Parameters;
+use unidex_trainer::train::{RunDir, TrainConfig};
+
+fn unidex() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_unidex"))
+}
+
+fn tiny_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/configs/tiny.toml")
+}
+
+fn run_ok(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn weight_bits(run: &Path) -> Vec<u32> {
+    let (_, ac, _) = RunDir::new(run).load_policy().unwrap();
+    let mut bits = Vec::new();
+    ac.visit_params("", &mut |_, p| {
+        bits.extend(p.value.as_slice().iter().map(|v| v.to_bits()))
+    });
+    bits
+}
+
+#[test]
+fn train_killed_and_resumed_matches_an_uninterrupted_run() {
+    let dir = tempfile::tempdir().unwrap();
+    // The smoke config, long enough that the kill lands mid-run.
+    let mut cfg = TrainConfig::from_toml_file(&tiny_path()).unwrap();
+    cfg.train.iterations = 400;
+    cfg.train.evaluate = false;
+    let cfg_path = dir.path().join("long.toml");
+    std::fs::write(&cfg_path, cfg.to_toml()).unwrap();
+    let (full, killed) = (dir.path().join("full"), dir.path().join("killed"));
+
+    let mut child = unidex()
+        .args(["train", "--config"])
+        .arg(&cfg_path)
+        .arg("--out")
+        .arg(&killed)
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let first = RunDir::new(&killed).checkpoint_path(8);
+    while !first.exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(300),
+            "no checkpoint appeared"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let done = RunDir::new(&killed).checkpoint_iterations().unwrap();
+    assert!(
+        done.last().is_some_and(|&i| i < cfg.train.iterations),
+        "the run was not interrupted: {done:?}"
+    );
+    run_ok(unidex().args(["train", "--resume", "--out"]).arg(&killed));
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(&cfg_path)
+            .arg("--out")
+            .arg(&full),
+    );
+    assert_eq!(weight_bits(&full), weight_bits(&killed));
+}
+
+#[test]
+fn train_export_and_roll_out_through_the_runtime() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let out = run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(tiny_path())
+            .arg("--out")
+            .arg(&run),
+    );
+    assert!(out.contains("| train |"), "{out}");
+    assert!(run.join("eval.md").exists() && run.join("metrics.jsonl").exists());
+
+    let blob_path = dir.path().join("policy.udx");
+    run_ok(
+        unidex()
+            .args(["export", "--calibration-episodes", "2", "--run"])
+            .arg(&run)
+            .arg("--out")
+            .arg(&blob_path),
+    );
+    let bytes = std::fs::read(&blob_path).unwrap();
+    let golden: GoldenVectors =
+        serde_json::from_slice(&std::fs::read(dir.path().join("policy.golden.json")).unwrap())
+            .unwrap();
+    assert!(!golden.inputs.is_empty());
+    let blob = PolicyBlob::parse(&bytes).unwrap();
+    // Every kernel this CPU has reproduces the trainer's integer reference bit for bit…
+    for kernel in [Kernel::Portable, Kernel::Avx2, Kernel::Avx512Vnni] {
+        let Ok(k) = kernel.verify() else { continue };
+        let mut scratch = Box::new(InferenceScratch::<1024>::new());
+        for (i, x) in golden.inputs.iter().enumerate() {
+            let mut t = vec![0.0f32; blob.n_act()];
+            scratch.forward(&blob, k, x, &mut t).unwrap();
+            let bits: Vec<u32> = t.iter().map(|v| v.to_bits()).collect();
+            assert_eq!(bits, golden.target_bits[i], "{kernel:?} input {i}");
+        }
+    }
+    // …and stays within 3% of the half-range of the f32 policy.
+    let mut scratch = Box::new(InferenceScratch::<1024>::new());
+    for (i, x) in golden.inputs.iter().enumerate() {
+        let mut t = vec![0.0f32; blob.n_act()];
+        scratch
+            .forward(&blob, Kernel::Portable.verify().unwrap(), x, &mut t)
+            .unwrap();
+        for (j, tj) in t.iter().enumerate() {
+            let (scale, _) = blob.action_scaling(j);
+            let err = (tj - golden.f32_targets[i][j]).abs() / scale;
+            assert!(err <= 0.03, "input {i} channel {j}: {err}");
+        }
+    }
+
+    let log = dir.path().join("roll.mcap");
+    let out = run_ok(
+        unidex()
+            .args([
+                "rollout",
+                "--episodes",
+                "1",
+                "--categories",
+                "box",
+                "--policy",
+            ])
+            .arg(&blob_path)
+            .arg("--record")
+            .arg(&log),
+    );
+    assert!(out.contains("success"), "{out}");
+    let out = run_ok(unidex().arg("replay").arg(&log));
+    assert!(out.contains("replayed bit-exactly"), "{out}");
+    // The f32 checkpoint runs too.
+    run_ok(
+        unidex()
+            .args([
+                "rollout",
+                "--episodes",
+                "1",
+                "--categories",
+                "box",
+                "--policy",
+            ])
+            .arg(&run),
+    );
+    // A corrupted blob is a clear error naming the file.
+    let bad = dir.path().join("bad.udx");
+    let mut b = bytes.clone();
+    b[100] ^= 0x40;
+    std::fs::write(&bad, &b).unwrap();
+    let o = unidex()
+        .args(["rollout", "--episodes", "1", "--policy"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("bad.udx"), "{err}");
+}

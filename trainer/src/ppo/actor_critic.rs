@@ -1,0 +1,182 @@
+//! The PPO actor-critic: a Gaussian policy with a learned state-independent log-std, a value network,
+//! and the running observation normaliser the policy owns (UniDexGrasp++ sec. 4.1, Table 5).
+
+use faer::Par;
+use rand_chacha::ChaCha8Rng;
+
+use super::{PpoConfig, RunningNorm};
+use crate::nn::{normal, Init, Layer, Mlp, Param, Parameters, Tensor};
+
+/// `ln √(2π)`, the per-dimension constant of the Gaussian log-density.
+pub const LN_SQRT_2PI: f32 = 0.918_938_5;
+
+/// Actor `μ(s)` and critic `V(s)`, separate MLPs with ELU (Table 5: 1024, 1024, 512, 512), and
+/// `log σ`, one learned value per action dimension (initial `σ = init_std`, 0.8).
+///
+/// Both networks read the *normalised* observation `clip((s − mean) / std, ±5)` of [`Self::norm`].
+#[derive(Clone, Debug)]
+pub struct ActorCritic {
+    /// Mean action network, `obs → act` (output head initialised orthogonally with gain 0.01).
+    pub actor: Mlp,
+    /// Value network, `obs → 1` (output head gain 1).
+    pub critic: Mlp,
+    /// `log σ`, shape `[1, act]`.
+    pub log_std: Param,
+    /// Running observation normaliser, exported with the actor.
+    pub norm: RunningNorm,
+}
+
+impl ActorCritic {
+    /// A fresh actor-critic for `obs_dim` inputs and `act_dim` actions, initialised from `rng`.
+    pub fn new(obs_dim: usize, act_dim: usize, cfg: &PpoConfig, rng: &mut ChaCha8Rng) -> Self {
+        let actor = Mlp::new(
+            obs_dim,
+            &cfg.hidden,
+            act_dim,
+            Init::Orthogonal { gain: 0.01 },
+            rng,
+        );
+        let critic = Mlp::new(obs_dim, &cfg.hidden, 1, Init::Orthogonal { gain: 1.0 }, rng);
+        let log_std = Param::new(Tensor::from_vec(
+            1,
+            act_dim,
+            vec![cfg.init_std.ln(); act_dim],
+        ));
+        ActorCritic {
+            actor,
+            critic,
+            log_std,
+            norm: RunningNorm::new(obs_dim, cfg.clip_observations),
+        }
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.actor.inputs()
+    }
+
+    /// Action width.
+    pub fn act_dim(&self) -> usize {
+        self.actor.outputs()
+    }
+
+    /// Normalises raw observations (row-major `[n, obs_dim]`) into a tensor with the current statistics.
+    pub fn normalized(&self, raw: &[f32]) -> Tensor {
+        let mut x = raw.to_vec();
+        self.norm.normalize(&mut x);
+        Tensor::from_vec(raw.len() / self.obs_dim(), self.obs_dim(), x)
+    }
+
+    /// Mean actions `μ(x)` for a normalised batch `x` (`[n, act]`).
+    pub fn mean(&mut self, x: &Tensor, par: Par) -> Tensor {
+        self.actor.forward(x, par).clone()
+    }
+
+    /// Values `V(x)` for a normalised batch `x` (`n` values).
+    pub fn value(&mut self, x: &Tensor, par: Par) -> Vec<f32> {
+        self.critic.forward(x, par).as_slice().to_vec()
+    }
+
+    /// `σ` per action dimension.
+    pub fn std(&self) -> Vec<f32> {
+        self.log_std
+            .value
+            .as_slice()
+            .iter()
+            .map(|l| l.exp())
+            .collect()
+    }
+
+    /// Samples `a = μ + σ ε`, `ε ~ N(0, I)` drawn row by row from `rng`; returns the actions and their
+    /// log-densities `log π(a | s)`.
+    pub fn sample(&self, mean: &Tensor, rng: &mut ChaCha8Rng) -> (Tensor, Vec<f32>) {
+        let std = self.std();
+        let log_std = self.log_std.value.as_slice();
+        let mut actions = Tensor::zeros(mean.rows(), mean.cols());
+        let mut logp = Vec::with_capacity(mean.rows());
+        for r in 0..mean.rows() {
+            let mut lp = 0.0f32;
+            for (j, (a, &mu)) in actions.row_mut(r).iter_mut().zip(mean.row(r)).enumerate() {
+                let eps = normal(rng) as f32;
+                *a = mu + std[j] * eps;
+                lp += -0.5 * eps * eps - log_std[j] - LN_SQRT_2PI;
+            }
+            logp.push(lp);
+        }
+        (actions, logp)
+    }
+}
+
+/// `log N(a; μ, σ²) = Σ_j −½((a_j − μ_j)/σ_j)² − log σ_j − ln √(2π)` for one sample.
+pub fn gaussian_log_prob(action: &[f32], mean: &[f32], log_std: &[f32]) -> f32 {
+    let mut lp = 0.0f32;
+    for j in 0..action.len() {
+        let z = (action[j] - mean[j]) * (-log_std[j]).exp();
+        lp += -0.5 * z * z - log_std[j] - LN_SQRT_2PI;
+    }
+    lp
+}
+
+/// `KL(N(μ_old, σ_old²) ‖ N(μ_new, σ_new²))` summed over action dimensions, for one sample:
+/// `Σ_j log(σ_new/σ_old) + (σ_old² + (μ_old − μ_new)²) / (2σ_new²) − ½`.
+pub fn gaussian_kl(
+    mu_old: &[f32],
+    log_std_old: &[f32],
+    mu_new: &[f32],
+    log_std_new: &[f32],
+) -> f32 {
+    let mut kl = 0.0f32;
+    for j in 0..mu_old.len() {
+        let (so, sn) = (log_std_old[j].exp(), log_std_new[j].exp());
+        let d = mu_old[j] - mu_new[j];
+        kl += log_std_new[j] - log_std_old[j] + (so * so + d * d) / (2.0 * sn * sn) - 0.5;
+    }
+    kl
+}
+
+impl Parameters for ActorCritic {
+    fn visit_params(&self, prefix: &str, f: &mut dyn FnMut(&str, &Param)) {
+        let p = |n: &str| crate::nn::join_name(prefix, n);
+        self.actor.visit_params(&p("actor"), f);
+        self.critic.visit_params(&p("critic"), f);
+        f(&p("log_std"), &self.log_std);
+    }
+
+    fn visit_params_mut(&mut self, prefix: &str, f: &mut dyn FnMut(&str, &mut Param)) {
+        let p = |n: &str| crate::nn::join_name(prefix, n);
+        self.actor.visit_params_mut(&p("actor"), f);
+        self.critic.visit_params_mut(&p("critic"), f);
+        f(&p("log_std"), &mut self.log_std);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn sampled_log_prob_matches_the_closed_form() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let cfg = PpoConfig {
+            hidden: vec![8],
+            ..Default::default()
+        };
+        let ac = ActorCritic::new(5, 3, &cfg, &mut rng);
+        let mean = Tensor::from_vec(2, 3, vec![0.1, -0.2, 0.3, 0.0, 0.5, -0.5]);
+        let (a, lp) = ac.sample(&mean, &mut rng);
+        for r in 0..2 {
+            let want = gaussian_log_prob(a.row(r), mean.row(r), ac.log_std.value.as_slice());
+            assert!((lp[r] - want).abs() < 1e-5, "{} vs {want}", lp[r]);
+        }
+        assert!((ac.std()[0] - 0.8).abs() < 1e-6);
+    }
+
+    #[test]
+    fn kl_is_zero_for_equal_and_matches_a_hand_computed_case() {
+        assert_eq!(gaussian_kl(&[0.3], &[0.1], &[0.3], &[0.1]), 0.0);
+        // σ_old = 1, σ_new = e^0.5, Δμ = 1: 0.5 + (1 + 1) / (2e) − 0.5 = 1/e.
+        let kl = gaussian_kl(&[1.0], &[0.0], &[0.0], &[0.5]);
+        assert!((kl - (-1.0f32).exp()).abs() < 1e-6, "{kl}");
+    }
+}

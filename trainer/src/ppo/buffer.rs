@@ -1,0 +1,72 @@
+//! The rollout storage of one PPO update: `T` steps × `N` envs, stored step-major
+//! (`index = t · N + env`).
+
+/// Everything collected in one rollout, plus the advantages and returns computed from it.
+#[derive(Clone, Debug, Default)]
+pub struct RolloutBuffer {
+    /// Rollout steps `T`.
+    pub steps: usize,
+    /// Environments `N`.
+    pub envs: usize,
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Action width.
+    pub act_dim: usize,
+    /// Normalised observations the policy saw, `[T·N, obs_dim]`.
+    pub obs: Vec<f32>,
+    /// Sampled (unclipped) actions, `[T·N, act_dim]`.
+    pub actions: Vec<f32>,
+    /// Mean actions `μ(s)` at collection time, `[T·N, act_dim]`.
+    pub mean: Vec<f32>,
+    /// `log σ` at collection time (`act_dim` values; constant within a rollout).
+    pub log_std: Vec<f32>,
+    /// `log π_old(a | s)`, `T·N` values.
+    pub log_prob: Vec<f32>,
+    /// `V_old(s)`, `T·N` values.
+    pub values: Vec<f32>,
+    /// Rewards (time-limit ends already carry `γ V(s_final)`), `T·N` values.
+    pub rewards: Vec<f32>,
+    /// The episode ended after this step, `T·N` flags.
+    pub dones: Vec<bool>,
+    /// `V(s_T)` of the state after the last step, `N` values (unused where `done` at `T − 1`).
+    pub last_values: Vec<f32>,
+    /// GAE advantages, filled by the update.
+    pub advantages: Vec<f32>,
+    /// GAE returns `A + V_old`, filled by the update.
+    pub returns: Vec<f32>,
+}
+
+impl RolloutBuffer {
+    /// An empty buffer for `steps × envs` samples.
+    pub fn new(steps: usize, envs: usize, obs_dim: usize, act_dim: usize) -> Self {
+        RolloutBuffer {
+            steps,
+            envs,
+            obs_dim,
+            act_dim,
+            ..Default::default()
+        }
+    }
+
+    /// Forgets the previous rollout (keeps the allocations).
+    pub fn clear(&mut self) {
+        self.obs.clear();
+        self.actions.clear();
+        self.mean.clear();
+        self.log_prob.clear();
+        self.values.clear();
+        self.rewards.clear();
+        self.dones.clear();
+        self.last_values.clear();
+    }
+
+    /// Samples stored so far.
+    pub fn len(&self) -> usize {
+        self.log_prob.len()
+    }
+
+    /// True when nothing is stored.
+    pub fn is_empty(&self) -> bool {
+        self.log_prob.is_empty()
+    }
+}

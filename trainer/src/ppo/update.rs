@@ -1,0 +1,265 @@
+//! One PPO update (Schulman et al. 2017) on a collected rollout: advantages, then minibatch epochs of
+//! the clipped surrogate with a clipped value loss and the KL-adaptive learning rate.
+
+use faer::Par;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::actor_critic::{gaussian_kl, gaussian_log_prob, ActorCritic};
+use super::{gae, PpoConfig, RolloutBuffer};
+use crate::nn::{Adam, Layer, Parameters, Tensor};
+use crate::Result;
+
+/// Smallest and largest learning rate of the KL-adaptive schedule.
+pub const LR_RANGE: (f32, f32) = (1e-6, 1e-2);
+
+/// What one update did (means over its minibatches).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdateStats {
+    /// Clipped surrogate loss `−E[min(r A, clip(r, 1 ± ε) A)]`.
+    pub policy_loss: f32,
+    /// Clipped value loss `E[max((V − R)², (V_clip − R)²)]`.
+    pub value_loss: f32,
+    /// Approximate `KL(π_old ‖ π_new)` measured before each minibatch step.
+    pub kl: f32,
+    /// Fraction of samples whose ratio left `[1 − ε, 1 + ε]`.
+    pub clip_fraction: f32,
+    /// Global gradient norm before clipping.
+    pub grad_norm: f32,
+    /// Learning rate after the update.
+    pub learning_rate: f32,
+    /// Mean policy standard deviation after the update.
+    pub mean_std: f32,
+}
+
+/// Fisher–Yates shuffle of `0..n` from `rng`.
+pub fn permutation(n: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
+    let mut p: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        let j = rng.random_range(0..=i);
+        p.swap(i, j);
+    }
+    p
+}
+
+/// Normalises advantages to zero mean and unit variance over the whole rollout (sums in `f64`, in order).
+fn normalize_advantages(adv: &mut [f32]) {
+    let n = adv.len() as f64;
+    let mean = adv.iter().map(|&a| a as f64).sum::<f64>() / n;
+    let var = adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    let inv = 1.0 / (var.sqrt() + 1e-8);
+    for a in adv {
+        *a = ((*a as f64 - mean) * inv) as f32;
+    }
+}
+
+/// Runs GAE (γ, λ) on `buf`, then `cfg.epochs` passes over `cfg.minibatches` shuffled minibatches.
+///
+/// Per minibatch of size `B`, with `r = exp(log π − log π_old)` and normalised advantages `A`:
+/// `L = −(1/B) Σ min(r A, clip(r, 1 − ε, 1 + ε) A)`
+/// ` + c_v (1/B) Σ max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²) − c_e H[π]`,
+/// gradients by hand (`∂ log π/∂μ = (a − μ)/σ²`, `∂ log π/∂ log σ = ((a − μ)/σ)² − 1`), global-norm
+/// clipping and Adam. When `cfg.desired_kl > 0` the learning rate is divided by 1.5 when the minibatch KL
+/// exceeds `2 · desired_kl` and multiplied by 1.5 when it is below `desired_kl / 2` (the schedule of the
+/// released UniDexGrasp code), within [`LR_RANGE`].
+pub fn ppo_update(
+    ac: &mut ActorCritic,
+    adam: &mut Adam,
+    buf: &mut RolloutBuffer,
+    cfg: &PpoConfig,
+    rng: &mut ChaCha8Rng,
+    par: Par,
+) -> Result<UpdateStats> {
+    let n = buf.len();
+    buf.advantages.resize(n, 0.0);
+    buf.returns.resize(n, 0.0);
+    gae(
+        &buf.rewards,
+        &buf.values,
+        &buf.dones,
+        &buf.last_values,
+        buf.envs,
+        cfg.gamma,
+        cfg.gae_lambda,
+        &mut buf.advantages,
+        &mut buf.returns,
+    )?;
+    normalize_advantages(&mut buf.advantages);
+    let (od, ad) = (buf.obs_dim, buf.act_dim);
+    let mb = n / cfg.minibatches;
+    let eps = cfg.clip_range;
+    let mut stats = UpdateStats::default();
+    let mut count = 0usize;
+    let mut clipped = 0usize;
+    let mut x = Tensor::zeros(mb, od);
+    let mut dmu = Tensor::zeros(mb, ad);
+    let mut dv = Tensor::zeros(mb, 1);
+    for _ in 0..cfg.epochs {
+        let perm = permutation(n, rng);
+        for batch in perm.chunks_exact(mb) {
+            for (r, &i) in batch.iter().enumerate() {
+                x.row_mut(r).copy_from_slice(&buf.obs[i * od..(i + 1) * od]);
+            }
+            let mu = ac.actor.forward(&x, par).clone();
+            let v = ac.critic.forward(&x, par).as_slice().to_vec();
+            let log_std = ac.log_std.value.as_slice().to_vec();
+
+            // KL-adaptive learning rate, measured on this minibatch before its step.
+            let kl = batch
+                .iter()
+                .enumerate()
+                .map(|(r, &i)| {
+                    gaussian_kl(
+                        &buf.mean[i * ad..(i + 1) * ad],
+                        &buf.log_std,
+                        mu.row(r),
+                        &log_std,
+                    ) as f64
+                })
+                .sum::<f64>()
+                / mb as f64;
+            if cfg.desired_kl > 0.0 {
+                if kl > 2.0 * cfg.desired_kl as f64 {
+                    adam.lr = (adam.lr / 1.5).max(LR_RANGE.0);
+                } else if kl < 0.5 * cfg.desired_kl as f64 && kl > 0.0 {
+                    adam.lr = (adam.lr * 1.5).min(LR_RANGE.1);
+                }
+            }
+
+            ac.zero_grad();
+            let inv_b = 1.0 / mb as f32;
+            let mut dlog_std = vec![0.0f32; ad];
+            let (mut pl, mut vl) = (0.0f64, 0.0f64);
+            for (r, &i) in batch.iter().enumerate() {
+                let a = &buf.actions[i * ad..(i + 1) * ad];
+                let lp = gaussian_log_prob(a, mu.row(r), &log_std);
+                let ratio = (lp - buf.log_prob[i]).exp();
+                let adv = buf.advantages[i];
+                let unclipped = ratio * adv;
+                let rc = ratio.clamp(1.0 - eps, 1.0 + eps);
+                let outside = rc != ratio;
+                clipped += outside as usize;
+                // max(−r A, −clip(r) A): the gradient flows through r unless the clipped term wins with r clipped.
+                let use_unclipped = -unclipped >= -(rc * adv);
+                pl += (-unclipped).max(-(rc * adv)) as f64;
+                let dlp = if use_unclipped || !outside {
+                    -adv * ratio * inv_b
+                } else {
+                    0.0
+                };
+                for j in 0..ad {
+                    let inv_var = (-2.0 * log_std[j]).exp();
+                    let d = a[j] - mu.get(r, j);
+                    dmu.row_mut(r)[j] = dlp * d * inv_var;
+                    dlog_std[j] += dlp * (d * d * inv_var - 1.0);
+                }
+                // Clipped value loss.
+                let (vo, ret) = (buf.values[i], buf.returns[i]);
+                let vc = vo + (v[r] - vo).clamp(-eps, eps);
+                let (e1, e2) = ((v[r] - ret).powi(2), (vc - ret).powi(2));
+                vl += e1.max(e2) as f64;
+                let g = if e1 >= e2 {
+                    2.0 * (v[r] - ret)
+                } else if (v[r] - vo).abs() < eps {
+                    2.0 * (vc - ret)
+                } else {
+                    0.0
+                };
+                dv.row_mut(r)[0] = cfg.value_coef * g * inv_b;
+            }
+            for (g, d) in ac.log_std.grad.as_mut_slice().iter_mut().zip(&dlog_std) {
+                *g += d - cfg.entropy_coef;
+            }
+            ac.actor.backward_params(&dmu, par);
+            ac.critic.backward_params(&dv, par);
+            let norm = adam.step(ac);
+            stats.policy_loss += (pl / mb as f64) as f32;
+            stats.value_loss += (vl / mb as f64) as f32;
+            stats.kl += kl as f32;
+            stats.grad_norm += norm;
+            count += 1;
+        }
+    }
+    let c = count as f32;
+    stats.policy_loss /= c;
+    stats.value_loss /= c;
+    stats.kl /= c;
+    stats.grad_norm /= c;
+    stats.clip_fraction = clipped as f32 / (count * mb) as f32;
+    stats.learning_rate = adam.lr;
+    let std = ac.std();
+    stats.mean_std = std.iter().sum::<f32>() / std.len() as f32;
+    Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// A one-step bandit: reward = −‖a − a*‖². PPO on it must move the mean action towards a*.
+    #[test]
+    fn ppo_moves_the_mean_toward_the_rewarded_action() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let cfg = PpoConfig {
+            num_envs: 64,
+            rollout_steps: 4,
+            hidden: vec![16],
+            learning_rate: 3e-3,
+            desired_kl: 0.0,
+            ..Default::default()
+        };
+        let (od, ad) = (3, 2);
+        let target = [0.5f32, -0.3];
+        let mut ac = ActorCritic::new(od, ad, &cfg, &mut rng);
+        let mut adam = Adam::new(cfg.learning_rate);
+        let x = Tensor::from_vec(1, od, vec![0.2, -0.1, 0.4]);
+        let dist = |ac: &mut ActorCritic| {
+            let m = ac.mean(&x, Par::Seq);
+            m.as_slice()
+                .iter()
+                .zip(target)
+                .map(|(a, t)| (a - t).powi(2))
+                .sum::<f32>()
+        };
+        let before = dist(&mut ac);
+        for _ in 0..40 {
+            let n = cfg.num_envs * cfg.rollout_steps;
+            let mut buf = RolloutBuffer::new(cfg.rollout_steps, cfg.num_envs, od, ad);
+            let xs = Tensor::from_fn(n, od, |_, c| x.get(0, c));
+            let mu = ac.mean(&xs, Par::Seq);
+            let v = ac.value(&xs, Par::Seq);
+            let (a, lp) = ac.sample(&mu, &mut rng);
+            buf.obs = xs.as_slice().to_vec();
+            buf.actions = a.as_slice().to_vec();
+            buf.mean = mu.as_slice().to_vec();
+            buf.log_std = ac.log_std.value.as_slice().to_vec();
+            buf.log_prob = lp;
+            buf.values = v;
+            buf.rewards = (0..n)
+                .map(|r| {
+                    -a.row(r)
+                        .iter()
+                        .zip(target)
+                        .map(|(a, t)| (a - t).powi(2))
+                        .sum::<f32>()
+                })
+                .collect();
+            buf.dones = vec![true; n];
+            buf.last_values = vec![0.0; cfg.num_envs];
+            ppo_update(&mut ac, &mut adam, &mut buf, &cfg, &mut rng, Par::Seq).unwrap();
+        }
+        let after = dist(&mut ac);
+        assert!(after < 0.2 * before, "‖μ − a*‖²: {before} → {after}");
+    }
+
+    #[test]
+    fn permutation_is_a_permutation() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut p = permutation(100, &mut rng);
+        assert_ne!(p, (0..100).collect::<Vec<_>>());
+        p.sort();
+        assert_eq!(p, (0..100).collect::<Vec<_>>());
+    }
+}

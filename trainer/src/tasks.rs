@@ -1,0 +1,177 @@
+//! The task space of a run: which library objects train and evaluate, and their drop rotations
+//! (UniDexGrasp++ sec. 3 and 5.1: train objects, unseen objects of seen categories, unseen categories).
+
+use serde::{Deserialize, Serialize};
+use unidex_sim::objects::{default_cache_dir, Category, LibraryConfig, ObjectLibrary, Split};
+use unidex_sim::task::{task_grid, Task, TaskObject};
+
+use crate::{Result, TrainError};
+
+/// Which objects and poses a run uses.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TaskSetConfig {
+    /// Seed of the procedural object library (the same seed gives the same 3,360 objects).
+    pub library_seed: u64,
+    /// Instances generated per category (140 gives the 3,360-object library).
+    pub instances_per_category: usize,
+    /// Training categories by name (`box`, `mug`, …); empty means every seen category.
+    pub categories: Vec<String>,
+    /// At most this many training objects, taken evenly from the training split (0: all).
+    pub max_objects: usize,
+    /// Random drop rotations per training object; the training task set is objects × rotations.
+    pub rotations: usize,
+    /// Objects evaluated per split, taken evenly from the split (0: all).
+    pub eval_objects: usize,
+    /// Drop rotations per evaluated object (fresh ones, not the training rotations).
+    pub eval_rotations: usize,
+    /// Unseen categories to evaluate (a subset of the library's held-out categories); empty: all of them.
+    pub eval_unseen_categories: Vec<String>,
+    /// Seed of the drop rotations.
+    pub rotation_seed: u64,
+}
+
+impl Default for TaskSetConfig {
+    fn default() -> Self {
+        TaskSetConfig {
+            library_seed: 0,
+            instances_per_category: 140,
+            categories: Vec::new(),
+            max_objects: 0,
+            rotations: 20,
+            eval_objects: 50,
+            eval_rotations: 2,
+            eval_unseen_categories: Vec::new(),
+            rotation_seed: 1,
+        }
+    }
+}
+
+/// The evaluation splits of Table 1.
+pub const EVAL_SPLITS: [Split; 3] = [
+    Split::Train,
+    Split::TestSeenCategory,
+    Split::TestUnseenCategory,
+];
+
+/// A human name for a split, as in the paper's tables.
+pub fn split_name(split: Split) -> &'static str {
+    match split {
+        Split::Train => "train",
+        Split::TestSeenCategory => "unseen objects (seen categories)",
+        Split::TestUnseenCategory => "unseen categories",
+    }
+}
+
+/// Objects and tasks of one split.
+#[derive(Clone)]
+pub struct TaskSet {
+    /// The objects (tasks index into this list).
+    pub objects: Vec<TaskObject>,
+    /// Object × rotation tasks.
+    pub tasks: Vec<Task>,
+}
+
+fn categories(names: &[String], source: &str, field: &str) -> Result<Vec<Category>> {
+    names
+        .iter()
+        .map(|n| {
+            Category::from_name(n).ok_or_else(|| TrainError::Config {
+                source_name: source.into(),
+                field: field.into(),
+                message: format!("unknown category `{n}`"),
+            })
+        })
+        .collect()
+}
+
+/// Every `len / k`-th element, so a cap keeps the spread of the list.
+fn evenly<T: Clone>(items: Vec<T>, cap: usize) -> Vec<T> {
+    if cap == 0 || items.len() <= cap {
+        return items;
+    }
+    (0..cap)
+        .map(|i| items[i * items.len() / cap].clone())
+        .collect()
+}
+
+impl TaskSetConfig {
+    /// Checks names and counts; errors name the field.
+    pub fn validate(&self, source: &str) -> Result<()> {
+        categories(&self.categories, source, "tasks.categories")?;
+        categories(
+            &self.eval_unseen_categories,
+            source,
+            "tasks.eval_unseen_categories",
+        )?;
+        if self.rotations == 0 || self.instances_per_category == 0 {
+            return Err(TrainError::Config {
+                source_name: source.into(),
+                field: "tasks.rotations".into(),
+                message: "rotations and instances_per_category must be positive".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Builds the objects and tasks of `split` (geometry from the on-disk cache where it exists).
+    pub fn build(&self, split: Split, source: &str) -> Result<TaskSet> {
+        let train_cats = categories(&self.categories, source, "tasks.categories")?;
+        let unseen = categories(
+            &self.eval_unseen_categories,
+            source,
+            "tasks.eval_unseen_categories",
+        )?;
+        let lib = ObjectLibrary::generate(&LibraryConfig {
+            seed: self.library_seed,
+            instances_per_category: self.instances_per_category,
+            ..Default::default()
+        })
+        .map_err(unidex_sim::SimError::from)?;
+        let specs: Vec<_> = lib
+            .split(split)
+            .filter(|s| {
+                let c = s.category.expect("procedural library");
+                match split {
+                    Split::TestUnseenCategory => unseen.is_empty() || unseen.contains(&c),
+                    _ => train_cats.is_empty() || train_cats.contains(&c),
+                }
+            })
+            .cloned()
+            .collect();
+        let (cap, rotations, seed) = match split {
+            Split::Train => (self.max_objects, self.rotations, self.rotation_seed),
+            _ => (
+                self.eval_objects,
+                self.eval_rotations,
+                self.rotation_seed ^ 0xE7A1,
+            ),
+        };
+        let specs = evenly(specs, cap);
+        if specs.is_empty() {
+            return Err(TrainError::Config {
+                source_name: source.into(),
+                field: "tasks.categories".into(),
+                message: format!("no objects in split `{}`", split_name(split)),
+            });
+        }
+        let cache = default_cache_dir();
+        let objects = specs
+            .iter()
+            .map(|s| TaskObject::from_spec(s, Some(&cache)))
+            .collect::<unidex_sim::Result<Vec<_>>>()?;
+        let tasks = task_grid(objects.len(), rotations, seed);
+        Ok(TaskSet { objects, tasks })
+    }
+
+    /// Evaluation tasks of the training objects: the same objects with fresh rotations.
+    pub fn train_eval(&self, train: &TaskSet) -> TaskSet {
+        let objects = evenly(train.objects.clone(), self.eval_objects);
+        let tasks = task_grid(
+            objects.len(),
+            self.eval_rotations,
+            self.rotation_seed ^ 0xE7A1,
+        );
+        TaskSet { objects, tasks }
+    }
+}

@@ -1,0 +1,172 @@
+//! The configuration file of `unidex train`: one TOML file, unknown fields rejected.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use unidex_sim::EnvConfig;
+
+use crate::ppo::PpoConfig;
+use crate::tasks::TaskSetConfig;
+use crate::{Result, TrainError};
+
+/// Length of the PPO run and how often it is checkpointed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopConfig {
+    /// PPO updates (iterations) in the run.
+    pub iterations: usize,
+    /// Iterations between checkpoints; must be a multiple of the iterations per episode
+    /// (`episode_length / rollout_steps`), since checkpoints are taken between episodes.
+    pub checkpoint_every: usize,
+    /// Complete checkpoints kept (older ones are deleted); at least 1.
+    pub keep_checkpoints: usize,
+    /// Evaluate on the three splits when the run ends.
+    pub evaluate: bool,
+    /// Parallel envs used for evaluation (0: same as `ppo.num_envs`).
+    pub eval_envs: usize,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        LoopConfig {
+            iterations: 2500,
+            checkpoint_every: 25,
+            keep_checkpoints: 3,
+            evaluate: true,
+            eval_envs: 0,
+        }
+    }
+}
+
+/// Everything a training run depends on. Same config + same seed → bit-identical weights (on one CPU
+/// feature level, see DESIGN.md).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Run seed: network init, task draws, action noise, minibatch order.
+    #[serde(default)]
+    pub seed: u64,
+    /// Worker threads (envs and matrix products); 0 uses every core. Results do not depend on it.
+    #[serde(default)]
+    pub threads: usize,
+    /// The grasping environment.
+    #[serde(default)]
+    pub env: EnvConfig,
+    /// The task space.
+    #[serde(default)]
+    pub tasks: TaskSetConfig,
+    /// PPO hyper-parameters (Table 5).
+    #[serde(default)]
+    pub ppo: PpoConfig,
+    /// Run length and checkpoints.
+    #[serde(default)]
+    pub train: LoopConfig,
+}
+
+impl TrainConfig {
+    /// Parses and validates a config; errors name `source` and the field.
+    pub fn from_toml_str(text: &str, source: &str) -> Result<Self> {
+        let cfg: TrainConfig = toml::from_str(text).map_err(|e| TrainError::Config {
+            source_name: source.into(),
+            field: e
+                .span()
+                .and_then(|s| text.get(s))
+                .map(|s| s.trim().to_string())
+                .unwrap_or_default(),
+            message: e.message().to_string(),
+        })?;
+        cfg.validate(source)?;
+        Ok(cfg)
+    }
+
+    /// Reads, parses and validates a config file.
+    pub fn from_toml_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| TrainError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The config as TOML (written into the run folder).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("TrainConfig serialises to TOML")
+    }
+
+    /// Iterations per episode (`episode_length / rollout_steps`).
+    pub fn iterations_per_episode(&self) -> usize {
+        self.env.episode_length / self.ppo.rollout_steps
+    }
+
+    /// Checks every section; errors name the field.
+    pub fn validate(&self, source: &str) -> Result<()> {
+        let bad = |field: &str, message: String| {
+            Err(TrainError::Config {
+                source_name: source.into(),
+                field: field.into(),
+                message,
+            })
+        };
+        self.env.validate(source)?;
+        self.ppo.validate(source)?;
+        self.tasks.validate(source)?;
+        let (len, t) = (self.env.episode_length, self.ppo.rollout_steps);
+        if !len.is_multiple_of(t) {
+            return bad(
+                "ppo.rollout_steps",
+                format!("must divide env.episode_length ({len}): checkpoints are taken between episodes"),
+            );
+        }
+        let e = len / t;
+        let l = &self.train;
+        if l.checkpoint_every == 0 || !l.checkpoint_every.is_multiple_of(e) {
+            return bad(
+                "train.checkpoint_every",
+                format!("must be a positive multiple of {e} iterations (one episode)"),
+            );
+        }
+        if l.iterations == 0 || !l.iterations.is_multiple_of(e) {
+            return bad(
+                "train.iterations",
+                format!("must be a positive multiple of {e} iterations (one episode)"),
+            );
+        }
+        if l.keep_checkpoints == 0 {
+            return bad("train.keep_checkpoints", "expected at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_and_wrong_fields_name_the_field() {
+        let e = TrainConfig::from_toml_str("[ppo]\nlearning_rat = 0.1\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("x.toml") && e.contains("learning_rat"), "{e}");
+        let e = TrainConfig::from_toml_str("[ppo]\nepochs = \"five\"\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("five") || e.contains("epochs"), "{e}");
+        let e = TrainConfig::from_toml_str("[ppo]\nrollout_steps = 7\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("ppo.rollout_steps"), "{e}");
+        let e = TrainConfig::from_toml_str("[tasks]\ncategories = [\"boxx\"]\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("tasks.categories") && e.contains("boxx"), "{e}");
+    }
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let cfg = TrainConfig::from_toml_str("", "empty").unwrap();
+        let again = TrainConfig::from_toml_str(&cfg.to_toml(), "again").unwrap();
+        assert_eq!(cfg, again);
+        assert_eq!(cfg.ppo.desired_kl, 0.016);
+    }
+}

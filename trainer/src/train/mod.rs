@@ -1,0 +1,12 @@
+//! Training runs: the config file, the run folder, and the PPO training loop.
+
+mod config;
+mod ppo_run;
+pub mod run_dir;
+
+pub use config::{LoopConfig, TrainConfig};
+pub use ppo_run::{
+    eval_markdown, evaluate_splits, fresh_model, load_hand, par_for, train_ppo, with_threads,
+    IterationMetrics, Progress, Quiet, SplitResult, TrainSummary,
+};
+pub use run_dir::{RunDir, TrainState};

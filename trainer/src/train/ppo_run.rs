@@ -1,0 +1,311 @@
+//! `unidex train` for a state-based PPO policy: collect → advantages → minibatch epochs, with
+//! checkpoints between episodes, resume, metrics and a final evaluation.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use faer::Par;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use unidex_sim::config::asset_path;
+use unidex_sim::hand::HandModel;
+use unidex_sim::objects::Split;
+use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
+
+use super::run_dir::{RngState, RunDir, TrainState, STATE_FORMAT, STATE_VERSION};
+use super::TrainConfig;
+use crate::nn::Adam;
+use crate::ppo::{ppo_update, ActorCritic, RolloutBuffer, UpdateStats};
+use crate::runner::{EnvRunner, EpisodeStats, MeanAction};
+use crate::tasks::{split_name, TaskSet, EVAL_SPLITS};
+use crate::{Result, TrainError};
+
+/// One iteration's numbers, as written to `metrics.jsonl` and shown by the progress bar.
+#[derive(Clone, Debug, Serialize)]
+pub struct IterationMetrics {
+    /// Iterations completed (1-based).
+    pub iteration: usize,
+    /// Control steps collected so far.
+    pub env_steps: u64,
+    /// Success rate of the episodes that ended in this iteration (`null` if none ended).
+    pub success_rate: Option<f64>,
+    /// Mean total reward of those episodes.
+    pub episode_reward: Option<f64>,
+    /// Mean per-step reward of this rollout.
+    pub step_reward: f64,
+    /// The PPO update.
+    #[serde(flatten)]
+    pub update: UpdateStats,
+    /// Control steps per second of this iteration (collection + update; informational).
+    pub steps_per_s: f64,
+}
+
+/// Receives progress (the CLI draws a progress bar; tests ignore it).
+pub trait Progress: Send {
+    /// Called once before the first iteration with the iteration to start from and the total.
+    fn start(&mut self, _first: usize, _total: usize) {}
+    /// Called after every iteration.
+    fn iteration(&mut self, _m: &IterationMetrics) {}
+    /// A free-form message (checkpoint written, evaluation started).
+    fn message(&mut self, _text: &str) {}
+}
+
+/// Ignores progress.
+pub struct Quiet;
+impl Progress for Quiet {}
+
+/// Success per split after training.
+#[derive(Clone, Debug, Serialize)]
+pub struct SplitResult {
+    /// Split name.
+    pub split: String,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Successful episodes.
+    pub successes: usize,
+    /// `successes / episodes`.
+    pub success_rate: f64,
+    /// Mean episode reward.
+    pub mean_reward: f64,
+}
+
+/// What a finished run reports.
+#[derive(Clone, Debug)]
+pub struct TrainSummary {
+    /// Iterations completed.
+    pub iterations: usize,
+    /// Control steps collected.
+    pub env_steps: u64,
+    /// Training seconds (summed over resumed pieces).
+    pub wall_s: f64,
+    /// Per-split evaluation, when enabled.
+    pub eval: Vec<SplitResult>,
+}
+
+/// Loads the hand model named by the env config.
+pub fn load_hand(cfg: &TrainConfig) -> Result<Arc<HandModel>> {
+    let urdf = asset_path(&cfg.env.hand_urdf);
+    let text = std::fs::read_to_string(&urdf).map_err(|source| TrainError::Io {
+        path: urdf.clone(),
+        source,
+    })?;
+    Ok(Arc::new(HandModel::from_urdf_str(&text, &urdf)?))
+}
+
+/// The thread policy for matrix products with `threads` workers.
+pub fn par_for(threads: usize) -> Par {
+    if threads <= 1 {
+        Par::Seq
+    } else {
+        Par::rayon(threads)
+    }
+}
+
+/// Runs `f` in a rayon pool of `threads` workers (0: one per core).
+pub fn with_threads<T: Send>(threads: usize, f: impl FnOnce(Par) -> T + Send) -> Result<T> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| TrainError::InvalidNetwork(format!("thread pool: {e}")))?;
+    let n = pool.current_num_threads();
+    Ok(pool.install(|| f(par_for(n))))
+}
+
+/// A fresh actor-critic and Adam for `cfg` (initialised from the run seed's `init` stream).
+pub fn fresh_model(cfg: &TrainConfig) -> (ActorCritic, Adam) {
+    let mut init = ChaCha8Rng::seed_from_u64(cfg.seed);
+    init.set_stream(1);
+    let ac = ActorCritic::new(OBS_DIM, ACTION_DIM, &cfg.ppo, &mut init);
+    let mut adam = Adam::new(cfg.ppo.learning_rate);
+    adam.max_grad_norm = Some(cfg.ppo.max_grad_norm);
+    (ac, adam)
+}
+
+/// Trains a PPO policy as `cfg` says, in `run_dir`. With `resume`, continues from the newest complete
+/// checkpoint there (the run's `config.toml` must equal `cfg`); without it, the folder must not hold
+/// checkpoints yet. Stops after `stop_after` iterations in this call when given (used to simulate a
+/// killed run in tests), else runs to `cfg.train.iterations` and evaluates.
+pub fn train_ppo(
+    cfg: &TrainConfig,
+    run_dir: &Path,
+    resume: bool,
+    stop_after: Option<usize>,
+    progress: &mut dyn Progress,
+) -> Result<TrainSummary> {
+    let cfg = cfg.clone();
+    with_threads(cfg.threads, move |par| {
+        train_inner(&cfg, run_dir, resume, stop_after, progress, par)
+    })?
+}
+
+fn train_inner(
+    cfg: &TrainConfig,
+    root: &Path,
+    resume: bool,
+    stop_after: Option<usize>,
+    progress: &mut dyn Progress,
+    par: Par,
+) -> Result<TrainSummary> {
+    let run = RunDir::new(root);
+    let existing = run.checkpoint_iterations()?;
+    if !resume && !existing.is_empty() {
+        return Err(TrainError::RunDir {
+            path: root.to_path_buf(),
+            message:
+                "already holds checkpoints: pass --resume to continue it, or choose another --out"
+                    .into(),
+        });
+    }
+    if resume && run.config_path().exists() {
+        let old = run.load_config()?;
+        if &old != cfg {
+            return Err(TrainError::RunDir {
+                path: run.config_path(),
+                message: "the run was started with a different config; resume with the same one"
+                    .into(),
+            });
+        }
+    }
+    run.init(cfg)?;
+    let source = run.config_path().display().to_string();
+    let model = load_hand(cfg)?;
+    let train_set = cfg.tasks.build(Split::Train, &source)?;
+
+    let (mut ac, mut adam) = fresh_model(cfg);
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    rng.set_stream(2);
+    let (mut iteration, mut env_steps, mut wall_s) = (0usize, 0u64, 0.0f64);
+    if resume {
+        if let Some(dir) = run.latest()? {
+            let st = RunDir::load_from(&dir, &mut ac, Some(&mut adam))?;
+            rng = st.rng.restore(&dir)?;
+            (iteration, env_steps, wall_s) = (st.iteration, st.env_steps, st.wall_s);
+            progress.message(&format!("resumed from {}", dir.display()));
+        }
+        run.truncate_metrics(iteration)?;
+    } else if run.metrics_path().exists() {
+        run.truncate_metrics(0)?;
+    }
+
+    let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, model.clone());
+    let mut buf = RolloutBuffer::new(cfg.ppo.rollout_steps, cfg.ppo.num_envs, OBS_DIM, ACTION_DIM);
+    let total = cfg.train.iterations;
+    let end = stop_after.map_or(total, |s| (iteration + s).min(total));
+    progress.start(iteration, total);
+    // Success over the episodes of the last `window` iterations that ended episodes, for the log.
+    while iteration < end {
+        let t0 = Instant::now();
+        let st: EpisodeStats = runner.collect(
+            &mut ac,
+            &train_set,
+            &mut buf,
+            &mut rng,
+            cfg.ppo.gamma,
+            cfg.ppo.clip_actions,
+            par,
+        )?;
+        let step_reward =
+            buf.rewards.iter().map(|&r| r as f64).sum::<f64>() / buf.rewards.len() as f64;
+        let update = ppo_update(&mut ac, &mut adam, &mut buf, &cfg.ppo, &mut rng, par)?;
+        iteration += 1;
+        env_steps += st.env_steps as u64;
+        let dt = t0.elapsed().as_secs_f64();
+        wall_s += dt;
+        let m = IterationMetrics {
+            iteration,
+            env_steps,
+            success_rate: (st.episodes > 0).then(|| st.success_rate()),
+            episode_reward: (st.episodes > 0).then(|| st.mean_reward()),
+            step_reward,
+            update,
+            steps_per_s: st.env_steps as f64 / dt.max(1e-9),
+        };
+        let mut line = serde_json::to_value(&m).expect("metrics serialise");
+        line["wall_s"] = serde_json::json!(wall_s);
+        run.append_metrics(&line)?;
+        progress.iteration(&m);
+        if iteration.is_multiple_of(cfg.train.checkpoint_every) || iteration == total {
+            debug_assert!(runner.at_episode_boundary());
+            let state = TrainState {
+                format: STATE_FORMAT.into(),
+                version: STATE_VERSION,
+                iteration,
+                env_steps,
+                wall_s,
+                norm: ac.norm.clone(),
+                rng: RngState::of(&rng),
+            };
+            run.save(&ac, &adam, &state, cfg, cfg.train.keep_checkpoints)?;
+        }
+    }
+    let mut eval = Vec::new();
+    if iteration == total && cfg.train.evaluate {
+        progress.message("evaluating on the three splits");
+        eval = evaluate_splits(cfg, &mut ac, &train_set, model, &source, par)?;
+        write_eval(&run, &eval)?;
+    }
+    Ok(TrainSummary {
+        iterations: iteration,
+        env_steps,
+        wall_s,
+        eval,
+    })
+}
+
+/// Evaluates the mean-action policy of `ac` on the train objects (fresh rotations), unseen objects of
+/// the seen categories, and unseen categories.
+pub fn evaluate_splits(
+    cfg: &TrainConfig,
+    ac: &mut ActorCritic,
+    train_set: &TaskSet,
+    model: Arc<HandModel>,
+    source: &str,
+    par: Par,
+) -> Result<Vec<SplitResult>> {
+    let n = if cfg.train.eval_envs == 0 {
+        cfg.ppo.num_envs
+    } else {
+        cfg.train.eval_envs
+    };
+    let mut out = Vec::new();
+    for split in EVAL_SPLITS {
+        let set = match split {
+            Split::Train => cfg.tasks.train_eval(train_set),
+            s => cfg.tasks.build(s, source)?,
+        };
+        let mut runner = EnvRunner::new(n.min(set.tasks.len()), &cfg.env, model.clone());
+        let st = runner.evaluate(&mut MeanAction { ac, par }, &set)?;
+        out.push(SplitResult {
+            split: split_name(split).into(),
+            episodes: st.episodes,
+            successes: st.successes,
+            success_rate: st.success_rate(),
+            mean_reward: st.mean_reward(),
+        });
+    }
+    Ok(out)
+}
+
+/// The evaluation as a markdown table (the layout of Table 1).
+pub fn eval_markdown(eval: &[SplitResult]) -> String {
+    let mut s = String::from("| split | episodes | success |\n|---|---:|---:|\n");
+    for r in eval {
+        s.push_str(&format!(
+            "| {} | {} | {:.1}% ({}/{}) |\n",
+            r.split,
+            r.episodes,
+            100.0 * r.success_rate,
+            r.successes,
+            r.episodes
+        ));
+    }
+    s
+}
+
+fn write_eval(run: &RunDir, eval: &[SplitResult]) -> Result<()> {
+    super::run_dir::write_atomic(&run.root.join("eval.md"), eval_markdown(eval).as_bytes())?;
+    let json = serde_json::to_vec_pretty(eval).expect("eval serialises");
+    super::run_dir::write_atomic(&run.root.join("eval.json"), &json)
+}

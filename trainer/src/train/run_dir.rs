@@ -1,0 +1,305 @@
+//! The run folder: config, metrics and checkpoints of one training run.
+//!
+//! ```text
+//! RUN_DIR/config.toml                       the config the run was started with
+//! RUN_DIR/metrics.jsonl                     one JSON object per PPO iteration
+//! RUN_DIR/checkpoints/iter-000050/          one complete checkpoint:
+//!     model.safetensors                       actor, critic, log σ and Adam state
+//!     state.json                              iteration, counters, normaliser, RNG position
+//! RUN_DIR/eval.md, eval.json                success per split after the run
+//! RUN_DIR/learning_curve.png
+//! ```
+//!
+//! A checkpoint folder is written under a temporary name and renamed when every file in it is on disk,
+//! so a killed run leaves only complete checkpoints (and perhaps a `.tmp-` folder, ignored and replaced).
+
+use std::path::{Path, PathBuf};
+
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::nn::{load_checkpoint, save_checkpoint, Adam};
+use crate::ppo::{ActorCritic, RunningNorm};
+use crate::train::TrainConfig;
+use crate::{Result, TrainError};
+
+/// Format tag of `state.json`.
+pub const STATE_FORMAT: &str = "unidex-ppo-state";
+/// Version of `state.json`; other versions are refused.
+pub const STATE_VERSION: u32 = 1;
+
+/// Position of a ChaCha8 stream, enough to continue it exactly.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RngState {
+    /// The 32-byte seed.
+    pub seed: [u8; 32],
+    /// The stream id.
+    pub stream: u64,
+    /// The word position (a `u128`, as a decimal string).
+    pub word_pos: String,
+}
+
+impl RngState {
+    /// Captures `rng`.
+    pub fn of(rng: &ChaCha8Rng) -> Self {
+        RngState {
+            seed: rng.get_seed(),
+            stream: rng.get_stream(),
+            word_pos: rng.get_word_pos().to_string(),
+        }
+    }
+
+    /// Rebuilds the stream at the captured position.
+    pub fn restore(&self, path: &Path) -> Result<ChaCha8Rng> {
+        use rand::SeedableRng;
+        let pos: u128 = self.word_pos.parse().map_err(|_| TrainError::RunDir {
+            path: path.to_path_buf(),
+            message: "rng.word_pos is not a number".into(),
+        })?;
+        let mut rng = ChaCha8Rng::from_seed(self.seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos(pos);
+        Ok(rng)
+    }
+}
+
+/// The non-tensor part of a checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainState {
+    /// [`STATE_FORMAT`].
+    pub format: String,
+    /// [`STATE_VERSION`].
+    pub version: u32,
+    /// PPO iterations completed.
+    pub iteration: usize,
+    /// Control steps collected so far (summed over envs).
+    pub env_steps: u64,
+    /// Seconds of training so far (informational; never feeds a result).
+    pub wall_s: f64,
+    /// The policy's observation normaliser.
+    pub norm: RunningNorm,
+    /// The run RNG.
+    pub rng: RngState,
+}
+
+/// Paths inside a run folder.
+#[derive(Clone, Debug)]
+pub struct RunDir {
+    /// The folder.
+    pub root: PathBuf,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
+    f.write_all(bytes)
+        .and_then(|_| f.sync_all())
+        .map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+impl RunDir {
+    /// The run folder at `root` (not created).
+    pub fn new(root: &Path) -> Self {
+        RunDir {
+            root: root.to_path_buf(),
+        }
+    }
+
+    /// `config.toml`.
+    pub fn config_path(&self) -> PathBuf {
+        self.root.join("config.toml")
+    }
+
+    /// `metrics.jsonl`.
+    pub fn metrics_path(&self) -> PathBuf {
+        self.root.join("metrics.jsonl")
+    }
+
+    fn checkpoints(&self) -> PathBuf {
+        self.root.join("checkpoints")
+    }
+
+    /// The folder of the checkpoint after `iteration` iterations.
+    pub fn checkpoint_path(&self, iteration: usize) -> PathBuf {
+        self.checkpoints().join(format!("iter-{iteration:06}"))
+    }
+
+    /// Iterations of every complete checkpoint, ascending.
+    pub fn checkpoint_iterations(&self) -> Result<Vec<usize>> {
+        let dir = self.checkpoints();
+        if !dir.exists() {
+            return Ok(Vec::new());
+        }
+        let mut out = Vec::new();
+        for e in std::fs::read_dir(&dir).map_err(io(&dir))? {
+            let e = e.map_err(io(&dir))?;
+            let name = e.file_name().to_string_lossy().into_owned();
+            if let Some(n) = name.strip_prefix("iter-").and_then(|n| n.parse().ok()) {
+                out.push(n);
+            }
+        }
+        out.sort_unstable();
+        Ok(out)
+    }
+
+    /// The config the run was started with.
+    pub fn load_config(&self) -> Result<TrainConfig> {
+        TrainConfig::from_toml_file(&self.config_path())
+    }
+
+    /// Creates the folder and writes `config.toml` (atomically).
+    pub fn init(&self, cfg: &TrainConfig) -> Result<()> {
+        std::fs::create_dir_all(&self.root).map_err(io(&self.root))?;
+        write_atomic(&self.config_path(), cfg.to_toml().as_bytes())
+    }
+
+    /// Writes a complete checkpoint for `state.iteration` and deletes all but the newest `keep`.
+    pub fn save(
+        &self,
+        ac: &ActorCritic,
+        adam: &Adam,
+        state: &TrainState,
+        cfg: &TrainConfig,
+        keep: usize,
+    ) -> Result<PathBuf> {
+        let dir = self.checkpoints();
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        let fin = self.checkpoint_path(state.iteration);
+        let tmp = dir.join(format!(".tmp-iter-{:06}", state.iteration));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+        }
+        std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+        let threads = rayon::current_num_threads();
+        save_checkpoint(&tmp.join("model.safetensors"), ac, Some(adam), cfg, threads)?;
+        let json = serde_json::to_vec_pretty(state).expect("state serialises");
+        write_atomic(&tmp.join("state.json"), &json)?;
+        if fin.exists() {
+            std::fs::remove_dir_all(&fin).map_err(io(&fin))?;
+        }
+        std::fs::rename(&tmp, &fin).map_err(io(&fin))?;
+        if let Ok(f) = std::fs::File::open(&dir) {
+            let _ = f.sync_all();
+        }
+        let all = self.checkpoint_iterations()?;
+        for &old in all.iter().take(all.len().saturating_sub(keep)) {
+            let p = self.checkpoint_path(old);
+            std::fs::remove_dir_all(&p).map_err(io(&p))?;
+        }
+        Ok(fin)
+    }
+
+    /// Loads the checkpoint folder `dir` into `ac` (and `adam`); returns its state.
+    pub fn load_from(
+        dir: &Path,
+        ac: &mut ActorCritic,
+        adam: Option<&mut Adam>,
+    ) -> Result<TrainState> {
+        load_checkpoint(&dir.join("model.safetensors"), ac, adam)?;
+        let sp = dir.join("state.json");
+        let bytes = std::fs::read(&sp).map_err(io(&sp))?;
+        let state: TrainState = serde_json::from_slice(&bytes).map_err(|e| TrainError::RunDir {
+            path: sp.clone(),
+            message: format!("not a valid training state: {e}"),
+        })?;
+        if state.format != STATE_FORMAT || state.version != STATE_VERSION {
+            return Err(TrainError::RunDir {
+                path: sp,
+                message: format!(
+                    "format {:?} version {}, this build reads {STATE_FORMAT:?} version {STATE_VERSION}",
+                    state.format, state.version
+                ),
+            });
+        }
+        if state.norm.mean.len() != ac.obs_dim() || state.norm.var.len() != ac.obs_dim() {
+            return Err(TrainError::RunDir {
+                path: sp,
+                message: format!(
+                    "norm has {} features, the network reads {}",
+                    state.norm.mean.len(),
+                    ac.obs_dim()
+                ),
+            });
+        }
+        ac.norm = state.norm.clone();
+        Ok(state)
+    }
+
+    /// The newest complete checkpoint folder, if any.
+    pub fn latest(&self) -> Result<Option<PathBuf>> {
+        Ok(self
+            .checkpoint_iterations()?
+            .last()
+            .map(|&i| self.checkpoint_path(i)))
+    }
+
+    /// The run's config and the policy of its newest complete checkpoint (normaliser included).
+    pub fn load_policy(&self) -> Result<(TrainConfig, ActorCritic, TrainState)> {
+        let cfg = self.load_config()?;
+        let dir = self.latest()?.ok_or_else(|| TrainError::RunDir {
+            path: self.root.clone(),
+            message: "holds no complete checkpoint (has `unidex train` run here?)".into(),
+        })?;
+        let (mut ac, _) = crate::train::fresh_model(&cfg);
+        let state = Self::load_from(&dir, &mut ac, None)?;
+        Ok((cfg, ac, state))
+    }
+
+    /// Appends one JSON line to `metrics.jsonl`.
+    pub fn append_metrics(&self, line: &serde_json::Value) -> Result<()> {
+        use std::io::Write;
+        let p = self.metrics_path();
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&p)
+            .map_err(io(&p))?;
+        writeln!(f, "{line}").map_err(io(&p))
+    }
+
+    /// Every metrics line (unparseable lines, e.g. a torn last line after a kill, are skipped).
+    pub fn read_metrics(&self) -> Result<Vec<serde_json::Value>> {
+        let p = self.metrics_path();
+        if !p.exists() {
+            return Ok(Vec::new());
+        }
+        let text = std::fs::read_to_string(&p).map_err(io(&p))?;
+        Ok(text
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect())
+    }
+
+    /// Keeps only the metrics lines of iterations `<= iteration` (after resuming from that checkpoint).
+    pub fn truncate_metrics(&self, iteration: usize) -> Result<()> {
+        let kept: Vec<String> = self
+            .read_metrics()?
+            .into_iter()
+            .filter(|v| {
+                v["iteration"]
+                    .as_u64()
+                    .is_some_and(|i| i as usize <= iteration)
+            })
+            .map(|v| v.to_string())
+            .collect();
+        let mut text = kept.join("\n");
+        if !text.is_empty() {
+            text.push('\n');
+        }
+        write_atomic(&self.metrics_path(), text.as_bytes())
+    }
+}

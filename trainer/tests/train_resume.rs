@@ -1,0 +1,119 @@
+//! Training runs are bit-reproducible: same config + seed → the same weights, whatever the thread count;
+//! a run stopped at any iteration and resumed ends with the weights of an uninterrupted run; damaged
+//! checkpoints are clear errors.
+
+use std::path::Path;
+
+use sha2::{Digest, Sha256};
+use unidex_trainer::nn::Parameters;
+use unidex_trainer::train::{train_ppo, Quiet, RunDir, TrainConfig};
+
+fn tiny() -> TrainConfig {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
+    let mut cfg = TrainConfig::from_toml_file(&path).unwrap();
+    cfg.train.evaluate = false;
+    cfg
+}
+
+/// sha256 over every parameter's bits, the normaliser and the RNG position of the newest checkpoint.
+fn weights_hash(run: &Path) -> String {
+    let (_, ac, state) = RunDir::new(run).load_policy().unwrap();
+    let mut h = Sha256::new();
+    ac.visit_params("", &mut |name, p| {
+        h.update(name.as_bytes());
+        for v in p.value.as_slice() {
+            h.update(v.to_bits().to_le_bytes());
+        }
+    });
+    for (m, v) in state.norm.mean.iter().zip(&state.norm.var) {
+        h.update(m.to_bits().to_le_bytes());
+        h.update(v.to_bits().to_le_bytes());
+    }
+    h.update(state.rng.word_pos.as_bytes());
+    h.update(state.iteration.to_le_bytes());
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn metrics_without_timing(run: &Path) -> Vec<String> {
+    RunDir::new(run)
+        .read_metrics()
+        .unwrap()
+        .into_iter()
+        .map(|mut v| {
+            let o = v.as_object_mut().unwrap();
+            o.remove("wall_s");
+            o.remove("steps_per_s");
+            v.to_string()
+        })
+        .collect()
+}
+
+#[test]
+fn same_seed_gives_identical_weights_on_one_and_two_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
+    let mut cfg = tiny();
+    train_ppo(&cfg, &a, false, None, &mut Quiet).unwrap();
+    train_ppo(&cfg, &b, false, None, &mut Quiet).unwrap();
+    assert_eq!(weights_hash(&a), weights_hash(&b));
+    assert_eq!(metrics_without_timing(&a), metrics_without_timing(&b));
+    cfg.threads = 1;
+    train_ppo(&cfg, &c, false, None, &mut Quiet).unwrap();
+    assert_eq!(weights_hash(&a), weights_hash(&c), "1 vs 2 threads");
+    // A different seed must give different weights (the hash sees the training).
+    cfg.seed += 1;
+    let d = dir.path().join("d");
+    train_ppo(&cfg, &d, false, None, &mut Quiet).unwrap();
+    assert_ne!(weights_hash(&a), weights_hash(&d));
+}
+
+#[test]
+fn a_stopped_run_resumes_to_the_uninterrupted_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = tiny();
+    let full = dir.path().join("full");
+    train_ppo(&cfg, &full, false, None, &mut Quiet).unwrap();
+    // Stopped after 6 iterations: the last complete checkpoint is iteration 4, and the metrics of
+    // iterations 5 and 6 were written after it (as if killed mid-way between checkpoints).
+    let part = dir.path().join("part");
+    let s = train_ppo(&cfg, &part, false, Some(6), &mut Quiet).unwrap();
+    assert_eq!(s.iterations, 6);
+    assert_eq!(RunDir::new(&part).checkpoint_iterations().unwrap(), vec![4]);
+    // A half-written checkpoint folder from the kill is ignored.
+    std::fs::create_dir_all(part.join("checkpoints/.tmp-iter-000008")).unwrap();
+    // Starting again without --resume is refused.
+    let e = train_ppo(&cfg, &part, false, None, &mut Quiet).unwrap_err();
+    assert!(e.to_string().contains("--resume"), "{e}");
+    let s = train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
+    assert_eq!(s.iterations, cfg.train.iterations);
+    assert_eq!(weights_hash(&full), weights_hash(&part));
+    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
+}
+
+#[test]
+fn resume_refuses_another_config_and_damaged_checkpoints() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = tiny();
+    let run = dir.path().join("run");
+    train_ppo(&cfg, &run, false, Some(4), &mut Quiet).unwrap();
+    let mut other = cfg.clone();
+    other.ppo.learning_rate *= 2.0;
+    let e = train_ppo(&other, &run, true, None, &mut Quiet).unwrap_err();
+    assert!(e.to_string().contains("config.toml"), "{e}");
+
+    let ckpt = RunDir::new(&run).latest().unwrap().unwrap();
+    let model = ckpt.join("model.safetensors");
+    let bytes = std::fs::read(&model).unwrap();
+    std::fs::write(&model, &bytes[..bytes.len() / 2]).unwrap();
+    let e = train_ppo(&cfg, &run, true, None, &mut Quiet).unwrap_err();
+    assert!(e.to_string().contains("model.safetensors"), "{e}");
+
+    std::fs::write(&model, &bytes).unwrap();
+    std::fs::write(ckpt.join("state.json"), b"{\"format\": 3").unwrap();
+    let e = train_ppo(&cfg, &run, true, None, &mut Quiet).unwrap_err();
+    assert!(e.to_string().contains("state.json"), "{e}");
+}

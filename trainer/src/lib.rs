@@ -13,6 +13,7 @@
 mod error;
 pub mod export;
 pub mod nn;
+pub mod plot;
 pub mod ppo;
 pub mod runner;
 pub mod runtime_policy;

@@ -86,98 +86,32 @@ pub fn ppo_update(
         &mut buf.returns,
     )?;
     normalize_advantages(&mut buf.advantages);
-    let (od, ad) = (buf.obs_dim, buf.act_dim);
     let mb = n / cfg.minibatches;
-    let eps = cfg.clip_range;
     let mut stats = UpdateStats::default();
     let mut count = 0usize;
     let mut clipped = 0usize;
-    let mut x = Tensor::zeros(mb, od);
-    let mut dmu = Tensor::zeros(mb, ad);
-    let mut dv = Tensor::zeros(mb, 1);
     for _ in 0..cfg.epochs {
         let perm = permutation(n, rng);
         for batch in perm.chunks_exact(mb) {
-            for (r, &i) in batch.iter().enumerate() {
-                x.row_mut(r).copy_from_slice(&buf.obs[i * od..(i + 1) * od]);
-            }
-            let mu = ac.actor.forward(&x, par).clone();
-            let v = ac.critic.forward(&x, par).as_slice().to_vec();
-            let log_std = ac.log_std.value.as_slice().to_vec();
-
-            // KL-adaptive learning rate, measured on this minibatch before its step.
-            let kl = batch
-                .iter()
-                .enumerate()
-                .map(|(r, &i)| {
-                    gaussian_kl(
-                        &buf.mean[i * ad..(i + 1) * ad],
-                        &buf.log_std,
-                        mu.row(r),
-                        &log_std,
-                    ) as f64
-                })
-                .sum::<f64>()
-                / mb as f64;
+            let mut kl_before = None;
             if cfg.desired_kl > 0.0 {
+                // KL-adaptive learning rate, measured on this minibatch before its step.
+                let kl = minibatch_kl(ac, buf, batch, par);
                 if kl > 2.0 * cfg.desired_kl as f64 {
                     adam.lr = (adam.lr / 1.5).max(LR_RANGE.0);
                 } else if kl < 0.5 * cfg.desired_kl as f64 && kl > 0.0 {
                     adam.lr = (adam.lr * 1.5).min(LR_RANGE.1);
                 }
+                kl_before = Some(kl);
             }
-
-            ac.zero_grad();
-            let inv_b = 1.0 / mb as f32;
-            let mut dlog_std = vec![0.0f32; ad];
-            let (mut pl, mut vl) = (0.0f64, 0.0f64);
-            for (r, &i) in batch.iter().enumerate() {
-                let a = &buf.actions[i * ad..(i + 1) * ad];
-                let lp = gaussian_log_prob(a, mu.row(r), &log_std);
-                let ratio = (lp - buf.log_prob[i]).exp();
-                let adv = buf.advantages[i];
-                let unclipped = ratio * adv;
-                let rc = ratio.clamp(1.0 - eps, 1.0 + eps);
-                let outside = rc != ratio;
-                clipped += outside as usize;
-                // max(−r A, −clip(r) A): the gradient flows through r unless the clipped term wins with r clipped.
-                let use_unclipped = -unclipped >= -(rc * adv);
-                pl += (-unclipped).max(-(rc * adv)) as f64;
-                let dlp = if use_unclipped || !outside {
-                    -adv * ratio * inv_b
-                } else {
-                    0.0
-                };
-                for j in 0..ad {
-                    let inv_var = (-2.0 * log_std[j]).exp();
-                    let d = a[j] - mu.get(r, j);
-                    dmu.row_mut(r)[j] = dlp * d * inv_var;
-                    dlog_std[j] += dlp * (d * d * inv_var - 1.0);
-                }
-                // Clipped value loss.
-                let (vo, ret) = (buf.values[i], buf.returns[i]);
-                let vc = vo + (v[r] - vo).clamp(-eps, eps);
-                let (e1, e2) = ((v[r] - ret).powi(2), (vc - ret).powi(2));
-                vl += e1.max(e2) as f64;
-                let g = if e1 >= e2 {
-                    2.0 * (v[r] - ret)
-                } else if (v[r] - vo).abs() < eps {
-                    2.0 * (vc - ret)
-                } else {
-                    0.0
-                };
-                dv.row_mut(r)[0] = cfg.value_coef * g * inv_b;
-            }
-            for (g, d) in ac.log_std.grad.as_mut_slice().iter_mut().zip(&dlog_std) {
-                *g += d - cfg.entropy_coef;
-            }
-            ac.actor.backward_params(&dmu, par);
-            ac.critic.backward_params(&dv, par);
+            let loss = minibatch_loss_and_grad(ac, buf, batch, cfg, par);
+            let kl = kl_before.unwrap_or(loss.kl);
             let norm = adam.step(ac);
-            stats.policy_loss += (pl / mb as f64) as f32;
-            stats.value_loss += (vl / mb as f64) as f32;
+            stats.policy_loss += loss.policy as f32;
+            stats.value_loss += loss.value as f32;
             stats.kl += kl as f32;
             stats.grad_norm += norm;
+            clipped += loss.clipped;
             count += 1;
         }
     }
@@ -191,6 +125,132 @@ pub fn ppo_update(
     let std = ac.std();
     stats.mean_std = std.iter().sum::<f32>() / std.len() as f32;
     Ok(stats)
+}
+
+/// The losses of one minibatch (means over its samples).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct MinibatchLoss {
+    /// Clipped surrogate `−(1/B) Σ min(r A, clip(r) A)`.
+    pub policy: f64,
+    /// Clipped value loss `(1/B) Σ max((V − R)², (V_clip − R)²)`.
+    pub value: f64,
+    /// `c_v · value + policy − c_e · H`, the loss the gradients are of.
+    pub total: f64,
+    /// `KL(π_old ‖ π)` of the minibatch.
+    pub kl: f64,
+    /// Samples whose ratio left `[1 − ε, 1 + ε]`.
+    pub clipped: usize,
+}
+
+fn gather(buf: &RolloutBuffer, batch: &[usize]) -> Tensor {
+    let od = buf.obs_dim;
+    let mut x = Tensor::zeros(batch.len(), od);
+    for (r, &i) in batch.iter().enumerate() {
+        x.row_mut(r).copy_from_slice(&buf.obs[i * od..(i + 1) * od]);
+    }
+    x
+}
+
+/// `KL(π_old ‖ π)` averaged over the samples `batch` of `buf` (sum in `f64`, in order).
+pub fn minibatch_kl(ac: &mut ActorCritic, buf: &RolloutBuffer, batch: &[usize], par: Par) -> f64 {
+    let ad = buf.act_dim;
+    let mu = ac.actor.forward(&gather(buf, batch), par).clone();
+    let log_std = ac.log_std.value.as_slice();
+    batch
+        .iter()
+        .enumerate()
+        .map(|(r, &i)| {
+            gaussian_kl(
+                &buf.mean[i * ad..(i + 1) * ad],
+                &buf.log_std,
+                mu.row(r),
+                log_std,
+            ) as f64
+        })
+        .sum::<f64>()
+        / batch.len() as f64
+}
+
+/// Forward pass of actor and critic on the samples `batch` of `buf`, the PPO loss, and its gradients
+/// with respect to every parameter (written into the parameters' gradients, which are zeroed first).
+///
+/// `∂ log π/∂μ = (a − μ)/σ²`, `∂ log π/∂ log σ = ((a − μ)/σ)² − 1`, `∂H/∂ log σ = 1`; the surrogate's
+/// gradient flows through `r` unless the clipped term is the larger loss with `r` outside the clip
+/// range, the value loss's through `V` unless the clipped term wins with `V − V_old` outside `±ε`.
+pub fn minibatch_loss_and_grad(
+    ac: &mut ActorCritic,
+    buf: &RolloutBuffer,
+    batch: &[usize],
+    cfg: &PpoConfig,
+    par: Par,
+) -> MinibatchLoss {
+    let (ad, b) = (buf.act_dim, batch.len());
+    let eps = cfg.clip_range;
+    let x = gather(buf, batch);
+    let mu = ac.actor.forward(&x, par).clone();
+    let v = ac.critic.forward(&x, par).as_slice().to_vec();
+    let log_std = ac.log_std.value.as_slice().to_vec();
+    ac.zero_grad();
+    let inv_b = 1.0 / b as f32;
+    let mut dmu = Tensor::zeros(b, ad);
+    let mut dv = Tensor::zeros(b, 1);
+    let mut dlog_std = vec![0.0f32; ad];
+    let mut out = MinibatchLoss::default();
+    for (r, &i) in batch.iter().enumerate() {
+        let a = &buf.actions[i * ad..(i + 1) * ad];
+        out.kl += gaussian_kl(
+            &buf.mean[i * ad..(i + 1) * ad],
+            &buf.log_std,
+            mu.row(r),
+            &log_std,
+        ) as f64;
+        let lp = gaussian_log_prob(a, mu.row(r), &log_std);
+        let ratio = (lp - buf.log_prob[i]).exp();
+        let adv = buf.advantages[i];
+        let rc = ratio.clamp(1.0 - eps, 1.0 + eps);
+        let outside = rc != ratio;
+        out.clipped += outside as usize;
+        // max(−r A, −clip(r) A)
+        let (l1, l2) = (-(ratio * adv), -(rc * adv));
+        out.policy += l1.max(l2) as f64;
+        let dlp = if l1 >= l2 || !outside {
+            -adv * ratio * inv_b
+        } else {
+            0.0
+        };
+        for j in 0..ad {
+            let inv_var = (-2.0 * log_std[j]).exp();
+            let d = a[j] - mu.get(r, j);
+            dmu.row_mut(r)[j] = dlp * d * inv_var;
+            dlog_std[j] += dlp * (d * d * inv_var - 1.0);
+        }
+        let (vo, ret) = (buf.values[i], buf.returns[i]);
+        let vc = vo + (v[r] - vo).clamp(-eps, eps);
+        let (e1, e2) = ((v[r] - ret).powi(2), (vc - ret).powi(2));
+        out.value += e1.max(e2) as f64;
+        let g = if e1 >= e2 {
+            2.0 * (v[r] - ret)
+        } else if (v[r] - vo).abs() < eps {
+            2.0 * (vc - ret)
+        } else {
+            0.0
+        };
+        dv.row_mut(r)[0] = cfg.value_coef * g * inv_b;
+    }
+    for (g, d) in ac.log_std.grad.as_mut_slice().iter_mut().zip(&dlog_std) {
+        *g += d - cfg.entropy_coef;
+    }
+    ac.actor.backward_params(&dmu, par);
+    ac.critic.backward_params(&dv, par);
+    out.policy /= b as f64;
+    out.value /= b as f64;
+    out.kl /= b as f64;
+    let entropy: f64 = log_std
+        .iter()
+        .map(|&l| l as f64 + 0.5 + super::LN_SQRT_2PI as f64)
+        .sum();
+    out.total = out.policy + cfg.value_coef as f64 * out.value - cfg.entropy_coef as f64 * entropy;
+    out
 }
 
 #[cfg(test)]
@@ -252,6 +312,80 @@ mod tests {
         }
         let after = dist(&mut ac);
         assert!(after < 0.2 * before, "‖μ − a*‖²: {before} → {after}");
+    }
+
+    /// The hand-written gradient of the whole PPO loss (clipped surrogate, clipped value loss, entropy)
+    /// matches central finite differences, for parameters of the actor, the critic and `log σ`.
+    #[test]
+    fn ppo_loss_gradient_matches_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let cfg = PpoConfig {
+            hidden: vec![6],
+            entropy_coef: 0.01,
+            clip_range: 0.2,
+            ..Default::default()
+        };
+        let (od, ad, n) = (4, 3, 12);
+        let mut ac = ActorCritic::new(od, ad, &cfg, &mut rng);
+        // Move the policy away from the one that "collected", so some ratios are clipped.
+        ac.visit_params_mut("", &mut |_, p| {
+            for v in p.value.as_mut_slice() {
+                *v += 0.3 * (crate::nn::normal(&mut rng) as f32);
+            }
+        });
+        let mut buf = RolloutBuffer::new(1, n, od, ad);
+        let r = |rng: &mut ChaCha8Rng| crate::nn::normal(rng) as f32;
+        buf.obs = (0..n * od).map(|_| r(&mut rng)).collect();
+        buf.actions = (0..n * ad).map(|_| r(&mut rng)).collect();
+        buf.mean = (0..n * ad).map(|_| 0.3 * r(&mut rng)).collect();
+        buf.log_std = vec![-0.2; ad];
+        buf.log_prob = (0..n)
+            .map(|i| {
+                gaussian_log_prob(
+                    &buf.actions[i * ad..(i + 1) * ad],
+                    &buf.mean[i * ad..(i + 1) * ad],
+                    &buf.log_std,
+                )
+            })
+            .collect();
+        buf.values = (0..n).map(|_| r(&mut rng)).collect();
+        buf.returns = (0..n).map(|_| r(&mut rng)).collect();
+        buf.advantages = (0..n).map(|_| r(&mut rng)).collect();
+        let batch: Vec<usize> = (0..n).collect();
+        let base = minibatch_loss_and_grad(&mut ac, &buf, &batch, &cfg, Par::Seq);
+        assert!(
+            base.clipped > 0 && base.clipped < n,
+            "clipped {}",
+            base.clipped
+        );
+        let mut grads: Vec<(String, Vec<f32>)> = Vec::new();
+        ac.visit_params("", &mut |name, p| {
+            grads.push((name.into(), p.grad.as_slice().to_vec()))
+        });
+        let h = 1e-3f32;
+        let mut checked = 0;
+        for (name, g) in &grads {
+            for k in 0..g.len().min(6) {
+                let loss_at = |delta: f32| {
+                    let mut probe = ac.clone();
+                    probe.visit_params_mut("", &mut |n2, p| {
+                        if n2 == name {
+                            p.value.as_mut_slice()[k] += delta;
+                        }
+                    });
+                    minibatch_loss_and_grad(&mut probe, &buf, &batch, &cfg, Par::Seq).total
+                };
+                let fd = (loss_at(h) - loss_at(-h)) / (2.0 * h as f64);
+                let err = (fd - g[k] as f64).abs();
+                assert!(
+                    err < 2e-3 + 2e-2 * fd.abs(),
+                    "{name}[{k}]: analytic {} vs numeric {fd}",
+                    g[k]
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 20);
     }
 
     #[test]

@@ -240,6 +240,10 @@ fn train_inner(
             run.save(&ac, &adam, &state, cfg, cfg.train.keep_checkpoints)?;
         }
     }
+    if iteration == total {
+        let curve = run.root.join("learning_curve.png");
+        crate::plot::learning_curve(&curve, "PPO", &run.read_metrics()?, 4)?;
+    }
     let mut eval = Vec::new();
     if iteration == total && cfg.train.evaluate {
         progress.message("evaluating on the three splits");

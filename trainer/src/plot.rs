@@ -1,0 +1,170 @@
+//! Learning curves as PNG (plotters): success rate and mean episode reward against env steps.
+
+use std::path::Path;
+
+use plotters::prelude::*;
+
+use crate::{Result, TrainError};
+
+/// One curve: `(x, y)` points and a legend name.
+pub struct Series {
+    /// Legend text.
+    pub name: String,
+    /// Points, x ascending.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// One panel of [`plot_panels`]: title, y-axis label, y range, curves.
+pub type Panel<'a> = (&'a str, &'a str, (f64, f64), Vec<Series>);
+
+/// System fonts tried for labels (plotters draws text only with a registered font; none is shipped).
+const FONT_PATHS: [&str; 4] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/System/Library/Fonts/Supplemental/Arial.ttf",
+];
+
+/// Registers the first system font found as `sans-serif`; false when there is none (the plot is then
+/// drawn without text).
+fn register_font() -> bool {
+    static FONT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *FONT.get_or_init(|| {
+        for p in FONT_PATHS {
+            if let Ok(bytes) = std::fs::read(p) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return true;
+                }
+            }
+        }
+        false
+    })
+}
+
+fn plot_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::RunDir {
+        path: path.to_path_buf(),
+        message: format!("drawing the plot failed: {e}"),
+    }
+}
+
+/// Draws `panels` (title, y label, y range, series) stacked vertically into a PNG at `path`, with
+/// `x_label` under each panel.
+pub fn plot_panels(path: &Path, x_label: &str, panels: &[Panel<'_>]) -> Result<()> {
+    let text = register_font();
+    let root = BitMapBackend::new(path, (900, 360 * panels.len() as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+    let areas = root.split_evenly((panels.len(), 1));
+    let colors = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
+    for (area, (title, y_label, (y0, y1), series)) in areas.iter().zip(panels) {
+        let x_max = series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.0))
+            .fold(1.0f64, f64::max);
+        let mut b = ChartBuilder::on(area);
+        b.margin(12);
+        if text {
+            b.caption(*title, ("sans-serif", 20))
+                .x_label_area_size(40)
+                .y_label_area_size(60);
+        }
+        let mut chart = b
+            .build_cartesian_2d(0.0..x_max, *y0..*y1)
+            .map_err(|e| plot_err(path, e))?;
+        let mut mesh = chart.configure_mesh();
+        if text {
+            mesh.x_desc(x_label).y_desc(*y_label);
+        } else {
+            mesh.x_labels(0).y_labels(0);
+        }
+        mesh.draw().map_err(|e| plot_err(path, e))?;
+        for (s, c) in series.iter().zip(colors.iter().cycle()) {
+            let line = chart
+                .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
+                .map_err(|e| plot_err(path, e))?;
+            if text {
+                let c = *c;
+                line.label(s.name.clone())
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c));
+            }
+        }
+        if text && series.len() > 1 {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| plot_err(path, e))?;
+        }
+    }
+    root.present().map_err(|e| plot_err(path, e))?;
+    Ok(())
+}
+
+/// The learning curve of one run from its `metrics.jsonl` lines: train success (%) and mean episode
+/// reward against env steps, smoothed over `window` logged episodes-ends.
+pub fn learning_curve(
+    path: &Path,
+    name: &str,
+    metrics: &[serde_json::Value],
+    window: usize,
+) -> Result<()> {
+    let ends: Vec<(f64, f64, f64)> = metrics
+        .iter()
+        .filter_map(|m| {
+            Some((
+                m["env_steps"].as_f64()?,
+                m["success_rate"].as_f64()?,
+                m["episode_reward"].as_f64()?,
+            ))
+        })
+        .collect();
+    let smooth = |k: usize| -> Vec<(f64, f64)> {
+        (0..ends.len())
+            .map(|i| {
+                let lo = i.saturating_sub(window.max(1) - 1);
+                let w = &ends[lo..=i];
+                let v = w
+                    .iter()
+                    .map(|e| if k == 1 { 100.0 * e.1 } else { e.2 })
+                    .sum::<f64>()
+                    / w.len() as f64;
+                (ends[i].0, v)
+            })
+            .collect()
+    };
+    let rewards = smooth(2);
+    let (r0, r1) = rewards
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let (r0, r1) = if r0 < r1 {
+        (r0, r1)
+    } else {
+        (r0 - 1.0, r0 + 1.0)
+    };
+    plot_panels(
+        path,
+        "env steps",
+        &[
+            (
+                "train success rate",
+                "success (%)",
+                (0.0, 100.0),
+                vec![Series {
+                    name: name.into(),
+                    points: smooth(1),
+                }],
+            ),
+            (
+                "mean episode reward",
+                "reward",
+                (r0, r1),
+                vec![Series {
+                    name: name.into(),
+                    points: rewards,
+                }],
+            ),
+        ],
+    )
+}

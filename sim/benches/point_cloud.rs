@@ -2,7 +2,7 @@
 //! casting, fused, segmented and down-sampled to 1,024 points by FPS, with the
 //! hand closed around a 6 cm cube (a scripted grasp runs first).
 //!
-//! `cargo bench --bench point_cloud` (one thread: a frame never uses more).
+//! `cargo bench -p unidex-sim --bench point_cloud` (one thread: a frame never uses more).
 
 use std::hint::black_box;
 use std::sync::Arc;

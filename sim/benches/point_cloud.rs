@@ -13,7 +13,7 @@ use unidex_sim::hand::HandModel;
 use unidex_sim::objects::ObjectShape;
 use unidex_sim::scripted::ScriptedGrasp;
 use unidex_sim::task::{Task, TaskObject};
-use unidex_sim::vision::{fuse_scene, PointCloud};
+use unidex_sim::vision::{fuse_scene, FpsScratch, PointCloud};
 use unidex_sim::{CameraRig, EnvConfig, GraspEnv, VisionConfig, VisionScratch};
 
 /// An env whose hand has closed around a 6 cm cube.
@@ -66,11 +66,11 @@ fn point_cloud(c: &mut Criterion) {
     });
     fuse_scene(world, &cfg, 0, &mut scratch);
     let fused = scratch.fused().clone();
-    let (mut dist, mut picks) = (Vec::new(), Vec::new());
+    let (mut fps, mut picks) = (FpsScratch::default(), Vec::new());
     c.bench_function("fps_only_default", |b| {
         b.iter(|| {
             black_box(PointCloud::from_fused(
-                &fused, 1024, 0, &mut dist, &mut picks,
+                &fused, 1024, 0, &mut fps, &mut picks,
             ))
         })
     });

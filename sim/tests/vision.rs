@@ -7,7 +7,7 @@ use rapier3d::prelude::ColliderBuilder;
 use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
 use unidex_sim::scripted::ScriptedGrasp;
 use unidex_sim::task::Task;
-use unidex_sim::vision::{fuse_scene, NoiseConfig, PointsSoa};
+use unidex_sim::vision::{fuse_scene, FpsScratch, NoiseConfig, PointsSoa};
 use unidex_sim::world::{palm_down_pose, GraspWorld, PhysicsConfig};
 use unidex_sim::{
     render_point_cloud, CameraRig, EnvConfig, GraspEnv, PointCloud, PointLabel, VecEnv,
@@ -279,10 +279,87 @@ fn fps_of_a_line_picks_its_ends_first() {
     for i in 0..=10 {
         p.push([i as f32, 0.0, 0.0]);
     }
-    let (mut d, mut picks) = (Vec::new(), Vec::new());
+    let (mut s, mut picks) = (FpsScratch::default(), Vec::new());
     assert_eq!(unidex_sim::vision::fps_start(42, 11), 0);
-    unidex_sim::vision::farthest_point_sampling(&p, 5, 42, &mut d, &mut picks);
+    unidex_sim::vision::farthest_point_sampling(&p, 5, 42, &mut s, &mut picks);
     assert_eq!(picks, [0, 10, 5, 2, 7]);
+}
+
+/// The textbook O(n k) FPS the pruned one must reproduce pick for pick: every
+/// d_i ← min(d_i, |p_i − p_last|²) (f32, x + y + z in that order), then the first
+/// index of the largest d_i.
+fn naive_fps(p: &PointsSoa, k: usize, seed: u64) -> Vec<u32> {
+    let n = p.len();
+    if n == 0 || k == 0 {
+        return Vec::new();
+    }
+    let mut d = vec![f32::INFINITY; n];
+    let mut last = unidex_sim::vision::fps_start(seed, n);
+    let mut out = vec![last as u32];
+    while out.len() < k.min(n) {
+        let q = p.get(last);
+        let mut arg = (f32::NEG_INFINITY, 0);
+        for (i, di) in d.iter_mut().enumerate() {
+            let a = p.get(i);
+            let (dx, dy, dz) = (a[0] - q[0], a[1] - q[1], a[2] - q[2]);
+            *di = di.min(dx * dx + dy * dy + dz * dz);
+            if *di > arg.0 {
+                arg = (*di, i);
+            }
+        }
+        last = arg.1;
+        out.push(last as u32);
+    }
+    out
+}
+
+#[test]
+fn fps_equals_the_naive_scan_on_the_grasp_scene() {
+    let env = grasped_env();
+    let mut scratch = VisionScratch::default();
+    for res in [32, 40, 64] {
+        let cfg = VisionConfig {
+            rig: CameraRig::default().with_resolution(res, res),
+            ..Default::default()
+        };
+        let fused = fuse_scene(env.world().unwrap(), &cfg, 0, &mut scratch).clone();
+        let (mut s, mut picks) = (FpsScratch::default(), Vec::new());
+        for seed in [0, 5] {
+            unidex_sim::vision::farthest_point_sampling(
+                &fused.points,
+                1024,
+                seed,
+                &mut s,
+                &mut picks,
+            );
+            assert_eq!(
+                picks,
+                naive_fps(&fused.points, 1024, seed),
+                "{res}x{res}, seed {seed}"
+            );
+        }
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+    /// Random clouds, coordinates on a coarse 1 mm lattice half the time so that
+    /// exactly tied distances and duplicate points are common.
+    #[test]
+    fn fps_equals_the_naive_scan_on_random_clouds(
+        pts in proptest::collection::vec(proptest::array::uniform3(-0.2f32..0.2), 0..600),
+        lattice: bool,
+        k in 0usize..700,
+        seed: u64,
+    ) {
+        let mut p = PointsSoa::default();
+        for q in &pts {
+            p.push(if lattice { q.map(|v| (v * 1000.0).round() / 1000.0) } else { *q });
+        }
+        let (mut s, mut picks) = (FpsScratch::default(), Vec::new());
+        unidex_sim::vision::farthest_point_sampling(&p, k, seed, &mut s, &mut picks);
+        proptest::prop_assert_eq!(picks, naive_fps(&p, k, seed));
+    }
 }
 
 #[test]

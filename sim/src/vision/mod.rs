@@ -19,7 +19,7 @@ mod point_cloud;
 mod render;
 
 pub use camera::{CameraConfig, CameraRig, DEFAULT_FOV_DEG, DEFAULT_RESOLUTION};
-pub use fps::{farthest_point_sampling, fps_start, PointsSoa};
+pub use fps::{farthest_point_sampling, fps_start, FpsScratch, PointsSoa};
 pub use fuse::{CropConfig, FusedCloud, PointLabel};
 pub use noise::NoiseConfig;
 pub use point_cloud::{PointCloud, NUM_POINTS};
@@ -66,7 +66,7 @@ pub struct VisionScratch {
     order: Vec<(f32, usize)>,
     image: DepthImage,
     fused: FusedCloud,
-    dist: Vec<f32>,
+    fps: FpsScratch,
     picks: Vec<u32>,
 }
 
@@ -122,7 +122,7 @@ pub fn render_point_cloud(
         &scratch.fused,
         cfg.num_points,
         cfg.fps_seed,
-        &mut scratch.dist,
+        &mut scratch.fps,
         &mut scratch.picks,
     )
 }

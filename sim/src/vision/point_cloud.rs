@@ -2,7 +2,7 @@
 
 use sha2::{Digest, Sha256};
 
-use super::fps::farthest_point_sampling;
+use super::fps::{farthest_point_sampling, FpsScratch};
 use super::fuse::{FusedCloud, PointLabel};
 
 /// Points per cloud in UniDexGrasp++ B.1.
@@ -69,10 +69,10 @@ impl PointCloud {
         fused: &FusedCloud,
         n: usize,
         seed: u64,
-        dist: &mut Vec<f32>,
+        scratch: &mut FpsScratch,
         picks: &mut Vec<u32>,
     ) -> Self {
-        farthest_point_sampling(&fused.points, n, seed, dist, picks);
+        farthest_point_sampling(&fused.points, n, seed, scratch, picks);
         if picks.is_empty() {
             return PointCloud::empty(n);
         }

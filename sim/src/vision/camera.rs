@@ -138,6 +138,8 @@ pub(crate) struct CameraRays {
     pub tan_x: f32,
     /// Row-major ray directions (row 0 at the top of the image).
     pub dirs: Vec<Vector>,
+    /// Per-component reciprocals `1 / dirs[k]`, for the per-pixel box tests.
+    pub inv_dirs: Vec<Vector>,
 }
 
 impl CameraRays {
@@ -163,6 +165,7 @@ impl CameraRays {
                 dirs.push(forward + u * right + v * up);
             }
         }
+        let inv_dirs = dirs.iter().map(|d| Vector::ONE / *d).collect();
         CameraRays {
             config: *config,
             origin,
@@ -172,6 +175,7 @@ impl CameraRays {
             tan_y,
             tan_x,
             dirs,
+            inv_dirs,
         }
     }
 

@@ -8,8 +8,9 @@
 //! cheap AABB test. The table top (z = 0, [`TABLE_HALF_EXTENTS`]) is intersected
 //! analytically; the cameras sit above it, so it can only be a background.
 
+use rapier3d::math::Vector;
 use rapier3d::parry::bounding_volume::Aabb;
-use rapier3d::parry::query::{Ray, RayCast};
+use rapier3d::parry::query::Ray;
 use rapier3d::prelude::ColliderHandle;
 
 use super::camera::CameraRays;
@@ -113,10 +114,10 @@ pub(crate) fn render(
             for c in c0..c1 {
                 let k = r * w + c;
                 let best = image.depth[k];
-                let ray = Ray::new(cam.origin, cam.dirs[k]);
-                if !fc.aabb.intersects_local_ray(&ray, best) {
+                if !ray_meets_aabb(&fc.aabb, cam.origin, cam.dirs[k], cam.inv_dirs[k], best) {
                     continue;
                 }
+                let ray = Ray::new(cam.origin, cam.dirs[k]);
                 if let Some(t) = shape.cast_ray(pose, &ray, best, true) {
                     if t < best {
                         image.depth[k] = t;
@@ -127,6 +128,31 @@ pub(crate) fn render(
         }
     }
     debug_assert_eq!(image.depth.len(), w * h);
+}
+
+/// Whether the ray `origin + t dir` meets `aabb` for some t in [0, `max_t`]:
+/// parry's slab test (`Aabb::intersects_local_ray`), operation for operation, so
+/// with the same answer, but with the reciprocals `inv = 1 / dir` computed once
+/// per pixel instead of per test.
+fn ray_meets_aabb(aabb: &Aabb, origin: Vector, dir: Vector, inv: Vector, max_t: f32) -> bool {
+    let (mut t0, mut t1) = (0.0f32, max_t);
+    for i in 0..3 {
+        if dir[i] == 0.0 {
+            if origin[i] < aabb.mins[i] || origin[i] > aabb.maxs[i] {
+                return false;
+            }
+        } else {
+            let near = (aabb.mins[i] - origin[i]) * inv[i];
+            let far = (aabb.maxs[i] - origin[i]) * inv[i];
+            let (near, far) = if near > far { (far, near) } else { (near, far) };
+            t0 = t0.max(near);
+            t1 = t1.min(far);
+            if t0 > t1 {
+                return false;
+            }
+        }
+    }
+    true
 }
 
 /// Smallest depth along the optical axis of any AABB corner (m).
@@ -162,4 +188,42 @@ fn pixel_rect(aabb: &Aabb, cam: &CameraRays) -> Option<(usize, usize, usize, usi
     let (c0, c1) = (clamp(x0.floor(), w), clamp(x1.ceil() + 1.0, w));
     let (r0, r1) = (clamp(y0.floor(), h), clamp(y1.ceil() + 1.0, h));
     (c0 < c1 && r0 < r1).then_some((c0, c1, r0, r1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rapier3d::parry::query::RayCast;
+
+    #[test]
+    fn slab_test_answers_exactly_as_parrys_ray_aabb_test() {
+        // Random boxes and rays, with axis-parallel rays and rays starting on a box
+        // face or inside it among them.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let v = |rng: &mut rand_chacha::ChaCha8Rng| {
+            Vector::from(rng.random::<[f32; 3]>().map(|x| (x - 0.5) * 0.4))
+        };
+        let (mut hits, mut n) = (0, 0);
+        for case in 0..20_000 {
+            let (a, b) = (v(&mut rng), v(&mut rng));
+            let aabb = Aabb::new(a.min(b), a.max(b));
+            let mut origin = v(&mut rng) * 3.0;
+            // Aimed near the box, so that about half the rays reach it within max_t.
+            let u = Vector::from(rng.random::<[f32; 3]>()) * 1.2 - 0.1;
+            let mut dir = aabb.mins + u * (aabb.maxs - aabb.mins) - origin;
+            match case % 4 {
+                1 => dir[case / 4 % 3] = 0.0,
+                2 => origin[case / 4 % 3] = aabb.mins[case / 4 % 3],
+                _ => {}
+            }
+            let max_t = rng.random::<f32>() * 2.0;
+            let parry = aabb.intersects_local_ray(&Ray::new(origin, dir), max_t);
+            let ours = ray_meets_aabb(&aabb, origin, dir, Vector::ONE / dir, max_t);
+            assert_eq!(ours, parry, "case {case}");
+            hits += parry as usize;
+            n += 1;
+        }
+        assert!(hits > n / 10 && hits < n * 9 / 10, "{hits} of {n} rays hit");
+    }
 }

@@ -154,9 +154,8 @@ type Record = [f32; 4];
 /// Reusable buffers of [`farthest_point_sampling`]. Its contents never affect a result.
 #[derive(Clone, Debug, Default)]
 pub struct FpsScratch {
-    /// Leaf by leaf, in ascending input index: the points' coordinates (m), their
-    /// squared distance to the picked set (m², −∞ in padding slots) and their input
-    /// indices.
+    /// Leaf by leaf: the points' coordinates (m), their squared distance to the
+    /// picked set (m², −∞ in padding slots) and their input indices.
     x: Vec<Slots>,
     y: Vec<Slots>,
     z: Vec<Slots>,
@@ -282,10 +281,9 @@ impl FpsScratch {
                 2
             };
             let mid = node.len() / 2;
-            // Ties by input index: a total order, so the split is deterministic.
-            node.select_nth_unstable_by_key(mid, |r| {
-                (u64::from(orderable(r[axis])) << 32) | u64::from(r[3].to_bits())
-            });
+            // Which of two equal coordinates goes left is immaterial: the picks do
+            // not depend on the tree, only the time does.
+            node.select_nth_unstable_by(mid, |a, b| a[axis].total_cmp(&b[axis]));
             // Pushed right first so that leaves come out left to right.
             self.stack.push((start + mid, end));
             self.stack.push((start, start + mid));
@@ -311,9 +309,7 @@ impl FpsScratch {
     }
 
     /// Appends the leaf of the point records `node` with box `lo .. hi`.
-    fn push_leaf(&mut self, node: &mut [Record], lo: [f32; 3], hi: [f32; 3]) {
-        // Ascending input index, so that the first slot of a maximum is its lowest index.
-        node.sort_unstable_by_key(|r| r[3].to_bits());
+    fn push_leaf(&mut self, node: &[Record], lo: [f32; 3], hi: [f32; 3]) {
         let mut slots = [[0.0; LEAF_SIZE]; 3];
         let mut id = [u32::MAX; LEAF_SIZE];
         let mut d = [f32::NEG_INFINITY; LEAF_SIZE];
@@ -330,7 +326,8 @@ impl FpsScratch {
         self.z.push(z);
         self.d.push(d);
         self.id.push(id);
-        self.leaves.push(lo, hi, key(f32::INFINITY, id[0]));
+        let low = id.iter().copied().min().unwrap_or(u32::MAX);
+        self.leaves.push(lo, hi, key(f32::INFINITY, low));
     }
 }
 
@@ -345,39 +342,33 @@ fn update_leaf(
     id: &[u32; LEAF_SIZE],
     p: [f32; 3],
 ) -> u64 {
-    for i in 0..LEAF_SIZE {
-        let (dx, dy, dz) = (x[i] - p[0], y[i] - p[1], z[i] - p[2]);
-        let dd = dx * dx + dy * dy + dz * dz;
-        // A plain comparison (not f32::min) maps to one SIMD instruction. Padding
-        // slots hold −∞ and stay so.
-        d[i] = if dd < d[i] { dd } else { d[i] };
-    }
-    // The maximum as a halving tree of lane-wise maxima.
-    let mut m = *d;
-    let mut w = LEAF_SIZE / 2;
-    while w > 0 {
-        for l in 0..w {
-            m[l] = if m[l + w] > m[l] { m[l + w] } else { m[l] };
+    // Four running maxima, one per SIMD lane, so that the maximum comes with the update.
+    let mut m = [f32::NEG_INFINITY; 4];
+    for c in 0..LEAF_SIZE / 4 {
+        for l in 0..4 {
+            let i = 4 * c + l;
+            let (dx, dy, dz) = (x[i] - p[0], y[i] - p[1], z[i] - p[2]);
+            let dd = dx * dx + dy * dy + dz * dz;
+            // A plain comparison (not f32::min) maps to one SIMD instruction. Padding
+            // slots hold −∞ and stay so.
+            let v = if dd < d[i] { dd } else { d[i] };
+            d[i] = v;
+            m[l] = if v > m[l] { v } else { m[l] };
         }
-        w /= 2;
     }
-    let max = m[0];
+    let (a, b) = (m[0].max(m[1]), m[2].max(m[3]));
+    let max = a.max(b);
     let mut hits = 0u32;
     for i in 0..LEAF_SIZE {
         hits |= u32::from(d[i] == max) << i;
     }
-    // Slots are in ascending input index: the first hit is the lowest index.
-    key(max, id[hits.trailing_zeros() as usize])
-}
-
-/// A u32 whose unsigned order is the total order of `v` (`f32::total_cmp`).
-fn orderable(v: f32) -> u32 {
-    let b = v.to_bits();
-    if b >> 31 == 1 {
-        !b
-    } else {
-        b | 1 << 31
+    // The lowest input index among the slots at the maximum (almost always one).
+    let mut low = u32::MAX;
+    while hits != 0 {
+        low = low.min(id[hits.trailing_zeros() as usize]);
+        hits &= hits - 1;
     }
+    key(max, low)
 }
 
 /// Bounding box of point records (m).

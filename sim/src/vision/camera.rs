@@ -24,9 +24,9 @@ pub struct CameraConfig {
 }
 
 /// Default image side (pixels). With the hand closed around a 6 cm cube the five
-/// cameras see 1,778 hand + object points at 40 × 40 (1,138 at 32 × 32, too close
-/// to 1,024 for other objects and poses), in 1.45 ms per frame with FPS
-/// (`docs/benchmarks.md`, "Point cloud").
+/// cameras see 1,799 hand + object points at 40 × 40 (1,153 at 32 × 32, too close
+/// to 1,024 for other objects and poses), in about 0.6 ms per frame with FPS on a
+/// loaded core (`docs/benchmarks.md`, "Point cloud").
 pub const DEFAULT_RESOLUTION: usize = 40;
 
 /// Default vertical field of view (degrees): at 0.5 m it frames 0.58 m, the

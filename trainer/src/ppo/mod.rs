@@ -13,4 +13,7 @@ pub use buffer::RolloutBuffer;
 pub use config::PpoConfig;
 pub use gae::gae;
 pub use normalizer::RunningNorm;
-pub use update::{permutation, ppo_update, UpdateStats, LR_RANGE};
+pub use update::{
+    minibatch_kl, minibatch_loss_and_grad, permutation, ppo_update, MinibatchLoss, UpdateStats,
+    LR_RANGE,
+};

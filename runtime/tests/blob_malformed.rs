@@ -5,7 +5,7 @@ mod common;
 
 use common::{Policy, SMALL_DIMS};
 use proptest::prelude::*;
-use unidex_runtime::blob::Layout;
+use unidex_runtime::blob::{weight_index, Layout};
 use unidex_runtime::{crc32, BlobError, PolicyBlob, Section};
 
 fn small_blob() -> Vec<u8> {
@@ -57,12 +57,15 @@ fn header_errors_are_specific() {
     let mut c = b.clone();
     c[0] = b'X';
     assert_eq!(PolicyBlob::parse(&c).unwrap_err(), BlobError::BadMagic);
-    let mut c = b.clone();
-    c[8] = 2;
-    assert_eq!(
-        PolicyBlob::parse(&c).unwrap_err(),
-        BlobError::UnsupportedVersion(2)
-    );
+    // Version 1 (row-major weights) and any later version are refused.
+    for v in [1u8, 3] {
+        let mut c = b.clone();
+        c[8] = v;
+        assert_eq!(
+            PolicyBlob::parse(&c).unwrap_err(),
+            BlobError::UnsupportedVersion(u16::from(v))
+        );
+    }
     let mut c = b.clone();
     c[22] = 1; // flags
     assert_eq!(PolicyBlob::parse(&c).unwrap_err(), BlobError::BadHeader);
@@ -99,6 +102,39 @@ fn header_errors_are_specific() {
     ));
 }
 
+/// Weight and padding checks follow the row-group layout: rows in a partial last group and
+/// weights in the second piece column of a row are found where `weight_index` puts them.
+#[test]
+fn weight_checks_follow_the_row_group_layout() {
+    // Layer 0: 100 inputs (stride 128, two piece columns) → 13 outputs (groups of 8 and 5).
+    let dims = [100, 13, 24];
+    let b = Policy::random(&dims, 12).blob();
+    let l0 = Layout::new(&dims).unwrap().layers[0];
+    let at = |o: usize, i: usize| l0.weights + weight_index(13, l0.stride, o, i);
+    let parsed = PolicyBlob::parse(&b).unwrap();
+    let layer = parsed.layer(0);
+    for (o, i) in [(0, 0), (3, 99), (8, 64), (12, 99), (10, 1)] {
+        assert_eq!(layer.weight(o, i), b[at(o, i)] as i8);
+    }
+    for (o, i, value, want) in [
+        (10, 99, 0x80, BlobError::WeightOutOfRange { layer: 0 }),
+        (5, 70, 0x80, BlobError::WeightOutOfRange { layer: 0 }),
+        (10, 100, 1, BlobError::NonZeroPadding { layer: 0 }),
+        (12, 127, 0xFF, BlobError::NonZeroPadding { layer: 0 }),
+        (7, 101, 1, BlobError::NonZeroPadding { layer: 0 }),
+    ] {
+        let mut c = b.clone();
+        c[at(o, i)] = value;
+        reseal(&mut c);
+        assert_eq!(PolicyBlob::parse(&c).unwrap_err(), want, "W[{o}][{i}]");
+    }
+    // A real weight equal to 0 is not padding: zeroing one keeps the blob valid.
+    let mut c = b.clone();
+    c[at(12, 99)] = 0;
+    reseal(&mut c);
+    assert!(PolicyBlob::parse(&c).is_ok());
+}
+
 #[test]
 fn value_errors_behind_a_valid_crc_are_specific() {
     let b = small_blob();
@@ -116,7 +152,7 @@ fn value_errors_behind_a_valid_crc_are_specific() {
         BlobError::WeightOutOfRange { layer: 0 },
     );
     check(
-        &|c| c[l1.weights + l1.stride * 2 + 20] = 1,
+        &|c| c[l1.weights + weight_index(24, l1.stride, 2, 20)] = 1,
         BlobError::NonZeroPadding { layer: 1 },
     );
     check(

@@ -12,8 +12,13 @@ use unidex_runtime::{
     Controller, ControllerConfig, InferenceScratch, Instant, Kernel, Observation, PolicyBlob,
 };
 
-/// FNV-1a of the blob bytes written by the exporter for `Policy::random(&SMALL_DIMS, 2026)`.
-const SMALL_BLOB_HASH: u64 = 0x9b6f_b4e1_7668_0e22;
+/// FNV-1a of the blob bytes written by the exporter for `Policy::random(&SMALL_DIMS, 2026)`
+/// (format version 2).
+const SMALL_BLOB_HASH: u64 = 0x50c5_72d5_1cfa_21e9;
+/// The same for format version 1, which had it pinned as `SMALL_BLOB_HASH`. Every row of
+/// `SMALL_DIMS` fits one 64-byte piece, so the row-group layout of version 2 is byte for byte
+/// the row-major one: only the version field and the CRC differ.
+const SMALL_BLOB_V1_HASH: u64 = 0x9b6f_b4e1_7668_0e22;
 /// FNV-1a over 3,000 ticks of (position bits, velocity bits, mode code, limit flags).
 const SMALL_COMMANDS_HASH: u64 = 0x7749_b580_e3f5_7e23;
 /// FNV-1a of the Q15 actions of `Policy::random(&PAPER_DIMS, 2027)` on 4 seeded observations.
@@ -62,6 +67,12 @@ fn small_policy_blob_and_command_stream_are_golden_on_every_kernel() {
     let portable = command_stream_hash(&bytes, &policy, Kernel::Portable);
     println!("small blob hash {blob_hash:#018x}, commands hash {portable:#018x}");
     assert_eq!(blob_hash, SMALL_BLOB_HASH);
+    let mut v1 = bytes.clone();
+    v1[8..10].copy_from_slice(&1u16.to_le_bytes());
+    let n = v1.len() - 4;
+    let crc = unidex_runtime::crc32(&v1[..n]);
+    v1[n..].copy_from_slice(&crc.to_le_bytes());
+    assert_eq!(fnv1a(v1.iter().copied()), SMALL_BLOB_V1_HASH);
     assert_eq!(portable, SMALL_COMMANDS_HASH);
     for k in [Kernel::Avx2, Kernel::Avx512Vnni] {
         if k.verify().is_ok() {

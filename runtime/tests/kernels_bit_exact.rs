@@ -5,6 +5,7 @@ mod common;
 
 use common::{Policy, Rng};
 use proptest::prelude::*;
+use unidex_runtime::blob::weight_index;
 use unidex_runtime::reference::forward_quantised_q15;
 use unidex_runtime::{InferenceScratch, Kernel, PolicyBlob, VerifiedKernel};
 
@@ -27,20 +28,64 @@ fn detection_agrees_with_std() {
     println!("kernels available here: {:?}", available());
 }
 
+/// Scalar dot products over the blob's row-group layout (`weight_index`).
 fn scalar_dot(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
+    let n_out = out.len();
     for (o, acc) in out.iter_mut().enumerate() {
         *acc = (0..stride)
-            .map(|i| w[o * stride + i] as i8 as i32 * x[i] as i32)
+            .map(|i| w[weight_index(n_out, stride, o, i)] as i8 as i32 * x[i] as i32)
             .sum();
+    }
+}
+
+#[test]
+fn weight_index_is_a_bijection_onto_the_section() {
+    for n_out in [1usize, 5, 8, 9, 16, 23, 24, 1024] {
+        for stride in [64usize, 128, 320] {
+            let mut seen = vec![false; n_out * stride];
+            for o in 0..n_out {
+                for i in 0..stride {
+                    let k = weight_index(n_out, stride, o, i);
+                    assert!(!seen[k], "{n_out} {stride} {o} {i}");
+                    seen[k] = true;
+                }
+            }
+            assert!(seen.iter().all(|&s| s));
+        }
+    }
+    // Group 1 of 9 rows has one row: plain row-major for it; group 0 is interleaved.
+    assert_eq!(weight_index(9, 128, 8, 70), 8 * 128 + 70);
+    assert_eq!(weight_index(9, 128, 3, 70), 64 * 8 + 3 * 64 + 6);
+}
+
+/// Lengths past the rows' bytes are allowed and ignored (the layout depends on `out.len()`).
+#[test]
+fn dot_rows_ignores_bytes_after_the_rows() {
+    let (n_out, stride) = (13, 192);
+    let mut rng = Rng(5);
+    let mut w: Vec<u8> = (0..n_out * stride)
+        .map(|_| (rng.below(255) as i32 - 127) as i8 as u8)
+        .collect();
+    let x: Vec<i8> = (0..stride + 64)
+        .map(|_| rng.below(256) as u8 as i8)
+        .collect();
+    let mut want = vec![0i32; n_out];
+    scalar_dot(&w, stride, &x, &mut want);
+    w.extend(std::iter::repeat_n(0x55, 3 * stride));
+    for k in available() {
+        let mut got = vec![0i32; n_out];
+        k.dot_rows(&w, stride, &x, &mut got);
+        assert_eq!(got, want, "kernel {:?}", k.kernel());
     }
 }
 
 proptest! {
     #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
 
-    /// Random int8 rows (weights in [-127, 127], activations over the full int8 range).
+    /// Random int8 rows (weights in [-127, 127], activations over the full int8 range), for row
+    /// counts below, at and above whole groups of 8 (partial last groups included).
     #[test]
-    fn dot_rows_matches_scalar(n_out in 1usize..23, blocks in 1usize..9, seed in any::<u64>(), extreme in any::<bool>()) {
+    fn dot_rows_matches_scalar(n_out in 1usize..42, blocks in 1usize..9, seed in any::<u64>(), extreme in any::<bool>()) {
         let stride = 64 * blocks;
         let mut rng = Rng(seed);
         let w: Vec<u8> = (0..n_out * stride)

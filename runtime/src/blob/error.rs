@@ -33,7 +33,7 @@ pub enum BlobError {
     BadMagic,
     /// A format version this runtime does not read.
     UnsupportedVersion(u16),
-    /// Header length, flags or a reserved field is not what version 1 requires.
+    /// Header length, flags or a reserved field is not what this format version requires.
     BadHeader,
     /// Zero layers, more than [`super::MAX_LAYERS`], or a width of 0 / above [`super::MAX_DIM`].
     BadShape,

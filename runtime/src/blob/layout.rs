@@ -2,13 +2,29 @@
 
 use super::{
     BlobError, ACT_ENTRY_LEN, HEADER_LEN, LAYER_ENTRY_LEN, LUT_LEN, MAX_DIM, MAX_LAYERS,
-    OBS_ENTRY_LEN, REQUANT_ENTRY_LEN, ROW_ALIGN,
+    OBS_ENTRY_LEN, REQUANT_ENTRY_LEN, ROW_ALIGN, ROW_GROUP,
 };
 
 /// Bytes per stored weight row for an input width `n_in` (rounded up to [`ROW_ALIGN`]).
 #[must_use]
 pub const fn row_stride(n_in: usize) -> usize {
     n_in.div_ceil(ROW_ALIGN) * ROW_ALIGN
+}
+
+/// Byte index of weight `W[o][i]` within a layer's weight section (`n_out` rows of `stride`
+/// bytes, `o < n_out`, `i < stride`).
+///
+/// Rows are stored in groups of [`ROW_GROUP`]: group `g` holds rows `8g .. 8g + r_g` with
+/// `r_g = min(8, n_out - 8g)` and starts at byte `8g · stride`; inside it the 64-byte pieces go
+/// piece column by piece column, row by row (`[i / 64][o % 8][i % 64]`), so the group is read as
+/// one sequential stream by a kernel that computes its `r_g` outputs together.
+#[must_use]
+pub const fn weight_index(n_out: usize, stride: usize, o: usize, i: usize) -> usize {
+    let g = o / ROW_GROUP;
+    let first = g * ROW_GROUP;
+    let left = n_out.saturating_sub(first);
+    let rows = if left < ROW_GROUP { left } else { ROW_GROUP };
+    first * stride + (i / ROW_ALIGN) * ROW_ALIGN * rows + (o - first) * ROW_ALIGN + i % ROW_ALIGN
 }
 
 /// Where one layer's sections start (byte offsets from the start of the blob).
@@ -20,7 +36,7 @@ pub struct LayerLayout {
     pub n_out: usize,
     /// Bytes per weight row.
     pub stride: usize,
-    /// `n_out × stride` int8 weights, row-major `[out][in]`, zero padded.
+    /// `n_out × stride` int8 weights in row groups ([`weight_index`]), zero padded.
     pub weights: usize,
     /// `n_out` little-endian int32 biases.
     pub bias: usize,

@@ -9,14 +9,17 @@ mod reader;
 mod writer;
 
 pub use error::{BlobError, Section};
-pub use layout::{row_stride, LayerLayout, Layout};
+pub use layout::{row_stride, weight_index, LayerLayout, Layout};
 pub use reader::{LayerView, PolicyBlob};
 pub use writer::{write_blob, BlobSpec, LayerSpec};
 
 /// First 8 bytes of every policy blob.
 pub const MAGIC: [u8; 8] = *b"UDXPOLCY";
 /// Format version written by [`write_blob`] and the only one [`PolicyBlob::parse`] accepts.
-pub const FORMAT_VERSION: u16 = 1;
+///
+/// Version 2 stores each layer's weights in groups of [`ROW_GROUP`] rows interleaved in 64-byte
+/// pieces (version 1 was plain row-major); every other section is unchanged.
+pub const FORMAT_VERSION: u16 = 2;
 /// Size of the fixed header in bytes.
 pub const HEADER_LEN: usize = 32;
 /// Bytes per entry of the layer table.
@@ -36,6 +39,9 @@ pub const MAX_LAYERS: usize = 8;
 pub const MAX_DIM: usize = 4096;
 /// Weight rows are zero-padded to a multiple of this many bytes, so SIMD kernels need no tail.
 pub const ROW_ALIGN: usize = 64;
+/// Weight rows are stored in groups of this many consecutive output rows, interleaved piece by
+/// piece ([`weight_index`]), so a kernel computing a group's outputs reads one sequential stream.
+pub const ROW_GROUP: usize = 8;
 /// Largest accepted |int32 bias|.
 pub const MAX_ABS_BIAS: i32 = 1 << 30;
 /// The final layer's output is saturated to `[-Q15_ONE, Q15_ONE]`, the action `a = q / Q15_ONE`.

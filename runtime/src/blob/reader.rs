@@ -1,8 +1,9 @@
 //! Zero-copy, fully validating policy blob reader.
 
 use super::{
-    Activation, BlobError, Layout, Section, ACT_ENTRY_LEN, FORMAT_VERSION, HEADER_LEN,
-    LAYER_ENTRY_LEN, LUT_LEN, MAGIC, MAX_ABS_BIAS, MAX_LAYERS, OBS_ENTRY_LEN, REQUANT_ENTRY_LEN,
+    weight_index, Activation, BlobError, Layout, Section, ACT_ENTRY_LEN, FORMAT_VERSION,
+    HEADER_LEN, LAYER_ENTRY_LEN, LUT_LEN, MAGIC, MAX_ABS_BIAS, MAX_LAYERS, OBS_ENTRY_LEN,
+    REQUANT_ENTRY_LEN, ROW_ALIGN, ROW_GROUP,
 };
 use crate::crc32::crc32;
 use crate::fixed_point::Requant;
@@ -50,7 +51,8 @@ pub struct LayerView<'a> {
     pub n_out: usize,
     /// Bytes per weight row (`n_in` rounded up to 64; padding is zero).
     pub stride: usize,
-    /// Weights as raw bytes (`n_out × stride`, each byte an `i8`), row-major `[out][in]`.
+    /// Weights as raw bytes (`n_out × stride`, each byte an `i8`) in groups of
+    /// [`ROW_GROUP`](super::ROW_GROUP) interleaved rows ([`weight_index`]).
     pub weights: &'a [u8],
     bias: &'a [u8],
     requant: &'a [u8],
@@ -60,11 +62,15 @@ pub struct LayerView<'a> {
 }
 
 impl<'a> LayerView<'a> {
-    /// Weight `W[o][i]`.
+    /// Weight `W[o][i]` (`o < n_out`, `i < stride`; panics otherwise).
     #[inline(always)]
     #[must_use]
     pub fn weight(&self, o: usize, i: usize) -> i8 {
-        self.weights[o * self.stride + i] as i8
+        assert!(
+            o < self.n_out && i < self.stride,
+            "weight index out of range"
+        );
+        self.weights[weight_index(self.n_out, self.stride, o, i)] as i8
     }
 
     /// Int32 bias of output `o` (in units of `input scale × weight scale of row o`).
@@ -239,12 +245,19 @@ impl<'a> PolicyBlob<'a> {
         for li in 0..l.n_layers {
             let layer = self.layer(li);
             let tag = li as u8;
-            for row in layer.weights.chunks_exact(layer.stride) {
-                if row[..layer.n_in].contains(&0x80) {
-                    return Err(BlobError::WeightOutOfRange { layer: tag });
-                }
-                if row[layer.n_in..].iter().any(|&p| p != 0) {
-                    return Err(BlobError::NonZeroPadding { layer: tag });
+            // Walk the row groups in storage order; in every 64-byte piece the bytes below
+            // `n_in - column` are weights, the rest (last piece column only) padding.
+            for group in layer.weights.chunks(ROW_GROUP * layer.stride) {
+                let rows = group.len() / layer.stride;
+                for (k, piece) in group.chunks_exact(ROW_ALIGN).enumerate() {
+                    let column = (k / rows) * ROW_ALIGN;
+                    let valid = layer.n_in.saturating_sub(column).min(ROW_ALIGN);
+                    if piece[..valid].contains(&0x80) {
+                        return Err(BlobError::WeightOutOfRange { layer: tag });
+                    }
+                    if piece[valid..].iter().any(|&p| p != 0) {
+                        return Err(BlobError::NonZeroPadding { layer: tag });
+                    }
                 }
             }
             for o in 0..layer.n_out {

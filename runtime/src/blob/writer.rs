@@ -12,9 +12,9 @@
 //! - output layer: `M = s_in · s_w[o] · 32767`, i.e. an action in Q15 saturated to `[-1, 1]`.
 
 use super::{
-    Activation, BlobError, Layout, Section, ACT_ENTRY_LEN, FORMAT_VERSION, HEADER_LEN,
-    LAYER_ENTRY_LEN, LUT_LEN, MAGIC, MAX_ABS_BIAS, MAX_DIM, MAX_LAYERS, OBS_ENTRY_LEN, Q15_ONE,
-    REQUANT_ENTRY_LEN,
+    weight_index, Activation, BlobError, Layout, Section, ACT_ENTRY_LEN, FORMAT_VERSION,
+    HEADER_LEN, LAYER_ENTRY_LEN, LUT_LEN, MAGIC, MAX_ABS_BIAS, MAX_DIM, MAX_LAYERS, OBS_ENTRY_LEN,
+    Q15_ONE, REQUANT_ENTRY_LEN,
 };
 use crate::crc32::crc32;
 use crate::fixed_point::{round_saturate, Requant};
@@ -289,7 +289,7 @@ pub fn write_blob(spec: &BlobSpec<'_>, out: &mut [u8]) -> Result<usize, BlobErro
             let s_w = if wmax > 0.0 { wmax / 127.0 } else { 1.0 };
             for (i, &w) in row.iter().enumerate() {
                 let q = round_f64(w as f64 / s_w).clamp(-127.0, 127.0) as i8;
-                out[ll.weights + o * ll.stride + i] = q as u8;
+                out[ll.weights + weight_index(ll.n_out, ll.stride, o, i)] = q as u8;
             }
             let acc_scale = s_in * s_w;
             let b = round_f64(ls.bias[o] as f64 / acc_scale);

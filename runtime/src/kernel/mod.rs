@@ -18,9 +18,11 @@ pub use cpu_features::CpuFeatures;
 pub enum Kernel {
     /// Plain Rust loops; runs everywhere.
     Portable,
-    /// x86_64 AVX2: `vpsignb` + `vpmaddubsw` + `vpmaddwd`, 32 MACs per step.
+    /// x86_64 AVX2: `vpsignb` + `vpmaddubsw` + `vpmaddwd`, 32 MACs per step, one row group
+    /// (8 outputs) at a time.
     Avx2,
-    /// x86_64 AVX-512BW + VNNI: masked negate + `vpdpbusd`, 64 MACs per step.
+    /// x86_64 AVX-512BW + VNNI: masked negate + `vpdpbusd`, 64 MACs per step, one row group
+    /// (8 outputs) at a time.
     Avx512Vnni,
 }
 
@@ -100,8 +102,10 @@ impl VerifiedKernel {
         self.0
     }
 
-    /// `out[o] = Σ_i w[o · stride + i] · x[i]` for `o < out.len()`, `i < stride`, with weights
-    /// and activations as int8 (weights passed as their raw bytes).
+    /// `out[o] = Σ_i W[o][i] · x[i]` for `o < out.len()`, `i < stride`, with weights and
+    /// activations as int8 (weights passed as their raw bytes) and `W[o][i]` stored at
+    /// `w[weight_index(out.len(), stride, o, i)]`: the blob's layout of `out.len()` rows in groups
+    /// of [`ROW_GROUP`](crate::blob::ROW_GROUP) interleaved rows ([`crate::blob::weight_index`]).
     ///
     /// Requires `stride % 64 == 0`, `w.len() ≥ out.len() · stride`, `x.len() ≥ stride`, no weight
     /// equal to -128 and `stride ≤ 4096` (then no sum can overflow). Panics if the lengths are
@@ -112,6 +116,8 @@ impl VerifiedKernel {
             stride.is_multiple_of(64) && w.len() >= out.len() * stride && x.len() >= stride,
             "dot_rows: bad shapes"
         );
+        // Exactly the rows' bytes: the group layout depends on the number of rows.
+        let w = &w[..out.len() * stride];
         match self.0 {
             Kernel::Portable => portable::dot_rows(w, stride, x, out),
             #[cfg(target_arch = "x86_64")]

@@ -3,8 +3,15 @@
 //! `vpmaddubsw` multiplies unsigned by signed bytes; with `|x|` as the unsigned operand and
 //! `sign(w, x)` as the signed one, each product equals `w · x` and a pair sum is at most
 //! `2 · 128 · 127 = 32512`, so the int16 saturation never triggers and the result is exact.
+//!
+//! Like the AVX-512 kernel, one row group (8 outputs, one sequential weight stream in the blob's
+//! layout) at a time, with a software prefetch ahead in the stream.
 
+use crate::blob::{ROW_ALIGN, ROW_GROUP};
 use core::arch::x86_64::*;
+
+/// How far ahead of the current piece the weight stream is prefetched (bytes).
+const PREFETCH_AHEAD: usize = 4096;
 
 /// Load 32 bytes at `p`.
 ///
@@ -17,6 +24,14 @@ unsafe fn load(p: *const u8) -> __m256i {
     unsafe { _mm256_loadu_si256(p.cast()) }
 }
 
+/// Hint the cache to fetch the line at `p`. Never faults and never dereferences in the Rust
+/// sense, so any address (computed with `wrapping_add`, possibly past the slice) is fine.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn prefetch(p: *const u8) {
+    _mm_prefetch::<_MM_HINT_T0>(p.cast());
+}
+
 #[inline]
 #[target_feature(enable = "avx2")]
 fn hsum(v: __m256i) -> i32 {
@@ -26,10 +41,29 @@ fn hsum(v: __m256i) -> i32 {
     _mm_cvtsi128_si32(s)
 }
 
+/// Lane sums of 8 vectors: element `r` of the result is the sum of the 8 lanes of `v[r]`.
 #[inline]
 #[target_feature(enable = "avx2")]
+fn reduce8(v: [__m256i; 8]) -> __m256i {
+    // hadd pairs neighbours: after three rounds each lane holds a partial sum of one vector,
+    // 128-bit lane 0 for the low halves and lane 1 for the high halves.
+    let a = _mm256_hadd_epi32(v[0], v[1]);
+    let b = _mm256_hadd_epi32(v[2], v[3]);
+    let c = _mm256_hadd_epi32(v[4], v[5]);
+    let d = _mm256_hadd_epi32(v[6], v[7]);
+    let ab = _mm256_hadd_epi32(a, b); // [0,1,2,3 | 0,1,2,3] partials
+    let cd = _mm256_hadd_epi32(c, d); // [4,5,6,7 | 4,5,6,7]
+    let lo = _mm256_permute2x128_si256::<0x20>(ab, cd); // low halves: [0..3 | 4..7]
+    let hi = _mm256_permute2x128_si256::<0x31>(ab, cd); // high halves
+    _mm256_add_epi32(lo, hi)
+}
+
+/// `acc + w · x` for 32 bytes, pair sums widened to int32.
+///
 /// # Safety
 /// `w` must be valid for reads of 32 bytes.
+#[inline]
+#[target_feature(enable = "avx2")]
 unsafe fn step(acc: __m256i, w: *const u8, xa: __m256i, xv: __m256i) -> __m256i {
     // SAFETY: guaranteed by the caller.
     let wv = unsafe { load(w) };
@@ -37,48 +71,65 @@ unsafe fn step(acc: __m256i, w: *const u8, xa: __m256i, xv: __m256i) -> __m256i 
     _mm256_add_epi32(acc, _mm256_madd_epi16(p, _mm256_set1_epi16(1)))
 }
 
-/// See [`super::VerifiedKernel::dot_rows`].
+/// See [`super::VerifiedKernel::dot_rows`] (here `w` holds exactly `out.len()` rows).
 ///
 /// # Panics
-/// Unless `stride % 32 == 0`, `w.len() ≥ out.len() · stride` and `x.len() ≥ stride` (these make
+/// Unless `stride % 64 == 0`, `w.len() == out.len() · stride` and `x.len() ≥ stride` (these make
 /// every load below in bounds).
 #[target_feature(enable = "avx2")]
 pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
-    assert!(stride.is_multiple_of(32) && w.len() >= out.len() * stride && x.len() >= stride);
+    assert!(stride.is_multiple_of(ROW_ALIGN) && w.len() == out.len() * stride);
+    assert!(x.len() >= stride);
     let xp = x.as_ptr().cast::<u8>();
-    let n = out.len();
-    let mut o = 0;
-    while o < n {
-        let rows = (n - o).min(4);
-        // SAFETY (all loads): row `o + r < n` starts at `(o + r) · stride` and every offset
-        // `c < stride` is a multiple of 32, so each 32-byte load ends within `n · stride ≤
-        // w.len()`; the `x` loads end within `stride ≤ x.len()`. Rows past `n` (when fewer than 4
-        // remain) alias row `o` and their sums are discarded.
-        let r0 = unsafe { w.as_ptr().add(o * stride) };
-        let row = |r: usize| {
-            if r < rows {
-                unsafe { r0.add(r * stride) }
-            } else {
-                r0
-            }
-        };
-        let (r1, r2, r3) = (row(1), row(2), row(3));
-        let z = _mm256_setzero_si256();
-        let (mut a0, mut a1, mut a2, mut a3) = (z, z, z, z);
-        let mut c = 0;
-        while c < stride {
-            unsafe {
-                let xv = load(xp.add(c));
+    let columns = stride / ROW_ALIGN;
+    let full = out.len() / ROW_GROUP;
+    let z = _mm256_setzero_si256();
+    for g in 0..full {
+        // SAFETY (all loads in this group): group `g` occupies bytes `8g · stride ..
+        // 8(g + 1) · stride ≤ w.len()`, as `columns · 8` pieces of 64 bytes read in order by `p`;
+        // the `x` loads end within `stride ≤ x.len()`.
+        let mut p = unsafe { w.as_ptr().add(g * ROW_GROUP * stride) };
+        let mut acc = [z; ROW_GROUP];
+        for c in 0..columns {
+            for half in [0, 32] {
+                // SAFETY: see above.
+                let xv = unsafe { load(xp.add(c * ROW_ALIGN + half)) };
                 let xa = _mm256_abs_epi8(xv);
-                a0 = step(a0, r0.add(c), xa, xv);
-                a1 = step(a1, r1.add(c), xa, xv);
-                a2 = step(a2, r2.add(c), xa, xv);
-                a3 = step(a3, r3.add(c), xa, xv);
+                for (r, a) in acc.iter_mut().enumerate() {
+                    if half == 0 {
+                        prefetch(p.wrapping_add(r * ROW_ALIGN + PREFETCH_AHEAD));
+                    }
+                    // SAFETY: see above.
+                    *a = unsafe { step(*a, p.add(r * ROW_ALIGN + half), xa, xv) };
+                }
             }
-            c += 32;
+            // SAFETY: at most one past the group's end, which is within or one past `w`.
+            p = unsafe { p.add(ROW_GROUP * ROW_ALIGN) };
         }
-        let sums = [hsum(a0), hsum(a1), hsum(a2), hsum(a3)];
-        out[o..o + rows].copy_from_slice(&sums[..rows]);
-        o += rows;
+        let mut sums = [0i32; ROW_GROUP];
+        // SAFETY: `sums` is 32 writable bytes.
+        unsafe { _mm256_storeu_si256(sums.as_mut_ptr().cast(), reduce8(acc)) };
+        out[g * ROW_GROUP..(g + 1) * ROW_GROUP].copy_from_slice(&sums);
+    }
+    // The last, partial group (`rows < 8`): its pieces are `[column][row]` with `rows` rows.
+    let first = full * ROW_GROUP;
+    let rows = out.len() - first;
+    for r in 0..rows {
+        let mut a = z;
+        for c in 0..columns {
+            for half in [0, 32] {
+                // SAFETY: piece (c, r) of the partial group starts at `first · stride + (c · rows
+                // + r) · 64` and ends within `first · stride + rows · stride = w.len()`; the `x`
+                // load ends within `stride ≤ x.len()`.
+                unsafe {
+                    let xv = load(xp.add(c * ROW_ALIGN + half));
+                    let piece = w
+                        .as_ptr()
+                        .add(first * stride + (c * rows + r) * ROW_ALIGN + half);
+                    a = step(a, piece, _mm256_abs_epi8(xv), xv);
+                }
+            }
+        }
+        out[first + r] = hsum(a);
     }
 }

@@ -3,8 +3,18 @@
 //! `vpdpbusd` multiplies unsigned by signed bytes and adds groups of four into int32 lanes
 //! without saturation. The signed × signed product is formed as `|x| · (x < 0 ? -w : w)`,
 //! the negation done with a byte mask from the sign bits of `x`; exact since `w ≠ -128`.
+//!
+//! The weights come in the blob's row groups (`blob::weight_index`): a full group of 8 rows is
+//! one sequential stream of 64-byte pieces `[column][row]`, so each loaded input vector serves 8
+//! accumulators, and the 8 sums are reduced together at the end of the group. A software
+//! prefetch [`PREFETCH_AHEAD`] bytes ahead in that stream keeps more L2/L3 misses in flight
+//! than the hardware prefetcher alone (it stops at 4 KiB page boundaries).
 
+use crate::blob::{ROW_ALIGN, ROW_GROUP};
 use core::arch::x86_64::*;
+
+/// How far ahead of the current piece the weight stream is prefetched (bytes).
+const PREFETCH_AHEAD: usize = 4096;
 
 /// Load 64 bytes at `p`.
 ///
@@ -17,10 +27,20 @@ unsafe fn load(p: *const u8) -> __m512i {
     unsafe { _mm512_loadu_si512(p.cast()) }
 }
 
+/// Hint the cache to fetch the line at `p`. Never faults and never dereferences in the Rust
+/// sense, so any address (computed with `wrapping_add`, possibly past the slice) is fine.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+fn prefetch(p: *const u8) {
+    _mm_prefetch::<_MM_HINT_T0>(p.cast());
+}
+
+/// `acc + |x| · (x < 0 ? -w : w)` summed by fours, for the 64 weight bytes at `w`.
+///
 /// # Safety
 /// `w` must be valid for reads of 64 bytes.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
 unsafe fn step(acc: __m512i, w: *const u8, xa: __m512i, neg: __mmask64) -> __m512i {
     // SAFETY: guaranteed by the caller.
     let wv = unsafe { load(w) };
@@ -28,54 +48,90 @@ unsafe fn step(acc: __m512i, w: *const u8, xa: __m512i, neg: __mmask64) -> __m51
     _mm512_dpbusd_epi32(acc, xa, ws)
 }
 
-/// See [`super::VerifiedKernel::dot_rows`].
+/// Fold 512 → 256 bits pairwise: lanes 0-7 hold partial sums of `a`, lanes 8-15 of `b`.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+fn fold(a: __m512i, b: __m512i) -> __m512i {
+    let lo = _mm512_shuffle_i64x2::<0b01_00_01_00>(a, b);
+    let hi = _mm512_shuffle_i64x2::<0b11_10_11_10>(a, b);
+    _mm512_add_epi32(lo, hi)
+}
+
+/// Fold two [`fold`] results: 128-bit lane `k` holds 4 partial sums of the `k`-th vector.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+fn fold2(a: __m512i, b: __m512i) -> __m512i {
+    let lo = _mm512_shuffle_i64x2::<0b10_00_10_00>(a, b);
+    let hi = _mm512_shuffle_i64x2::<0b11_01_11_01>(a, b);
+    _mm512_add_epi32(lo, hi)
+}
+
+/// Lane sums of 8 vectors: element `r` of the result is the sum of the 16 lanes of `v[r]`.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+fn reduce8(v: [__m512i; 8]) -> __m256i {
+    let t0 = fold2(fold(v[0], v[1]), fold(v[2], v[3]));
+    let t1 = fold2(fold(v[4], v[5]), fold(v[6], v[7]));
+    // Within each 128-bit lane k: [t0₀+t0₂, t1₀+t1₂, t0₁+t0₃, t1₁+t1₃], then add the halves:
+    // lane 4k = sum of v[k], lane 4k + 1 = sum of v[4 + k].
+    let c = _mm512_add_epi32(_mm512_unpacklo_epi32(t0, t1), _mm512_unpackhi_epi32(t0, t1));
+    let d = _mm512_add_epi32(c, _mm512_shuffle_epi32::<0b01_00_11_10>(c));
+    let idx = _mm512_setr_epi32(0, 4, 8, 12, 1, 5, 9, 13, 0, 0, 0, 0, 0, 0, 0, 0);
+    _mm512_castsi512_si256(_mm512_permutexvar_epi32(idx, d))
+}
+
+/// See [`super::VerifiedKernel::dot_rows`] (here `w` holds exactly `out.len()` rows).
 ///
 /// # Panics
-/// Unless `stride % 64 == 0`, `w.len() ≥ out.len() · stride` and `x.len() ≥ stride` (these make
+/// Unless `stride % 64 == 0`, `w.len() == out.len() · stride` and `x.len() ≥ stride` (these make
 /// every load below in bounds).
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
 pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
-    assert!(stride.is_multiple_of(64) && w.len() >= out.len() * stride && x.len() >= stride);
+    assert!(stride.is_multiple_of(ROW_ALIGN) && w.len() == out.len() * stride);
+    assert!(x.len() >= stride);
     let xp = x.as_ptr().cast::<u8>();
-    let n = out.len();
-    let mut o = 0;
-    while o < n {
-        let rows = (n - o).min(4);
-        // SAFETY (all loads): row `o + r < n` starts at `(o + r) · stride` and every offset
-        // `c < stride` is a multiple of 64, so each 64-byte load ends within `n · stride ≤
-        // w.len()`; the `x` loads end within `stride ≤ x.len()`. Rows past `n` (when fewer than 4
-        // remain) alias row `o` and their sums are discarded.
-        let r0 = unsafe { w.as_ptr().add(o * stride) };
-        let row = |r: usize| {
-            if r < rows {
-                unsafe { r0.add(r * stride) }
-            } else {
-                r0
+    let columns = stride / ROW_ALIGN;
+    let full = out.len() / ROW_GROUP;
+    let z = _mm512_setzero_si512();
+    for g in 0..full {
+        // SAFETY (all loads in this group): group `g` occupies bytes `8g · stride ..
+        // 8(g + 1) · stride ≤ w.len()`, as `columns · 8` pieces of 64 bytes read in order by `p`;
+        // the `x` loads end within `stride ≤ x.len()`.
+        let mut p = unsafe { w.as_ptr().add(g * ROW_GROUP * stride) };
+        let mut acc = [z; ROW_GROUP];
+        for c in 0..columns {
+            // SAFETY: see above.
+            let xv = unsafe { load(xp.add(c * ROW_ALIGN)) };
+            let xa = _mm512_abs_epi8(xv);
+            let neg = _mm512_movepi8_mask(xv);
+            for (r, a) in acc.iter_mut().enumerate() {
+                prefetch(p.wrapping_add(r * ROW_ALIGN + PREFETCH_AHEAD));
+                // SAFETY: see above.
+                *a = unsafe { step(*a, p.add(r * ROW_ALIGN), xa, neg) };
             }
-        };
-        let (r1, r2, r3) = (row(1), row(2), row(3));
-        let z = _mm512_setzero_si512();
-        let (mut a0, mut a1, mut a2, mut a3) = (z, z, z, z);
-        let mut c = 0;
-        while c < stride {
-            unsafe {
-                let xv = load(xp.add(c));
-                let xa = _mm512_abs_epi8(xv);
-                let neg = _mm512_movepi8_mask(xv);
-                a0 = step(a0, r0.add(c), xa, neg);
-                a1 = step(a1, r1.add(c), xa, neg);
-                a2 = step(a2, r2.add(c), xa, neg);
-                a3 = step(a3, r3.add(c), xa, neg);
-            }
-            c += 64;
+            // SAFETY: at most one past the group's end, which is within or one past `w`.
+            p = unsafe { p.add(ROW_GROUP * ROW_ALIGN) };
         }
-        let sums = [
-            _mm512_reduce_add_epi32(a0),
-            _mm512_reduce_add_epi32(a1),
-            _mm512_reduce_add_epi32(a2),
-            _mm512_reduce_add_epi32(a3),
-        ];
-        out[o..o + rows].copy_from_slice(&sums[..rows]);
-        o += rows;
+        let mut sums = [0i32; ROW_GROUP];
+        // SAFETY: `sums` is 32 writable bytes.
+        unsafe { _mm256_storeu_si256(sums.as_mut_ptr().cast(), reduce8(acc)) };
+        out[g * ROW_GROUP..(g + 1) * ROW_GROUP].copy_from_slice(&sums);
+    }
+    // The last, partial group (`rows < 8`): its pieces are `[column][row]` with `rows` rows.
+    let first = full * ROW_GROUP;
+    let rows = out.len() - first;
+    for r in 0..rows {
+        let mut a = z;
+        for c in 0..columns {
+            // SAFETY: piece (c, r) of the partial group starts at `first · stride + (c · rows +
+            // r) · 64` and ends within `first · stride + rows · stride = w.len()`; the `x` load
+            // ends within `stride ≤ x.len()`.
+            unsafe {
+                let xv = load(xp.add(c * ROW_ALIGN));
+                let piece = w.as_ptr().add(first * stride + (c * rows + r) * ROW_ALIGN);
+                a = step(a, piece, _mm512_abs_epi8(xv), _mm512_movepi8_mask(xv));
+            }
+        }
+        out[first + r] = _mm512_reduce_add_epi32(a);
     }
 }

@@ -109,23 +109,24 @@ impl<const MAX_W: usize> InferenceScratch<MAX_W> {
             };
             let acc = &mut self.acc[..layer.n_out];
             kernel.dot_rows(layer.weights, layer.stride, &x[..layer.stride], acc);
-            // Bias, requantisation and LUT, reading the blob's little-endian entries in place.
-            let entries = layer
-                .bias_bytes()
-                .chunks_exact(4)
-                .zip(layer.requant_bytes().chunks_exact(8));
-            if layer.is_output() {
-                for ((a, q), (b, r)) in acc.iter().zip(out_q15.iter_mut()).zip(entries) {
-                    let s = a.wrapping_add(i32::from_le_bytes([b[0], b[1], b[2], b[3]]));
-                    *q = requant_of(r).apply_clamped(s, -Q15_ONE, Q15_ONE);
+            // Bias and requantisation (vectorised by the kernel, reading the blob's little-endian
+            // entries in place), then the LUT.
+            let (bias, requant) = (layer.bias_bytes(), layer.requant_bytes());
+            match layer.lut() {
+                None => {
+                    kernel.requantise(acc, bias, requant, -Q15_ONE, Q15_ONE);
+                    for (q, &a) in out_q15.iter_mut().zip(acc.iter()) {
+                        *q = a;
+                    }
                 }
-            } else {
-                for ((a, v), (b, r)) in acc.iter().zip(y.iter_mut()).zip(entries) {
-                    let s = a.wrapping_add(i32::from_le_bytes([b[0], b[1], b[2], b[3]]));
-                    *v = layer.activate(requant_of(r).apply_clamped(s, -128, 127));
+                Some(lut) => {
+                    kernel.requantise(acc, bias, requant, -128, 127);
+                    for (v, &q) in y.iter_mut().zip(acc.iter()) {
+                        *v = lut[(q + 128) as u8 as usize] as i8;
+                    }
+                    let next_stride = crate::blob::row_stride(layer.n_out);
+                    y[layer.n_out..next_stride].fill(0);
                 }
-                let next_stride = crate::blob::row_stride(layer.n_out);
-                y[layer.n_out..next_stride].fill(0);
             }
         }
         Ok(())
@@ -151,15 +152,6 @@ impl<const MAX_W: usize> InferenceScratch<MAX_W> {
         self.run(blob, kernel, &mut q15[..n])?;
         dequantise_action(blob, &q15[..n], out);
         Ok(())
-    }
-}
-
-/// Decode one 8-byte requantisation entry.
-#[inline(always)]
-fn requant_of(r: &[u8]) -> crate::fixed_point::Requant {
-    crate::fixed_point::Requant {
-        multiplier: i32::from_le_bytes([r[0], r[1], r[2], r[3]]),
-        shift: u32::from_le_bytes([r[4], r[5], r[6], r[7]]),
     }
 }
 

@@ -7,7 +7,7 @@ use common::{Policy, Rng};
 use proptest::prelude::*;
 use unidex_runtime::blob::weight_index;
 use unidex_runtime::reference::forward_quantised_q15;
-use unidex_runtime::{InferenceScratch, Kernel, PolicyBlob, VerifiedKernel};
+use unidex_runtime::{InferenceScratch, Kernel, PolicyBlob, Requant, VerifiedKernel};
 
 fn available() -> Vec<VerifiedKernel> {
     Kernel::ALL.iter().filter_map(|k| k.verify().ok()).collect()
@@ -99,6 +99,43 @@ proptest! {
         for k in available() {
             let mut got = vec![0i32; n_out];
             k.dot_rows(&w, stride, &x, &mut got);
+            prop_assert_eq!(&got, &want, "kernel {:?}", k.kernel());
+        }
+    }
+
+    /// The vectorised epilogue equals `Requant::apply_clamped` after a wrapping bias add, for
+    /// extreme accumulators, biases, multipliers and shifts, both clamp ranges, and lengths
+    /// that leave a scalar tail.
+    #[test]
+    fn requantise_matches_scalar(n in 0usize..41, seed in any::<u64>(), output in any::<bool>()) {
+        let mut rng = Rng(seed);
+        let pick = |rng: &mut Rng, edges: &[i64], lo: i64, hi: i64| -> i64 {
+            if rng.below(3) == 0 {
+                edges[rng.below(edges.len())]
+            } else {
+                lo + (rng.next_u64() % (hi - lo + 1) as u64) as i64
+            }
+        };
+        let mut acc = Vec::new();
+        let mut bias = Vec::new();
+        let mut requant = Vec::new();
+        let mut want = Vec::new();
+        let (lo, hi) = if output { (-32767, 32767) } else { (-128, 127) };
+        for _ in 0..n {
+            let a = pick(&mut rng, &[i32::MIN as i64, i32::MAX as i64, 0, -1, 1], i32::MIN as i64, i32::MAX as i64) as i32;
+            let b = pick(&mut rng, &[-(1 << 30), 1 << 30, 0], -(1 << 30), 1 << 30) as i32;
+            let m = pick(&mut rng, &[0, 1, 1 << 30, i32::MAX as i64], 0, i32::MAX as i64) as i32;
+            let sh = pick(&mut rng, &[1, 2, 31, 32, 61, 62], 1, 62) as u32;
+            acc.push(a);
+            bias.extend_from_slice(&b.to_le_bytes());
+            requant.extend_from_slice(&m.to_le_bytes());
+            requant.extend_from_slice(&sh.to_le_bytes());
+            let r = Requant { multiplier: m, shift: sh };
+            want.push(r.apply_clamped(a.wrapping_add(b), lo, hi));
+        }
+        for k in available() {
+            let mut got = acc.clone();
+            k.requantise(&mut got, &bias, &requant, lo, hi);
             prop_assert_eq!(&got, &want, "kernel {:?}", k.kernel());
         }
     }

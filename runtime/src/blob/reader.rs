@@ -102,6 +102,13 @@ impl<'a> LayerView<'a> {
         }
     }
 
+    /// The 256-entry activation table (`None` for the output layer): entry `q + 128` is the
+    /// activation of the int8 pre-activation `q`.
+    #[must_use]
+    pub fn lut(&self) -> Option<&'a [u8; LUT_LEN]> {
+        self.lut
+    }
+
     /// Biases as raw little-endian bytes (`4 · n_out`).
     #[must_use]
     pub fn bias_bytes(&self) -> &'a [u8] {

@@ -131,4 +131,34 @@ impl VerifiedKernel {
             _ => portable::dot_rows(w, stride, x, out),
         }
     }
+
+    /// Layer epilogue in place: `acc[o] = clamp(requant[o](acc[o] + bias[o]), lo, hi)`, with
+    /// `bias` the layer's little-endian int32 entries and `requant` its (multiplier, shift)
+    /// pairs as stored in the blob ([`crate::blob::LayerView::bias_bytes`],
+    /// [`crate::blob::LayerView::requant_bytes`]); exactly
+    /// [`Requant::apply_clamped`](crate::Requant::apply_clamped) after a wrapping add.
+    ///
+    /// Requires `bias.len() ≥ 4 · acc.len()`, `requant.len() ≥ 8 · acc.len()`, multipliers in
+    /// `[0, 2^31)`, shifts in `1..=62` (what [`crate::PolicyBlob::parse`] checks) and
+    /// `lo ≤ hi`. Panics if the lengths are wrong (never reached from the controller).
+    #[inline]
+    pub fn requantise(self, acc: &mut [i32], bias: &[u8], requant: &[u8], lo: i32, hi: i32) {
+        assert!(
+            bias.len() >= 4 * acc.len()
+                && requant.len() >= crate::blob::REQUANT_ENTRY_LEN * acc.len(),
+            "requantise: bad shapes"
+        );
+        match self.0 {
+            Kernel::Portable => portable::requantise(acc, bias, requant, lo, hi),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: a VerifiedKernel(Avx2) exists only if CPUID reported AVX2 with OS support,
+            // and the shape assert above is the kernel's bounds precondition.
+            Kernel::Avx2 => unsafe { x86_avx2::requantise(acc, bias, requant, lo, hi) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above, for AVX-512F/BW/VNNI with ZMM state enabled by the OS.
+            Kernel::Avx512Vnni => unsafe { x86_avx512::requantise(acc, bias, requant, lo, hi) },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => portable::requantise(acc, bias, requant, lo, hi),
+        }
+    }
 }

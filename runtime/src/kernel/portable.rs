@@ -1,7 +1,8 @@
 //! Portable int8 dot products: plain loops over 64-byte pieces, which compilers vectorise
 //! (integer sums are associative, so any vectorisation gives the same result).
 
-use crate::blob::{ROW_ALIGN, ROW_GROUP};
+use crate::blob::{REQUANT_ENTRY_LEN, ROW_ALIGN, ROW_GROUP};
+use crate::fixed_point::Requant;
 
 /// See [`super::VerifiedKernel::dot_rows`].
 pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
@@ -23,5 +24,20 @@ pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
                 *s += block;
             }
         }
+    }
+}
+
+/// See [`super::VerifiedKernel::requantise`] (also the SIMD kernels' tail).
+pub(super) fn requantise(acc: &mut [i32], bias: &[u8], requant: &[u8], lo: i32, hi: i32) {
+    let entries = bias
+        .chunks_exact(4)
+        .zip(requant.chunks_exact(REQUANT_ENTRY_LEN));
+    for (a, (b, r)) in acc.iter_mut().zip(entries) {
+        let s = a.wrapping_add(i32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+        let rq = Requant {
+            multiplier: i32::from_le_bytes([r[0], r[1], r[2], r[3]]),
+            shift: u32::from_le_bytes([r[4], r[5], r[6], r[7]]),
+        };
+        *a = rq.apply_clamped(s, lo, hi);
     }
 }

@@ -7,7 +7,7 @@
 //! Like the AVX-512 kernel, one row group (8 outputs, one sequential weight stream in the blob's
 //! layout) at a time, with a software prefetch ahead in the stream.
 
-use crate::blob::{ROW_ALIGN, ROW_GROUP};
+use crate::blob::{REQUANT_ENTRY_LEN, ROW_ALIGN, ROW_GROUP};
 use core::arch::x86_64::*;
 
 /// How far ahead of the current piece the weight stream is prefetched (bytes).
@@ -132,4 +132,63 @@ pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
         }
         out[first + r] = hsum(a);
     }
+}
+
+/// `clamp((s · m + 2^(sh-1)) >> sh, lo, hi)` for 4 int64 lanes: `s` in the low dword of each
+/// lane of `s64`, `(m, sh)` the little-endian (multiplier, shift) pair of each lane of `rq`.
+/// Exactly [`crate::fixed_point::Requant::apply_clamped`]; AVX2 has no arithmetic 64-bit shift,
+/// so it is a logical shift of `v ^ sign(v)` with the sign put back (`⌊v / 2^k⌋` for `v < 0`
+/// is `!(!v >> k)`).
+#[inline]
+#[target_feature(enable = "avx2")]
+fn requant4(s64: __m256i, rq: __m256i, lo: __m256i, hi: __m256i) -> __m256i {
+    let prod = _mm256_mul_epi32(s64, rq);
+    let sh = _mm256_srli_epi64::<32>(rq);
+    let one = _mm256_set1_epi64x(1);
+    let half = _mm256_sllv_epi64(one, _mm256_sub_epi64(sh, one));
+    let v = _mm256_add_epi64(prod, half);
+    let sign = _mm256_cmpgt_epi64(_mm256_setzero_si256(), v);
+    let r = _mm256_xor_si256(_mm256_srlv_epi64(_mm256_xor_si256(v, sign), sh), sign);
+    let r = _mm256_blendv_epi8(r, lo, _mm256_cmpgt_epi64(lo, r));
+    _mm256_blendv_epi8(r, hi, _mm256_cmpgt_epi64(r, hi))
+}
+
+/// See [`super::VerifiedKernel::requantise`].
+///
+/// # Panics
+/// Unless `bias.len() ≥ 4 · acc.len()` and `requant.len() ≥ 8 · acc.len()` (these make every
+/// load below in bounds).
+#[target_feature(enable = "avx2")]
+pub(super) fn requantise(acc: &mut [i32], bias: &[u8], requant: &[u8], lo: i32, hi: i32) {
+    let n = acc.len();
+    assert!(bias.len() >= 4 * n && requant.len() >= REQUANT_ENTRY_LEN * n);
+    let (vlo, vhi) = (
+        _mm256_set1_epi64x(i64::from(lo)),
+        _mm256_set1_epi64x(i64::from(hi)),
+    );
+    let mut o = 0;
+    while o + 8 <= n {
+        // SAFETY: outputs `o .. o + 8 ≤ n`: 32 bytes of `acc` and `bias` from `4o`, 64 bytes of
+        // `requant` from `8o`, all within the lengths asserted above.
+        unsafe {
+            let a = _mm256_loadu_si256(acc.as_ptr().add(o).cast());
+            let b = _mm256_loadu_si256(bias.as_ptr().add(4 * o).cast());
+            let rq = requant.as_ptr().add(REQUANT_ENTRY_LEN * o);
+            let s = _mm256_add_epi32(a, b);
+            let s_lo = _mm256_cvtepi32_epi64(_mm256_castsi256_si128(s));
+            let s_hi = _mm256_cvtepi32_epi64(_mm256_extracti128_si256::<1>(s));
+            let r_lo = requant4(s_lo, _mm256_loadu_si256(rq.cast()), vlo, vhi);
+            let r_hi = requant4(s_hi, _mm256_loadu_si256(rq.add(32).cast()), vlo, vhi);
+            // The low dwords of r_lo's and r_hi's lanes, [a0 a1 b0 b1 | a2 a3 b2 b3] after the
+            // shuffle, then put in order [a0 a1 a2 a3 b0 b1 b2 b3].
+            let mixed = _mm256_castps_si256(_mm256_shuffle_ps::<0b10_00_10_00>(
+                _mm256_castsi256_ps(r_lo),
+                _mm256_castsi256_ps(r_hi),
+            ));
+            let r = _mm256_permute4x64_epi64::<0b11_01_10_00>(mixed);
+            _mm256_storeu_si256(acc.as_mut_ptr().add(o).cast(), r);
+        }
+        o += 8;
+    }
+    super::portable::requantise(&mut acc[o..], &bias[4 * o..], &requant[8 * o..], lo, hi);
 }

@@ -10,7 +10,7 @@
 //! prefetch [`PREFETCH_AHEAD`] bytes ahead in that stream keeps more L2/L3 misses in flight
 //! than the hardware prefetcher alone (it stops at 4 KiB page boundaries).
 
-use crate::blob::{ROW_ALIGN, ROW_GROUP};
+use crate::blob::{REQUANT_ENTRY_LEN, ROW_ALIGN, ROW_GROUP};
 use core::arch::x86_64::*;
 
 /// How far ahead of the current piece the weight stream is prefetched (bytes).
@@ -134,4 +134,53 @@ pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
         }
         out[first + r] = _mm512_reduce_add_epi32(a);
     }
+}
+
+/// `clamp((s · m + 2^(sh-1)) >> sh, lo, hi)` for 8 int64 lanes: `s` in the low dword of each
+/// lane of `s64`, `(m, sh)` the little-endian (multiplier, shift) pair of each lane of `rq`.
+/// Exactly [`crate::fixed_point::Requant::apply_clamped`]: the product of two int32 values is
+/// exact in int64, and `|s · m| < 2^62` leaves room for the rounding term.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+fn requant8(s64: __m512i, rq: __m512i, lo: __m512i, hi: __m512i) -> __m256i {
+    let prod = _mm512_mul_epi32(s64, rq);
+    let sh = _mm512_srli_epi64::<32>(rq);
+    let one = _mm512_set1_epi64(1);
+    let half = _mm512_sllv_epi64(one, _mm512_sub_epi64(sh, one));
+    let r = _mm512_srav_epi64(_mm512_add_epi64(prod, half), sh);
+    _mm512_cvtepi64_epi32(_mm512_min_epi64(_mm512_max_epi64(r, lo), hi))
+}
+
+/// See [`super::VerifiedKernel::requantise`].
+///
+/// # Panics
+/// Unless `bias.len() ≥ 4 · acc.len()` and `requant.len() ≥ 8 · acc.len()` (these make every
+/// load below in bounds).
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+pub(super) fn requantise(acc: &mut [i32], bias: &[u8], requant: &[u8], lo: i32, hi: i32) {
+    let n = acc.len();
+    assert!(bias.len() >= 4 * n && requant.len() >= REQUANT_ENTRY_LEN * n);
+    let (vlo, vhi) = (
+        _mm512_set1_epi64(i64::from(lo)),
+        _mm512_set1_epi64(i64::from(hi)),
+    );
+    let mut o = 0;
+    while o + 16 <= n {
+        // SAFETY: outputs `o .. o + 16 ≤ n`: 64 bytes of `acc` and `bias` from `4o`, 128 bytes of
+        // `requant` from `8o`, all within the lengths asserted above.
+        unsafe {
+            let a = _mm512_loadu_si512(acc.as_ptr().add(o).cast());
+            let b = _mm512_loadu_si512(bias.as_ptr().add(4 * o).cast());
+            let rq = requant.as_ptr().add(REQUANT_ENTRY_LEN * o);
+            let s = _mm512_add_epi32(a, b);
+            let s_lo = _mm512_cvtepi32_epi64(_mm512_castsi512_si256(s));
+            let s_hi = _mm512_cvtepi32_epi64(_mm512_extracti64x4_epi64::<1>(s));
+            let r_lo = requant8(s_lo, _mm512_loadu_si512(rq.cast()), vlo, vhi);
+            let r_hi = requant8(s_hi, _mm512_loadu_si512(rq.add(64).cast()), vlo, vhi);
+            let r = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(r_lo), r_hi);
+            _mm512_storeu_si512(acc.as_mut_ptr().add(o).cast(), r);
+        }
+        o += 16;
+    }
+    super::portable::requantise(&mut acc[o..], &bias[4 * o..], &requant[8 * o..], lo, hi);
 }

@@ -108,19 +108,23 @@ impl<const MAX_W: usize> InferenceScratch<MAX_W> {
                 (&self.y, &mut self.x)
             };
             let acc = &mut self.acc[..layer.n_out];
-            kernel.dot_rows(layer.weights, layer.stride, &x[..layer.stride], acc);
-            // Bias and requantisation (vectorised by the kernel, reading the blob's little-endian
-            // entries in place), then the LUT.
+            // Dot products, bias and requantisation (reading the blob's little-endian entries in
+            // place), then the LUT.
+            let (w, stride) = (layer.weights, layer.stride);
             let (bias, requant) = (layer.bias_bytes(), layer.requant_bytes());
+            let (lo, hi) = if layer.is_output() {
+                (-Q15_ONE, Q15_ONE)
+            } else {
+                (-128, 127)
+            };
+            kernel.dense(w, stride, &x[..stride], bias, requant, lo, hi, acc);
             match layer.lut() {
                 None => {
-                    kernel.requantise(acc, bias, requant, -Q15_ONE, Q15_ONE);
                     for (q, &a) in out_q15.iter_mut().zip(acc.iter()) {
                         *q = a;
                     }
                 }
                 Some(lut) => {
-                    kernel.requantise(acc, bias, requant, -128, 127);
                     for (v, &q) in y.iter_mut().zip(acc.iter()) {
                         *v = lut[(q + 128) as u8 as usize] as i8;
                     }

@@ -140,6 +140,36 @@ proptest! {
         }
     }
 
+    /// The fused layer (dot products + requantisation per row group) equals the scalar dot
+    /// products followed by `apply_clamped`, for row counts with and without a partial group.
+    #[test]
+    fn dense_matches_scalar(n_out in 1usize..42, blocks in 1usize..6, seed in any::<u64>(), output in any::<bool>()) {
+        let stride = 64 * blocks;
+        let mut rng = Rng(seed);
+        let w: Vec<u8> = (0..n_out * stride).map(|_| (rng.below(255) as i32 - 127) as i8 as u8).collect();
+        let x: Vec<i8> = (0..stride).map(|_| rng.below(256) as u8 as i8).collect();
+        let mut dots = vec![0i32; n_out];
+        scalar_dot(&w, stride, &x, &mut dots);
+        let (lo, hi) = if output { (-32767, 32767) } else { (-128, 127) };
+        let mut bias = Vec::new();
+        let mut requant = Vec::new();
+        let mut want = Vec::new();
+        for &d in &dots {
+            let b = [-(1i32 << 30), 1 << 30, 0][rng.below(3)] + rng.below(1 << 20) as i32 - (1 << 19);
+            let m = (1i32 << 30) + rng.below(1 << 30) as i32;
+            let sh = 1 + rng.below(62) as u32;
+            bias.extend_from_slice(&b.to_le_bytes());
+            requant.extend_from_slice(&m.to_le_bytes());
+            requant.extend_from_slice(&sh.to_le_bytes());
+            want.push(Requant { multiplier: m, shift: sh }.apply_clamped(d.wrapping_add(b), lo, hi));
+        }
+        for k in available() {
+            let mut got = vec![0i32; n_out];
+            k.dense(&w, stride, &x, &bias, &requant, lo, hi, &mut got);
+            prop_assert_eq!(&got, &want, "kernel {:?}", k.kernel());
+        }
+    }
+
     /// Whole random networks: each kernel's Q15 actions equal the scalar reference's.
     #[test]
     fn networks_match_reference(depth in 1usize..5, width_sel in any::<u64>(), seed in any::<u64>()) {

@@ -74,6 +74,17 @@ impl Kernel {
     }
 }
 
+/// Bias and requantisation of a layer, applied by a kernel's [`VerifiedKernel::dense`] (see
+/// [`VerifiedKernel::requantise`]).
+#[derive(Clone, Copy)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+struct Epilogue<'a> {
+    bias: &'a [u8],
+    requant: &'a [u8],
+    lo: i32,
+    hi: i32,
+}
+
 /// A [`Kernel`] known to run on this CPU. Only [`Kernel::verify`], [`VerifiedKernel::best`] and
 /// [`VerifiedKernel::PORTABLE`] create one, which is what makes the SIMD dispatch sound.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -123,12 +134,68 @@ impl VerifiedKernel {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: a VerifiedKernel(Avx2) exists only if CPUID reported AVX2 with OS support,
             // and the shape assert above is the kernel's bounds precondition.
-            Kernel::Avx2 => unsafe { x86_avx2::dot_rows(w, stride, x, out) },
+            Kernel::Avx2 => unsafe { x86_avx2::dense(w, stride, x, None, out) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above, for AVX-512F/BW/VNNI with ZMM state enabled by the OS.
-            Kernel::Avx512Vnni => unsafe { x86_avx512::dot_rows(w, stride, x, out) },
+            Kernel::Avx512Vnni => unsafe { x86_avx512::dense(w, stride, x, None, out) },
             #[cfg(not(target_arch = "x86_64"))]
             _ => portable::dot_rows(w, stride, x, out),
+        }
+    }
+
+    /// A whole dense layer before its LUT: [`Self::dot_rows`] followed by [`Self::requantise`]
+    /// (`out[o] = clamp(requant[o](Σ_i W[o][i] · x[i] + bias[o]), lo, hi)`), with the
+    /// requantisation of each row group done by the SIMD kernels right after its dot products,
+    /// so the bias and requantisation entries are read while the weights stream in.
+    ///
+    /// Same requirements (and panics) as the two calls it fuses.
+    #[allow(clippy::too_many_arguments)] // the layer's parts, as the blob stores them
+    #[inline]
+    pub fn dense(
+        self,
+        w: &[u8],
+        stride: usize,
+        x: &[i8],
+        bias: &[u8],
+        requant: &[u8],
+        lo: i32,
+        hi: i32,
+        out: &mut [i32],
+    ) {
+        assert!(
+            stride.is_multiple_of(64) && w.len() >= out.len() * stride && x.len() >= stride,
+            "dense: bad shapes"
+        );
+        assert!(
+            bias.len() >= 4 * out.len()
+                && requant.len() >= crate::blob::REQUANT_ENTRY_LEN * out.len(),
+            "dense: bad shapes"
+        );
+        let w = &w[..out.len() * stride];
+        let epilogue = Epilogue {
+            bias,
+            requant,
+            lo,
+            hi,
+        };
+        match self.0 {
+            Kernel::Portable => {
+                portable::dot_rows(w, stride, x, out);
+                portable::requantise(out, bias, requant, lo, hi);
+            }
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: a VerifiedKernel(Avx2) exists only if CPUID reported AVX2 with OS support,
+            // and the shape asserts above are the kernel's bounds preconditions.
+            Kernel::Avx2 => unsafe { x86_avx2::dense(w, stride, x, Some(epilogue), out) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above, for AVX-512F/BW/VNNI with ZMM state enabled by the OS.
+            Kernel::Avx512Vnni => unsafe { x86_avx512::dense(w, stride, x, Some(epilogue), out) },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => {
+                let _ = epilogue;
+                portable::dot_rows(w, stride, x, out);
+                portable::requantise(out, bias, requant, lo, hi);
+            }
         }
     }
 

@@ -7,6 +7,7 @@
 //! Like the AVX-512 kernel, one row group (8 outputs, one sequential weight stream in the blob's
 //! layout) at a time, with a software prefetch ahead in the stream.
 
+use super::Epilogue;
 use crate::blob::{REQUANT_ENTRY_LEN, ROW_ALIGN, ROW_GROUP};
 use core::arch::x86_64::*;
 
@@ -71,15 +72,26 @@ unsafe fn step(acc: __m256i, w: *const u8, xa: __m256i, xv: __m256i) -> __m256i 
     _mm256_add_epi32(acc, _mm256_madd_epi16(p, _mm256_set1_epi16(1)))
 }
 
-/// See [`super::VerifiedKernel::dot_rows`] (here `w` holds exactly `out.len()` rows).
+/// See [`super::VerifiedKernel::dot_rows`] (`epilogue` `None`) and
+/// [`super::VerifiedKernel::dense`] (here `w` holds exactly `out.len()` rows).
 ///
 /// # Panics
-/// Unless `stride % 64 == 0`, `w.len() == out.len() · stride` and `x.len() ≥ stride` (these make
-/// every load below in bounds).
+/// Unless `stride % 64 == 0`, `w.len() == out.len() · stride`, `x.len() ≥ stride` and the
+/// epilogue's `bias.len() ≥ 4 · out.len()`, `requant.len() ≥ 8 · out.len()` (these make every
+/// load below in bounds).
 #[target_feature(enable = "avx2")]
-pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
+pub(super) fn dense(
+    w: &[u8],
+    stride: usize,
+    x: &[i8],
+    epilogue: Option<Epilogue<'_>>,
+    out: &mut [i32],
+) {
     assert!(stride.is_multiple_of(ROW_ALIGN) && w.len() == out.len() * stride);
     assert!(x.len() >= stride);
+    if let Some(e) = &epilogue {
+        assert!(e.bias.len() >= 4 * out.len() && e.requant.len() >= REQUANT_ENTRY_LEN * out.len());
+    }
     let xp = x.as_ptr().cast::<u8>();
     let columns = stride / ROW_ALIGN;
     let full = out.len() / ROW_GROUP;
@@ -106,10 +118,21 @@ pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
             // SAFETY: at most one past the group's end, which is within or one past `w`.
             p = unsafe { p.add(ROW_GROUP * ROW_ALIGN) };
         }
-        let mut sums = [0i32; ROW_GROUP];
-        // SAFETY: `sums` is 32 writable bytes.
-        unsafe { _mm256_storeu_si256(sums.as_mut_ptr().cast(), reduce8(acc)) };
-        out[g * ROW_GROUP..(g + 1) * ROW_GROUP].copy_from_slice(&sums);
+        let mut sums = reduce8(acc);
+        if let Some(e) = &epilogue {
+            let o = g * ROW_GROUP;
+            // SAFETY: outputs `o .. o + 8 ≤ out.len()`: 32 bytes of `bias` from `4o` and 64 bytes
+            // of `requant` from `8o`, within the lengths asserted above.
+            sums = unsafe {
+                let b = load(e.bias.as_ptr().add(4 * o));
+                let rq = e.requant.as_ptr().add(REQUANT_ENTRY_LEN * o);
+                requant8(_mm256_add_epi32(sums, b), rq, e.lo, e.hi)
+            };
+        }
+        let mut group = [0i32; ROW_GROUP];
+        // SAFETY: `group` is 32 writable bytes.
+        unsafe { _mm256_storeu_si256(group.as_mut_ptr().cast(), sums) };
+        out[g * ROW_GROUP..(g + 1) * ROW_GROUP].copy_from_slice(&group);
     }
     // The last, partial group (`rows < 8`): its pieces are `[column][row]` with `rows` rows.
     let first = full * ROW_GROUP;
@@ -132,6 +155,13 @@ pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
         }
         out[first + r] = hsum(a);
     }
+    if let Some(e) = &epilogue {
+        let (b, rq) = (
+            &e.bias[4 * first..],
+            &e.requant[REQUANT_ENTRY_LEN * first..],
+        );
+        super::portable::requantise(&mut out[first..], b, rq, e.lo, e.hi);
+    }
 }
 
 /// `clamp((s · m + 2^(sh-1)) >> sh, lo, hi)` for 4 int64 lanes: `s` in the low dword of each
@@ -153,6 +183,32 @@ fn requant4(s64: __m256i, rq: __m256i, lo: __m256i, hi: __m256i) -> __m256i {
     _mm256_blendv_epi8(r, hi, _mm256_cmpgt_epi64(r, hi))
 }
 
+/// [`requant4`] for 8 int32 sums `s`, with their 8 (multiplier, shift) pairs at `rq`.
+///
+/// # Safety
+/// `rq` must be valid for reads of 64 bytes.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn requant8(s: __m256i, rq: *const u8, lo: i32, hi: i32) -> __m256i {
+    let (lo, hi) = (
+        _mm256_set1_epi64x(i64::from(lo)),
+        _mm256_set1_epi64x(i64::from(hi)),
+    );
+    let s_lo = _mm256_cvtepi32_epi64(_mm256_castsi256_si128(s));
+    let s_hi = _mm256_cvtepi32_epi64(_mm256_extracti128_si256::<1>(s));
+    // SAFETY: guaranteed by the caller.
+    let (rq_lo, rq_hi) = unsafe { (load(rq), load(rq.add(32))) };
+    let r_lo = requant4(s_lo, rq_lo, lo, hi);
+    let r_hi = requant4(s_hi, rq_hi, lo, hi);
+    // The low dwords of r_lo's and r_hi's lanes, [a0 a1 b0 b1 | a2 a3 b2 b3] after the shuffle,
+    // then put in order [a0 a1 a2 a3 b0 b1 b2 b3].
+    let mixed = _mm256_castps_si256(_mm256_shuffle_ps::<0b10_00_10_00>(
+        _mm256_castsi256_ps(r_lo),
+        _mm256_castsi256_ps(r_hi),
+    ));
+    _mm256_permute4x64_epi64::<0b11_01_10_00>(mixed)
+}
+
 /// See [`super::VerifiedKernel::requantise`].
 ///
 /// # Panics
@@ -162,30 +218,15 @@ fn requant4(s64: __m256i, rq: __m256i, lo: __m256i, hi: __m256i) -> __m256i {
 pub(super) fn requantise(acc: &mut [i32], bias: &[u8], requant: &[u8], lo: i32, hi: i32) {
     let n = acc.len();
     assert!(bias.len() >= 4 * n && requant.len() >= REQUANT_ENTRY_LEN * n);
-    let (vlo, vhi) = (
-        _mm256_set1_epi64x(i64::from(lo)),
-        _mm256_set1_epi64x(i64::from(hi)),
-    );
     let mut o = 0;
     while o + 8 <= n {
         // SAFETY: outputs `o .. o + 8 ≤ n`: 32 bytes of `acc` and `bias` from `4o`, 64 bytes of
         // `requant` from `8o`, all within the lengths asserted above.
         unsafe {
             let a = _mm256_loadu_si256(acc.as_ptr().add(o).cast());
-            let b = _mm256_loadu_si256(bias.as_ptr().add(4 * o).cast());
+            let b = load(bias.as_ptr().add(4 * o));
             let rq = requant.as_ptr().add(REQUANT_ENTRY_LEN * o);
-            let s = _mm256_add_epi32(a, b);
-            let s_lo = _mm256_cvtepi32_epi64(_mm256_castsi256_si128(s));
-            let s_hi = _mm256_cvtepi32_epi64(_mm256_extracti128_si256::<1>(s));
-            let r_lo = requant4(s_lo, _mm256_loadu_si256(rq.cast()), vlo, vhi);
-            let r_hi = requant4(s_hi, _mm256_loadu_si256(rq.add(32).cast()), vlo, vhi);
-            // The low dwords of r_lo's and r_hi's lanes, [a0 a1 b0 b1 | a2 a3 b2 b3] after the
-            // shuffle, then put in order [a0 a1 a2 a3 b0 b1 b2 b3].
-            let mixed = _mm256_castps_si256(_mm256_shuffle_ps::<0b10_00_10_00>(
-                _mm256_castsi256_ps(r_lo),
-                _mm256_castsi256_ps(r_hi),
-            ));
-            let r = _mm256_permute4x64_epi64::<0b11_01_10_00>(mixed);
+            let r = requant8(_mm256_add_epi32(a, b), rq, lo, hi);
             _mm256_storeu_si256(acc.as_mut_ptr().add(o).cast(), r);
         }
         o += 8;

@@ -10,6 +10,7 @@
 //! prefetch [`PREFETCH_AHEAD`] bytes ahead in that stream keeps more L2/L3 misses in flight
 //! than the hardware prefetcher alone (it stops at 4 KiB page boundaries).
 
+use super::Epilogue;
 use crate::blob::{REQUANT_ENTRY_LEN, ROW_ALIGN, ROW_GROUP};
 use core::arch::x86_64::*;
 
@@ -80,15 +81,26 @@ fn reduce8(v: [__m512i; 8]) -> __m256i {
     _mm512_castsi512_si256(_mm512_permutexvar_epi32(idx, d))
 }
 
-/// See [`super::VerifiedKernel::dot_rows`] (here `w` holds exactly `out.len()` rows).
+/// See [`super::VerifiedKernel::dot_rows`] (`epilogue` `None`) and
+/// [`super::VerifiedKernel::dense`] (here `w` holds exactly `out.len()` rows).
 ///
 /// # Panics
-/// Unless `stride % 64 == 0`, `w.len() == out.len() · stride` and `x.len() ≥ stride` (these make
-/// every load below in bounds).
+/// Unless `stride % 64 == 0`, `w.len() == out.len() · stride`, `x.len() ≥ stride` and the
+/// epilogue's `bias.len() ≥ 4 · out.len()`, `requant.len() ≥ 8 · out.len()` (these make every
+/// load below in bounds).
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
+pub(super) fn dense(
+    w: &[u8],
+    stride: usize,
+    x: &[i8],
+    epilogue: Option<Epilogue<'_>>,
+    out: &mut [i32],
+) {
     assert!(stride.is_multiple_of(ROW_ALIGN) && w.len() == out.len() * stride);
     assert!(x.len() >= stride);
+    if let Some(e) = &epilogue {
+        assert!(e.bias.len() >= 4 * out.len() && e.requant.len() >= REQUANT_ENTRY_LEN * out.len());
+    }
     let xp = x.as_ptr().cast::<u8>();
     let columns = stride / ROW_ALIGN;
     let full = out.len() / ROW_GROUP;
@@ -112,10 +124,24 @@ pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
             // SAFETY: at most one past the group's end, which is within or one past `w`.
             p = unsafe { p.add(ROW_GROUP * ROW_ALIGN) };
         }
-        let mut sums = [0i32; ROW_GROUP];
-        // SAFETY: `sums` is 32 writable bytes.
-        unsafe { _mm256_storeu_si256(sums.as_mut_ptr().cast(), reduce8(acc)) };
-        out[g * ROW_GROUP..(g + 1) * ROW_GROUP].copy_from_slice(&sums);
+        let mut sums = reduce8(acc);
+        if let Some(e) = &epilogue {
+            let o = g * ROW_GROUP;
+            // SAFETY: outputs `o .. o + 8 ≤ out.len()`: 32 bytes of `bias` from `4o` and 64 bytes
+            // of `requant` from `8o`, within the lengths asserted above.
+            sums = unsafe {
+                let b = _mm256_loadu_si256(e.bias.as_ptr().add(4 * o).cast());
+                let rq = load(e.requant.as_ptr().add(REQUANT_ENTRY_LEN * o));
+                let s64 = _mm512_cvtepi32_epi64(_mm256_add_epi32(sums, b));
+                let lo = _mm512_set1_epi64(i64::from(e.lo));
+                let hi = _mm512_set1_epi64(i64::from(e.hi));
+                requant8(s64, rq, lo, hi)
+            };
+        }
+        let mut group = [0i32; ROW_GROUP];
+        // SAFETY: `group` is 32 writable bytes.
+        unsafe { _mm256_storeu_si256(group.as_mut_ptr().cast(), sums) };
+        out[g * ROW_GROUP..(g + 1) * ROW_GROUP].copy_from_slice(&group);
     }
     // The last, partial group (`rows < 8`): its pieces are `[column][row]` with `rows` rows.
     let first = full * ROW_GROUP;
@@ -133,6 +159,13 @@ pub(super) fn dot_rows(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
             }
         }
         out[first + r] = _mm512_reduce_add_epi32(a);
+    }
+    if let Some(e) = &epilogue {
+        let (b, rq) = (
+            &e.bias[4 * first..],
+            &e.requant[REQUANT_ENTRY_LEN * first..],
+        );
+        super::portable::requantise(&mut out[first..], b, rq, e.lo, e.hi);
     }
 }
 

@@ -18,9 +18,11 @@ pub use cpu_features::CpuFeatures;
 pub enum Kernel {
     /// Plain Rust loops; runs everywhere.
     Portable,
-    /// x86_64 AVX2: `vpsignb` + `vpmaddubsw` + `vpmaddwd`, 32 MACs per step.
+    /// x86_64 AVX2: `vpsignb` + `vpmaddubsw` + `vpmaddwd`, 32 MACs per step, one row group
+    /// (8 outputs) at a time.
     Avx2,
-    /// x86_64 AVX-512BW + VNNI: masked negate + `vpdpbusd`, 64 MACs per step.
+    /// x86_64 AVX-512BW + VNNI: masked negate + `vpdpbusd`, 64 MACs per step, one row group
+    /// (8 outputs) at a time.
     Avx512Vnni,
 }
 
@@ -72,6 +74,17 @@ impl Kernel {
     }
 }
 
+/// Bias and requantisation of a layer, applied by a kernel's [`VerifiedKernel::dense`] (see
+/// [`VerifiedKernel::requantise`]).
+#[derive(Clone, Copy)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+struct Epilogue<'a> {
+    bias: &'a [u8],
+    requant: &'a [u8],
+    lo: i32,
+    hi: i32,
+}
+
 /// A [`Kernel`] known to run on this CPU. Only [`Kernel::verify`], [`VerifiedKernel::best`] and
 /// [`VerifiedKernel::PORTABLE`] create one, which is what makes the SIMD dispatch sound.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -100,8 +113,10 @@ impl VerifiedKernel {
         self.0
     }
 
-    /// `out[o] = Σ_i w[o · stride + i] · x[i]` for `o < out.len()`, `i < stride`, with weights
-    /// and activations as int8 (weights passed as their raw bytes).
+    /// `out[o] = Σ_i W[o][i] · x[i]` for `o < out.len()`, `i < stride`, with weights and
+    /// activations as int8 (weights passed as their raw bytes) and `W[o][i]` stored at
+    /// `w[weight_index(out.len(), stride, o, i)]`: the blob's layout of `out.len()` rows in groups
+    /// of [`ROW_GROUP`](crate::blob::ROW_GROUP) interleaved rows ([`crate::blob::weight_index`]).
     ///
     /// Requires `stride % 64 == 0`, `w.len() ≥ out.len() · stride`, `x.len() ≥ stride`, no weight
     /// equal to -128 and `stride ≤ 4096` (then no sum can overflow). Panics if the lengths are
@@ -112,17 +127,105 @@ impl VerifiedKernel {
             stride.is_multiple_of(64) && w.len() >= out.len() * stride && x.len() >= stride,
             "dot_rows: bad shapes"
         );
+        // Exactly the rows' bytes: the group layout depends on the number of rows.
+        let w = &w[..out.len() * stride];
         match self.0 {
             Kernel::Portable => portable::dot_rows(w, stride, x, out),
             #[cfg(target_arch = "x86_64")]
             // SAFETY: a VerifiedKernel(Avx2) exists only if CPUID reported AVX2 with OS support,
             // and the shape assert above is the kernel's bounds precondition.
-            Kernel::Avx2 => unsafe { x86_avx2::dot_rows(w, stride, x, out) },
+            Kernel::Avx2 => unsafe { x86_avx2::dense(w, stride, x, None, out) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above, for AVX-512F/BW/VNNI with ZMM state enabled by the OS.
-            Kernel::Avx512Vnni => unsafe { x86_avx512::dot_rows(w, stride, x, out) },
+            Kernel::Avx512Vnni => unsafe { x86_avx512::dense(w, stride, x, None, out) },
             #[cfg(not(target_arch = "x86_64"))]
             _ => portable::dot_rows(w, stride, x, out),
+        }
+    }
+
+    /// A whole dense layer before its LUT: [`Self::dot_rows`] followed by [`Self::requantise`]
+    /// (`out[o] = clamp(requant[o](Σ_i W[o][i] · x[i] + bias[o]), lo, hi)`), with the
+    /// requantisation of each row group done by the SIMD kernels right after its dot products,
+    /// so the bias and requantisation entries are read while the weights stream in.
+    ///
+    /// Same requirements (and panics) as the two calls it fuses.
+    #[allow(clippy::too_many_arguments)] // the layer's parts, as the blob stores them
+    #[inline]
+    pub fn dense(
+        self,
+        w: &[u8],
+        stride: usize,
+        x: &[i8],
+        bias: &[u8],
+        requant: &[u8],
+        lo: i32,
+        hi: i32,
+        out: &mut [i32],
+    ) {
+        assert!(
+            stride.is_multiple_of(64) && w.len() >= out.len() * stride && x.len() >= stride,
+            "dense: bad shapes"
+        );
+        assert!(
+            bias.len() >= 4 * out.len()
+                && requant.len() >= crate::blob::REQUANT_ENTRY_LEN * out.len(),
+            "dense: bad shapes"
+        );
+        let w = &w[..out.len() * stride];
+        let epilogue = Epilogue {
+            bias,
+            requant,
+            lo,
+            hi,
+        };
+        match self.0 {
+            Kernel::Portable => {
+                portable::dot_rows(w, stride, x, out);
+                portable::requantise(out, bias, requant, lo, hi);
+            }
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: a VerifiedKernel(Avx2) exists only if CPUID reported AVX2 with OS support,
+            // and the shape asserts above are the kernel's bounds preconditions.
+            Kernel::Avx2 => unsafe { x86_avx2::dense(w, stride, x, Some(epilogue), out) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above, for AVX-512F/BW/VNNI with ZMM state enabled by the OS.
+            Kernel::Avx512Vnni => unsafe { x86_avx512::dense(w, stride, x, Some(epilogue), out) },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => {
+                let _ = epilogue;
+                portable::dot_rows(w, stride, x, out);
+                portable::requantise(out, bias, requant, lo, hi);
+            }
+        }
+    }
+
+    /// Layer epilogue in place: `acc[o] = clamp(requant[o](acc[o] + bias[o]), lo, hi)`, with
+    /// `bias` the layer's little-endian int32 entries and `requant` its (multiplier, shift)
+    /// pairs as stored in the blob ([`crate::blob::LayerView::bias_bytes`],
+    /// [`crate::blob::LayerView::requant_bytes`]); exactly
+    /// [`Requant::apply_clamped`](crate::Requant::apply_clamped) after a wrapping add.
+    ///
+    /// Requires `bias.len() ≥ 4 · acc.len()`, `requant.len() ≥ 8 · acc.len()`, multipliers in
+    /// `[0, 2^31)`, shifts in `1..=62` (what [`crate::PolicyBlob::parse`] checks) and
+    /// `lo ≤ hi`. Panics if the lengths are wrong (never reached from the controller).
+    #[inline]
+    pub fn requantise(self, acc: &mut [i32], bias: &[u8], requant: &[u8], lo: i32, hi: i32) {
+        assert!(
+            bias.len() >= 4 * acc.len()
+                && requant.len() >= crate::blob::REQUANT_ENTRY_LEN * acc.len(),
+            "requantise: bad shapes"
+        );
+        match self.0 {
+            Kernel::Portable => portable::requantise(acc, bias, requant, lo, hi),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: a VerifiedKernel(Avx2) exists only if CPUID reported AVX2 with OS support,
+            // and the shape assert above is the kernel's bounds precondition.
+            Kernel::Avx2 => unsafe { x86_avx2::requantise(acc, bias, requant, lo, hi) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above, for AVX-512F/BW/VNNI with ZMM state enabled by the OS.
+            Kernel::Avx512Vnni => unsafe { x86_avx512::requantise(acc, bias, requant, lo, hi) },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => portable::requantise(acc, bias, requant, lo, hi),
         }
     }
 }

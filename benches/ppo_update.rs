@@ -10,8 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use std::time::Duration;
 use unidex_trainer::nn::{normal, Adam, Par};
 use unidex_trainer::ppo::{
-    gaussian_log_prob, minibatch_kl, minibatch_loss_and_grad, ActorCritic, PpoConfig,
-    RolloutBuffer,
+    gaussian_log_prob, minibatch_kl, minibatch_loss_and_grad, ActorCritic, PpoConfig, RolloutBuffer,
 };
 
 const BATCH: usize = 2048;

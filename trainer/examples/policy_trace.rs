@@ -1,0 +1,63 @@
+//! Prints what a trained policy does over one episode, every 10 control steps: wrist position, object
+//! height, the summed fingertip distance to the object (eq. 6), the root force commands, the mean
+//! finger action (−1 open … 1 closed), and the reward terms.
+//!
+//! `cargo run --release -p unidex-trainer --example policy_trace -- RUN_DIR [task index]`
+
+use unidex_sim::objects::Split;
+use unidex_sim::observation::layout;
+use unidex_trainer::train::{load_hand, RunDir};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().collect();
+    let run = RunDir::new(std::path::Path::new(
+        args.get(1).ok_or("usage: policy_trace RUN_DIR [task]")?,
+    ));
+    let k: usize = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(0);
+    let (cfg, mut ac, state) = run.load_policy()?;
+    let model = load_hand(&cfg)?;
+    let set = cfg.tasks.build(Split::Train, "run")?;
+    let task = set.tasks[k % set.tasks.len()];
+    let object = &set.objects[task.object];
+    let mut env = unidex_sim::GraspEnv::new(cfg.env.clone(), model);
+    let mut obs = env.reset(task, object);
+    println!(
+        "iteration {} · {} · target z {:.3}",
+        state.iteration,
+        object.name,
+        env.target().z
+    );
+    println!(" step  wrist_x  wrist_y  wrist_z  obj_z  Σtip_d   a_x   a_y   a_z  fingers  reach   lift   move");
+    for t in 0..cfg.env.episode_length {
+        let x = ac.normalized(&obs);
+        let mu = ac.mean(&x, faer::Par::Seq);
+        let a: Vec<f32> = mu.as_slice().iter().map(|m| m.clamp(-1.0, 1.0)).collect();
+        let (r, o) = env.step(&a)?;
+        obs = o;
+        if t % 10 == 0 || r.done {
+            let tips = env.fingertip_positions();
+            let obj = rapier3d::math::Vector::new(
+                obs[layout::OBJ_POS.start],
+                obs[layout::OBJ_POS.start + 1],
+                obs[layout::OBJ_POS.start + 2],
+            );
+            let d: f32 = tips.iter().map(|p| (*p - obj).length()).sum();
+            let fingers = a[6..].iter().sum::<f32>() / 18.0;
+            println!(
+                "{t:5}  {:7.3}  {:7.3}  {:7.3}  {:5.3}  {d:6.3}  {:5.2} {:5.2} {:5.2}  {fingers:7.2}  {:5.2}  {:5.2}  {:5.2}{}",
+                obs[layout::ROOT_POS.start],
+                obs[layout::ROOT_POS.start + 1],
+                obs[layout::ROOT_POS.start + 2],
+                obj.z,
+                a[0],
+                a[1],
+                a[2],
+                r.reward.reach,
+                r.reward.lift,
+                r.reward.moving,
+                if r.success { "  success" } else { "" }
+            );
+        }
+    }
+    Ok(())
+}

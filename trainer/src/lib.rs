@@ -12,6 +12,7 @@
 
 mod error;
 pub mod export;
+pub mod geometry;
 pub mod nn;
 pub mod plot;
 pub mod ppo;

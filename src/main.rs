@@ -78,6 +78,12 @@ enum Command {
         #[arg(long)]
         resume: bool,
     },
+    /// Evaluate a run's newest checkpoint on the train / unseen-object / unseen-category splits.
+    Eval {
+        /// Run folder of `unidex train`.
+        #[arg(long)]
+        run: PathBuf,
+    },
     /// Quantise a run's policy to the runtime's int8 blob, with golden vectors beside it.
     Export {
         /// Run folder of `unidex train`.
@@ -278,6 +284,7 @@ fn main() -> Result<()> {
             out,
             resume,
         } => train_cmd::train(config.as_deref(), &out, resume),
+        Command::Eval { run } => train_cmd::eval(&run),
         Command::Export {
             run,
             out,

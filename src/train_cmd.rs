@@ -78,3 +78,23 @@ pub fn train(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
     }
     Ok(())
 }
+
+/// Runs `unidex eval`: the newest checkpoint of a run on the three splits.
+pub fn eval(run: &Path) -> Result<()> {
+    use unidex_sim::objects::Split;
+    use unidex_trainer::train::{evaluate_splits, load_hand, with_threads};
+    let dir = RunDir::new(run);
+    let (cfg, mut ac, state) = dir
+        .load_policy()
+        .with_context(|| format!("--run {}", run.display()))?;
+    let source = dir.config_path().display().to_string();
+    let model = load_hand(&cfg)?;
+    let train = cfg.tasks.build(Split::Train, &source)?;
+    let threads = cfg.threads;
+    let eval = with_threads(threads, move |par| {
+        evaluate_splits(&cfg, &mut ac, &train, model, &source, par)
+    })??;
+    println!("{} at iteration {}:", run.display(), state.iteration);
+    print!("{}", eval_markdown(&eval));
+    Ok(())
+}

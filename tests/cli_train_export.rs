@@ -97,6 +97,12 @@ fn train_export_and_roll_out_through_the_runtime() {
     );
     assert!(out.contains("| train |"), "{out}");
     assert!(run.join("eval.md").exists() && run.join("metrics.jsonl").exists());
+    assert!(run.join("learning_curve.png").exists());
+    let out = run_ok(unidex().args(["eval", "--run"]).arg(&run));
+    assert!(
+        out.contains("| unseen categories |") && out.contains("iteration 8"),
+        "{out}"
+    );
 
     let blob_path = dir.path().join("policy.udx");
     run_ok(

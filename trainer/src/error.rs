@@ -58,6 +58,19 @@ pub enum TrainError {
         /// What is wrong and what was expected.
         message: String,
     },
+    /// Clustering cannot run on the given input (fewer distinct feature vectors than clusters, a
+    /// non-finite feature, fewer categories than clusters, an assignment the method cannot make).
+    #[error("clustering: {0}")]
+    Cluster(String),
+    /// A clustering file (`clusters.json` / `clusters.safetensors`) is unreadable, corrupt or of another
+    /// format or version.
+    #[error("{path}: not a valid clustering file: {reason}")]
+    BadClusterFile {
+        /// The clustering file.
+        path: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// Shapes of inputs do not agree.
     #[error("shape mismatch in {what}: {message}")]
     Shape {

@@ -3,13 +3,15 @@
 //! [`nn`] holds the network layers on faer (Linear, ELU, LayerNorm, MLP, PointNet, attention,
 //! attention pooling), Adam and safetensors checkpoints; [`ppo`] the PPO algorithm (Table 5 of
 //! UniDexGrasp++); [`runner`] runs policies in batched envs; [`train`] is `unidex train` (config, run
-//! folder, checkpoints, resume); [`export`] writes the runtime's int8 policy blob.
+//! folder, checkpoints, resume); [`export`] writes the runtime's int8 policy blob; [`cluster`] is K-Means
+//! and GeoClustering (sec. 4.2).
 
 // `!(x > 0.0)` is deliberate: it rejects NaN as well as non-positive values.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 // Index-parallel numeric loops over several arrays read better with an index.
 #![allow(clippy::needless_range_loop)]
 
+pub mod cluster;
 mod error;
 pub mod export;
 pub mod nn;

@@ -101,7 +101,7 @@ pub struct Clustering {
 }
 
 fn check_features(z: &[f32], dim: usize) -> Result<usize> {
-    if dim == 0 || z.len() % dim != 0 || z.is_empty() {
+    if dim == 0 || !z.len().is_multiple_of(dim) || z.is_empty() {
         return Err(TrainError::Shape {
             what: "GeoClustering features",
             message: format!("{} values are not a non-empty [n, {dim}] matrix", z.len()),

@@ -148,7 +148,7 @@ fn check_input(data: &[f32], dim: usize, config: &KMeansConfig) -> Result<usize>
             config.k, config.chunk_rows
         ));
     }
-    if data.len() % dim != 0 {
+    if !data.len().is_multiple_of(dim) {
         return bad(format!(
             "{} values are not rows of {dim} features",
             data.len()

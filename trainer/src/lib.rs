@@ -12,6 +12,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod cluster;
+pub mod curriculum;
 mod error;
 pub mod export;
 pub mod geometry;

@@ -24,6 +24,11 @@ pub struct RewardConfig {
     pub lambda_f1: f32,
     /// λ_0: object-target distance for the bonus and for success (m). Default 0.05.
     pub lambda_0: f32,
+    /// Smallest rise of the object above its settled height (m) for the lifting term to be paid.
+    /// Default 0: eq. 7 as written. A positive value (e.g. 0.01) stops paying `ω_l (1 + a_z)` to a
+    /// hand that commands a lift while wedged against an object that does not move (the exploit
+    /// found in docs/results.md); our addition, not the paper's.
+    pub lift_min_rise: f32,
 }
 
 impl Default for RewardConfig {
@@ -35,6 +40,7 @@ impl Default for RewardConfig {
             w_bonus: 10.0,
             lambda_f1: 0.3,
             lambda_0: 0.05,
+            lift_min_rise: 0.0,
         }
     }
 }
@@ -105,6 +111,9 @@ impl EnvConfig {
         }
         if !(self.lift_height > 0.0) {
             return bad("lift_height", "expected a positive height in metres");
+        }
+        if !(self.reward.lift_min_rise >= 0.0 && self.reward.lift_min_rise.is_finite()) {
+            return bad("reward.lift_min_rise", "expected a rise >= 0 in metres");
         }
         if !(self.reward.lambda_0 > 0.0) {
             return bad("reward.lambda_0", "expected a positive distance in metres");

@@ -225,7 +225,8 @@ impl GraspEnv {
             Vector::new(obs[t + 3 * k], obs[t + 3 * k + 1], obs[t + 3 * k + 2])
         });
         let obj = world_ref(&self.world).object_pose().translation;
-        let reward = grasp_reward(&self.cfg.reward, &tips, obj, self.target, a[2]);
+        let rise = obj.z - (self.target.z - self.cfg.lift_height);
+        let reward = grasp_reward(&self.cfg.reward, &tips, obj, self.target, a[2], rise);
         let success = (obj - self.target).length() < self.cfg.reward.lambda_0;
         Ok((
             StepResult {

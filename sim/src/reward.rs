@@ -17,19 +17,22 @@ pub struct RewardTerms {
     pub total: f32,
 }
 
-/// Computes eqs. 6-9. `a_z` is the scaled root force command along z in (-1, 1).
+/// Computes eqs. 6-9. `a_z` is the scaled root force command along z in (-1, 1); `rise` is the
+/// object's height above its settled height (m), which gates the lifting term when
+/// `cfg.lift_min_rise > 0`.
 pub fn grasp_reward(
     cfg: &RewardConfig,
     fingertips: &[Vector; 5],
     obj: Vector,
     target: Vector,
     a_z: f32,
+    rise: f32,
 ) -> RewardTerms {
     let dist_sum: f32 = fingertips.iter().map(|f| (*f - obj).length()).sum();
     let reach = -cfg.w_reach * dist_sum;
     let d_obj = (obj - target).length();
     let flag = (dist_sum < cfg.lambda_f1) as u8 + (d_obj > cfg.lambda_0) as u8;
-    let lift = if flag == 2 {
+    let lift = if flag == 2 && rise >= cfg.lift_min_rise {
         cfg.w_lift * (1.0 + a_z)
     } else {
         0.0
@@ -56,20 +59,66 @@ mod tests {
         let cfg = RewardConfig::default();
         let tips = [Vector::new(0.03, 0.0, 0.0); 5];
         // Σ distance = 0.15 < λ_f1, d_obj = 0.2 > λ_0 => f = 2, lift active.
-        let r = grasp_reward(&cfg, &tips, Vector::ZERO, Vector::new(0.0, 0.0, 0.2), 0.5);
+        let r = grasp_reward(
+            &cfg,
+            &tips,
+            Vector::ZERO,
+            Vector::new(0.0, 0.0, 0.2),
+            0.5,
+            0.0,
+        );
         assert!((r.reach - (-0.5 * 0.15)).abs() < 1e-6);
         assert!((r.lift - 0.1 * 1.5).abs() < 1e-6);
         assert!((r.moving - (-2.0 * 0.2)).abs() < 1e-6);
         assert!((r.total - (r.reach + r.lift + r.moving)).abs() < 1e-6);
         // At the target: bonus 1/(1+10·0.01), no lift term.
-        let r = grasp_reward(&cfg, &tips, Vector::ZERO, Vector::new(0.0, 0.0, 0.01), 1.0);
+        let r = grasp_reward(
+            &cfg,
+            &tips,
+            Vector::ZERO,
+            Vector::new(0.0, 0.0, 0.01),
+            1.0,
+            0.0,
+        );
         assert_eq!(r.lift, 0.0);
         assert!((r.moving - (-2.0 * 0.01 + 1.0 / 1.1)).abs() < 1e-6);
         // Fingers far: no lift term even if the object is far from the target.
         let far = [Vector::new(0.2, 0.0, 0.0); 5];
         assert_eq!(
-            grasp_reward(&cfg, &far, Vector::ZERO, Vector::new(0.0, 0.0, 0.2), 1.0).lift,
+            grasp_reward(
+                &cfg,
+                &far,
+                Vector::ZERO,
+                Vector::new(0.0, 0.0, 0.2),
+                1.0,
+                0.0
+            )
+            .lift,
             0.0
         );
+        // With the rise gate, a hand that commands a lift next to an object that has not risen gets
+        // no lifting term; once the object is up, it does.
+        let gated = RewardConfig {
+            lift_min_rise: 0.01,
+            ..cfg
+        };
+        let still = grasp_reward(
+            &gated,
+            &tips,
+            Vector::ZERO,
+            Vector::new(0.0, 0.0, 0.2),
+            1.0,
+            0.0,
+        );
+        assert_eq!(still.lift, 0.0);
+        let up = grasp_reward(
+            &gated,
+            &tips,
+            Vector::ZERO,
+            Vector::new(0.0, 0.0, 0.2),
+            1.0,
+            0.02,
+        );
+        assert!((up.lift - 0.2).abs() < 1e-6);
     }
 }

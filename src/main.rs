@@ -84,6 +84,12 @@ enum Command {
         #[arg(long)]
         run: PathBuf,
     },
+    /// Redraw a run's learning curve (RUN/learning_curve.png) from its metrics, also while it trains.
+    Plot {
+        /// Run folder of `unidex train`.
+        #[arg(long)]
+        run: PathBuf,
+    },
     /// Quantise a run's policy to the runtime's int8 blob, with golden vectors beside it.
     Export {
         /// Run folder of `unidex train`.
@@ -285,6 +291,7 @@ fn main() -> Result<()> {
             resume,
         } => train_cmd::train(config.as_deref(), &out, resume),
         Command::Eval { run } => train_cmd::eval(&run),
+        Command::Plot { run } => train_cmd::plot(&run),
         Command::Export {
             run,
             out,

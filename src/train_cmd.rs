@@ -98,3 +98,18 @@ pub fn eval(run: &Path) -> Result<()> {
     print!("{}", eval_markdown(&eval));
     Ok(())
 }
+
+/// Runs `unidex plot`: redraws `learning_curve.png` of a run (also mid-run) from its metrics.
+pub fn plot(run: &Path) -> Result<()> {
+    let dir = RunDir::new(run);
+    let metrics = dir.read_metrics()?;
+    anyhow::ensure!(
+        !metrics.is_empty(),
+        "{}: no metrics yet",
+        dir.metrics_path().display()
+    );
+    let out = run.join("learning_curve.png");
+    unidex_trainer::plot::learning_curve(&out, "PPO", &metrics, 4)?;
+    println!("{}: {} iterations plotted", out.display(), metrics.len());
+    Ok(())
+}

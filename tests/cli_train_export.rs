@@ -98,6 +98,10 @@ fn train_export_and_roll_out_through_the_runtime() {
     assert!(out.contains("| train |"), "{out}");
     assert!(run.join("eval.md").exists() && run.join("metrics.jsonl").exists());
     assert!(run.join("learning_curve.png").exists());
+    std::fs::remove_file(run.join("learning_curve.png")).unwrap();
+    let out = run_ok(unidex().args(["plot", "--run"]).arg(&run));
+    assert!(out.contains("8 iterations plotted"), "{out}");
+    assert!(run.join("learning_curve.png").exists());
     let out = run_ok(unidex().args(["eval", "--run"]).arg(&run));
     assert!(
         out.contains("| unseen categories |") && out.contains("iteration 8"),

@@ -73,8 +73,21 @@ pub fn plot_panels(path: &Path, x_label: &str, panels: &[Panel<'_>]) -> Result<(
             .build_cartesian_2d(0.0..x_max, *y0..*y1)
             .map_err(|e| plot_err(path, e))?;
         let mut mesh = chart.configure_mesh();
+        let x_fmt = |v: &f64| {
+            if x_max >= 1e6 {
+                format!("{:.1}M", v / 1e6)
+            } else if x_max >= 1e3 {
+                format!("{:.0}k", v / 1e3)
+            } else {
+                format!("{v:.0}")
+            }
+        };
+        let y_fmt = |v: &f64| format!("{v:.0}");
         if text {
-            mesh.x_desc(x_label).y_desc(*y_label);
+            mesh.x_desc(x_label)
+                .y_desc(*y_label)
+                .x_label_formatter(&x_fmt)
+                .y_label_formatter(&y_fmt);
         } else {
             mesh.x_labels(0).y_labels(0);
         }

@@ -11,7 +11,7 @@ use faer::Par;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use unidex_sim::hand::HandModel;
-use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
+use unidex_sim::observation::{layout, ACTION_DIM, GEOMETRY_DIM, OBS_DIM};
 use unidex_sim::{EnvConfig, StepResult, Task, VecEnv};
 
 use crate::ppo::{ActorCritic, RolloutBuffer};
@@ -82,6 +82,7 @@ pub struct EnvRunner {
     obs: Vec<f32>,
     results: Vec<StepResult>,
     episode_reward: Vec<f64>,
+    task_ids: Vec<usize>,
     step: usize,
     episode_length: usize,
 }
@@ -94,6 +95,7 @@ impl EnvRunner {
             obs: vec![0.0; n * OBS_DIM],
             results: Vec::with_capacity(n),
             episode_reward: vec![0.0; n],
+            task_ids: vec![0; n],
             step: 0,
             episode_length: cfg.episode_length,
         }
@@ -114,8 +116,26 @@ impl EnvRunner {
         self.step == 0
     }
 
-    fn reset(&mut self, tasks: &[Task], set: &TaskSet) -> Result<()> {
-        self.envs.reset_all(tasks, &set.objects, &mut self.obs)?;
+    /// Index (into the task set's tasks) of the task each env is running.
+    pub fn task_ids(&self) -> &[usize] {
+        &self.task_ids
+    }
+
+    /// Resets env `i` to task `ids[i]` of `set`, with its geometry feature when the set has them.
+    fn reset(&mut self, ids: &[usize], set: &TaskSet) -> Result<()> {
+        let tasks: Vec<Task> = ids.iter().map(|&i| set.tasks[i]).collect();
+        self.envs.reset_all(&tasks, &set.objects, &mut self.obs)?;
+        if let Some(f) = &set.features {
+            for (e, &t) in ids.iter().enumerate() {
+                let z: [f32; GEOMETRY_DIM] = f[t * GEOMETRY_DIM..(t + 1) * GEOMETRY_DIM]
+                    .try_into()
+                    .expect("GEOMETRY_DIM values");
+                self.envs.env_mut(e).set_geometry_feature(&z);
+                self.obs[e * OBS_DIM + layout::GEOMETRY.start..e * OBS_DIM + layout::GEOMETRY.end]
+                    .copy_from_slice(&z);
+            }
+        }
+        self.task_ids.copy_from_slice(ids);
         self.episode_reward.iter_mut().for_each(|r| *r = 0.0);
         Ok(())
     }
@@ -143,10 +163,10 @@ impl EnvRunner {
         let mut actions = vec![0.0f32; n * ACTION_DIM];
         for _ in 0..buf.steps {
             if self.step == 0 {
-                let tasks: Vec<Task> = (0..n)
-                    .map(|_| set.tasks[rng.random_range(0..set.tasks.len())])
+                let ids: Vec<usize> = (0..n)
+                    .map(|_| rng.random_range(0..set.tasks.len()))
                     .collect();
-                self.reset(&tasks, set)?;
+                self.reset(&ids, set)?;
             }
             ac.norm.update(&self.obs);
             let x = ac.normalized(&self.obs);
@@ -200,9 +220,10 @@ impl EnvRunner {
         let n = self.len();
         let mut stats = EpisodeStats::default();
         let mut actions = vec![0.0f32; n * ACTION_DIM];
-        for chunk in set.tasks.chunks(n) {
-            let tasks: Vec<Task> = (0..n).map(|i| chunk[i.min(chunk.len() - 1)]).collect();
-            self.reset(&tasks, set)?;
+        let all: Vec<usize> = (0..set.tasks.len()).collect();
+        for chunk in all.chunks(n) {
+            let ids: Vec<usize> = (0..n).map(|i| chunk[i.min(chunk.len() - 1)]).collect();
+            self.reset(&ids, set)?;
             for _ in 0..self.episode_length {
                 policy.act(&self.obs, &mut actions)?;
                 self.envs.step(&actions, &mut self.obs, &mut self.results)?;

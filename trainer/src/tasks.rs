@@ -70,6 +70,9 @@ pub struct TaskSet {
     pub objects: Vec<TaskObject>,
     /// Object × rotation tasks.
     pub tasks: Vec<Task>,
+    /// The geometry feature `z` of each task (`[tasks, 64]`, from the frozen point-cloud encoder), written
+    /// into the observation's geometry slot at every reset; `None` leaves the slot at zero.
+    pub features: Option<Vec<f32>>,
 }
 
 fn categories(names: &[String], source: &str, field: &str) -> Result<Vec<Category>> {
@@ -161,7 +164,11 @@ impl TaskSetConfig {
             .map(|s| TaskObject::from_spec(s, Some(&cache)))
             .collect::<unidex_sim::Result<Vec<_>>>()?;
         let tasks = task_grid(objects.len(), rotations, seed);
-        Ok(TaskSet { objects, tasks })
+        Ok(TaskSet {
+            objects,
+            tasks,
+            features: None,
+        })
     }
 
     /// Evaluation tasks of the training objects: the same objects with fresh rotations.
@@ -172,6 +179,10 @@ impl TaskSetConfig {
             self.eval_rotations,
             self.rotation_seed ^ 0xE7A1,
         );
-        TaskSet { objects, tasks }
+        TaskSet {
+            objects,
+            tasks,
+            features: None,
+        }
     }
 }

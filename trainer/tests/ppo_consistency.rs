@@ -34,3 +34,41 @@ fn a_tiny_learning_rate_leaves_ratios_at_one() {
         assert!(s.kl < 1e-6, "{s:?}");
     }
 }
+
+/// Records the raw observations a policy is given.
+struct Recorder(Vec<f32>);
+
+impl unidex_trainer::runner::BatchPolicy for Recorder {
+    fn act(&mut self, obs: &[f32], actions: &mut [f32]) -> unidex_trainer::Result<()> {
+        if self.0.is_empty() {
+            self.0 = obs.to_vec();
+        }
+        actions.fill(0.0);
+        Ok(())
+    }
+}
+
+#[test]
+fn task_geometry_features_fill_the_observation_slot() {
+    use unidex_sim::observation::{layout, GEOMETRY_DIM};
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
+    let cfg = TrainConfig::from_toml_file(&path).unwrap();
+    let model = load_hand(&cfg).unwrap();
+    let mut set = cfg.tasks.build(Split::Train, "tiny").unwrap();
+    let n_tasks = set.tasks.len();
+    let feats: Vec<f32> = (0..n_tasks * GEOMETRY_DIM)
+        .map(|i| (i as f32) * 0.01)
+        .collect();
+    set.features = Some(feats.clone());
+    let mut runner = EnvRunner::new(n_tasks, &cfg.env, model);
+    let mut rec = Recorder(Vec::new());
+    runner.evaluate(&mut rec, &set).unwrap();
+    for (e, &t) in runner.task_ids().iter().enumerate() {
+        let got = &rec.0[e * OBS_DIM + layout::GEOMETRY.start..e * OBS_DIM + layout::GEOMETRY.end];
+        assert_eq!(
+            got,
+            &feats[t * GEOMETRY_DIM..(t + 1) * GEOMETRY_DIM],
+            "env {e}"
+        );
+    }
+}

@@ -23,9 +23,18 @@ pub fn export(run: &Path, out: &Path, episodes: usize) -> Result<()> {
         .load_policy()
         .with_context(|| format!("--run {}", run.display()))?;
     let model = load_hand(&cfg)?;
-    let set = cfg
+    let mut set = cfg
         .tasks
         .build(Split::Train, &dir.config_path().display().to_string())?;
+    if let Some(mut ae) = unidex_trainer::train::load_encoder(&cfg, &dir)? {
+        set.features = Some(unidex_trainer::train::task_features(
+            &mut ae,
+            &cfg,
+            model.clone(),
+            &set,
+            unidex_trainer::nn::Par::Seq,
+        )?);
+    }
     let rows = calibration_observations(&mut ac, &cfg.env, model.clone(), &set, episodes, 5)?;
     let spec = ExportSpec::new(&ac, &cfg.env, &model, rows.concat());
     let blob = spec.blob()?;

@@ -175,6 +175,12 @@ fn rollout(
     } else {
         None
     };
+    if run_cfg.as_ref().is_some_and(|c| c.geometry.enabled) {
+        bail!(
+            "--policy {policy}: this run's policy reads the geometry feature z of its encoder; \
+             `rollout` does not compute z yet (use `unidex eval --run`)"
+        );
+    }
     let cfg = match (&config, &run_cfg) {
         (Some(p), _) => EnvConfig::from_toml_file(p)?,
         (None, Some(r)) => r.env.clone(),

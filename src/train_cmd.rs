@@ -90,9 +90,10 @@ pub fn eval(run: &Path) -> Result<()> {
     let source = dir.config_path().display().to_string();
     let model = load_hand(&cfg)?;
     let train = cfg.tasks.build(Split::Train, &source)?;
+    let mut encoder = unidex_trainer::train::load_encoder(&cfg, &dir)?;
     let threads = cfg.threads;
     let eval = with_threads(threads, move |par| {
-        evaluate_splits(&cfg, &mut ac, &train, model, &source, par)
+        evaluate_splits(&cfg, &mut ac, encoder.as_mut(), &train, model, &source, par)
     })??;
     println!("{} at iteration {}:", run.display(), state.iteration);
     print!("{}", eval_markdown(&eval));

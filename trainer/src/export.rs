@@ -247,8 +247,17 @@ pub fn calibration_observations(
     let mut rows = Vec::new();
     let every = every.max(1);
     for k in 0..episodes {
-        let task = set.tasks[(k * set.tasks.len()) / episodes.max(1) % set.tasks.len()];
+        let id = (k * set.tasks.len()) / episodes.max(1) % set.tasks.len();
+        let task = set.tasks[id];
         let mut obs = env.reset(task, &set.objects[task.object]);
+        if let Some(f) = &set.features {
+            let g = unidex_sim::observation::GEOMETRY_DIM;
+            let z: [f32; unidex_sim::observation::GEOMETRY_DIM] = f[id * g..(id + 1) * g]
+                .try_into()
+                .expect("GEOMETRY_DIM values");
+            env.set_geometry_feature(&z);
+            obs = env.observe();
+        }
         for t in 0..env_cfg.episode_length {
             if t % every == 0 {
                 rows.push(obs.to_vec());

@@ -117,3 +117,37 @@ fn resume_refuses_another_config_and_damaged_checkpoints() {
     let e = train_ppo(&cfg, &run, true, None, &mut Quiet).unwrap_err();
     assert!(e.to_string().contains("state.json"), "{e}");
 }
+
+#[test]
+fn a_run_with_the_geometry_stage_resumes_to_the_same_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny();
+    cfg.geometry.enabled = true;
+    cfg.geometry.samples = 6;
+    cfg.geometry.ae = unidex_trainer::geometry::AeConfig {
+        points: 32,
+        encoder: vec![16, 64],
+        decoder: vec![32],
+        epochs: 3,
+        batch: 3,
+        learning_rate: 1e-3,
+        seed: 1,
+    };
+    let (full, part) = (dir.path().join("full"), dir.path().join("part"));
+    train_ppo(&cfg, &full, false, None, &mut Quiet).unwrap();
+    assert!(unidex_trainer::train::encoder_path(&RunDir::new(&full)).exists());
+    train_ppo(&cfg, &part, false, Some(5), &mut Quiet).unwrap();
+    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
+    assert_eq!(weights_hash(&full), weights_hash(&part));
+    // The feature changed the observations: the same run without it trains other weights.
+    let mut plain = cfg.clone();
+    plain.geometry.enabled = false;
+    let p = dir.path().join("plain");
+    train_ppo(&plain, &p, false, None, &mut Quiet).unwrap();
+    assert_ne!(weights_hash(&full), weights_hash(&p));
+    // A bad latent width is a config error naming the field.
+    let mut bad = cfg.clone();
+    bad.geometry.ae.encoder = vec![16, 32];
+    let e = bad.validate("x.toml").unwrap_err().to_string();
+    assert!(e.contains("geometry.ae"), "{e}");
+}

@@ -61,6 +61,9 @@ pub struct TrainConfig {
     /// Run length and checkpoints.
     #[serde(default)]
     pub train: LoopConfig,
+    /// The frozen point-cloud encoder giving the observation's geometry feature `z`.
+    #[serde(default)]
+    pub geometry: super::GeometryConfig,
 }
 
 impl TrainConfig {
@@ -129,6 +132,21 @@ impl TrainConfig {
             return bad(
                 "train.iterations",
                 format!("must be a positive multiple of {e} iterations (one episode)"),
+            );
+        }
+        let g = &self.geometry;
+        if g.enabled
+            && (g.ae.encoder.last() != Some(&unidex_sim::observation::GEOMETRY_DIM)
+                || g.ae.points == 0
+                || g.ae.epochs == 0
+                || g.ae.batch == 0)
+        {
+            return bad(
+                "geometry.ae",
+                format!(
+                    "the encoder's last width must be {} (the observation's z slot) and points, epochs, batch positive",
+                    unidex_sim::observation::GEOMETRY_DIM
+                ),
             );
         }
         if l.keep_checkpoints == 0 {

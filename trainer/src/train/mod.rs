@@ -1,10 +1,14 @@
 //! Training runs: the config file, the run folder, and the PPO training loop.
 
 mod config;
+mod geometry_stage;
 mod ppo_run;
 pub mod run_dir;
 
 pub use config::{LoopConfig, TrainConfig};
+pub use geometry_stage::{
+    encoder_path, geometry_encoder, load_encoder, task_features, GeometryConfig,
+};
 pub use ppo_run::{
     eval_markdown, evaluate_splits, fresh_model, load_hand, par_for, train_ppo, with_threads,
     IterationMetrics, Progress, Quiet, SplitResult, TrainSummary,

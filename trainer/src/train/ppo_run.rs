@@ -171,7 +171,21 @@ fn train_inner(
     run.init(cfg)?;
     let source = run.config_path().display().to_string();
     let model = load_hand(cfg)?;
-    let train_set = cfg.tasks.build(Split::Train, &source)?;
+    let mut train_set = cfg.tasks.build(Split::Train, &source)?;
+    let mut encoder = if cfg.geometry.enabled {
+        progress.message("geometry: point-cloud autoencoder");
+        let mut ae = super::geometry_encoder(cfg, &run, model.clone(), &train_set, par)?;
+        train_set.features = Some(super::task_features(
+            &mut ae,
+            cfg,
+            model.clone(),
+            &train_set,
+            par,
+        )?);
+        Some(ae)
+    } else {
+        None
+    };
 
     let (mut ac, mut adam) = fresh_model(cfg);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
@@ -247,7 +261,15 @@ fn train_inner(
     let mut eval = Vec::new();
     if iteration == total && cfg.train.evaluate {
         progress.message("evaluating on the three splits");
-        eval = evaluate_splits(cfg, &mut ac, &train_set, model, &source, par)?;
+        eval = evaluate_splits(
+            cfg,
+            &mut ac,
+            encoder.as_mut(),
+            &train_set,
+            model,
+            &source,
+            par,
+        )?;
         write_eval(&run, &eval)?;
     }
     Ok(TrainSummary {
@@ -259,10 +281,11 @@ fn train_inner(
 }
 
 /// Evaluates the mean-action policy of `ac` on the train objects (fresh rotations), unseen objects of
-/// the seen categories, and unseen categories.
+/// the seen categories, and unseen categories; with `encoder`, every task gets its geometry feature.
 pub fn evaluate_splits(
     cfg: &TrainConfig,
     ac: &mut ActorCritic,
+    mut encoder: Option<&mut crate::geometry::PointCloudAe>,
     train_set: &TaskSet,
     model: Arc<HandModel>,
     source: &str,
@@ -275,10 +298,13 @@ pub fn evaluate_splits(
     };
     let mut out = Vec::new();
     for split in EVAL_SPLITS {
-        let set = match split {
+        let mut set = match split {
             Split::Train => cfg.tasks.train_eval(train_set),
             s => cfg.tasks.build(s, source)?,
         };
+        if let Some(ae) = encoder.as_deref_mut() {
+            set.features = Some(super::task_features(ae, cfg, model.clone(), &set, par)?);
+        }
         let mut runner = EnvRunner::new(n.min(set.tasks.len()), &cfg.env, model.clone());
         let st = runner.evaluate(&mut MeanAction { ac, par }, &set)?;
         out.push(SplitResult {

@@ -169,6 +169,8 @@ impl EnvRunner {
                 self.reset(&ids, set)?;
             }
             ac.norm.update(&self.obs);
+            buf.raw_obs.extend_from_slice(&self.obs);
+            buf.task_ids.extend_from_slice(&self.task_ids);
             let x = ac.normalized(&self.obs);
             let mu = ac.mean(&x, par);
             let v = ac.value(&x, par);

@@ -72,3 +72,54 @@ fn task_geometry_features_fill_the_observation_slot() {
         );
     }
 }
+
+/// DAgger in the envs: a student distilled from a fixed teacher (1 rollout step per iteration, as in
+/// Table 5, 4 passes over the aggregated data each) ends much closer to the teacher's actions on the
+/// visited states.
+#[test]
+fn dagger_in_the_envs_moves_the_student_toward_the_teacher() {
+    use unidex_trainer::distill::{dagger_iteration, DaggerBuffer};
+    use unidex_trainer::nn::Adam;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
+    let mut cfg = TrainConfig::from_toml_file(&path).unwrap();
+    cfg.ppo.rollout_steps = 1;
+    let model = load_hand(&cfg).unwrap();
+    let set = cfg.tasks.build(Split::Train, "tiny").unwrap();
+    let (mut teacher, _) = fresh_model(&cfg);
+    let last = teacher.actor.layers.len() - 1;
+    for w in teacher.actor.layers[last].weight.value.as_mut_slice() {
+        *w *= 80.0; // a teacher with clearly non-zero actions
+    }
+    cfg.seed += 1;
+    let (mut student, _) = fresh_model(&cfg);
+    let mut adam = Adam::new(1e-3);
+    let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, model);
+    let mut buf = RolloutBuffer::new(1, cfg.ppo.num_envs, OBS_DIM, ACTION_DIM);
+    let mut data = DaggerBuffer::new(2000, OBS_DIM, ACTION_DIM);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut teachers = [teacher];
+    let mut losses = Vec::new();
+    for _ in 0..48 {
+        let (_, l) = dagger_iteration(
+            &mut runner,
+            &mut student,
+            &mut teachers,
+            &|_| 0,
+            &set,
+            &mut buf,
+            &mut data,
+            &mut adam,
+            &cfg.ppo,
+            4,
+            &mut rng,
+            faer::Par::Seq,
+        )
+        .unwrap();
+        losses.push(l.action);
+    }
+    // The aggregated data grows with new states, so compare the end with the worst point.
+    let peak = losses.iter().cloned().fold(0.0, f64::max);
+    let end = losses[losses.len() - 1];
+    println!("action loss peak {peak:.4} → {end:.4}");
+    assert!(end < 0.4 * peak, "{losses:?}");
+}

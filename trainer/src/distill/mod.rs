@@ -1,5 +1,8 @@
-//! Policy distillation: DAgger with a critic (UniDexGrasp++ eq. 1).
+//! Policy distillation: DAgger with a critic (UniDexGrasp++ eq. 1), and its collection loop in the
+//! envs.
 
+mod collect;
 mod dagger;
 
+pub use collect::dagger_iteration;
 pub use dagger::{distill_step, DaggerBuffer, DistillLoss};

@@ -14,6 +14,11 @@ pub struct RolloutBuffer {
     pub act_dim: usize,
     /// Normalised observations the policy saw, `[T·N, obs_dim]`.
     pub obs: Vec<f32>,
+    /// The raw observations before normalisation, `[T·N, obs_dim]` (teachers read these with their
+    /// own normalisers during distillation).
+    pub raw_obs: Vec<f32>,
+    /// Index of the task (in the task set) each sample's env was running, `T·N` values.
+    pub task_ids: Vec<usize>,
     /// Sampled (unclipped) actions, `[T·N, act_dim]`.
     pub actions: Vec<f32>,
     /// Mean actions `μ(s)` at collection time, `[T·N, act_dim]`.
@@ -51,6 +56,8 @@ impl RolloutBuffer {
     /// Forgets the previous rollout (keeps the allocations).
     pub fn clear(&mut self) {
         self.obs.clear();
+        self.raw_obs.clear();
+        self.task_ids.clear();
         self.actions.clear();
         self.mean.clear();
         self.log_prob.clear();

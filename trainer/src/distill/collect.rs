@@ -1,0 +1,74 @@
+//! One DAgger iteration in the envs (UniDexGrasp++ sec. 4.3): the student acts, each visited state
+//! is labelled by the teacher of its task (the specialist of the task's cluster), the student's
+//! returns come from GAE over its own rollout, and the student takes distillation steps (eq. 1).
+
+use faer::Par;
+use rand_chacha::ChaCha8Rng;
+
+use super::{distill_step, DaggerBuffer, DistillLoss};
+use crate::nn::Adam;
+use crate::ppo::{gae, permutation, ActorCritic, PpoConfig, RolloutBuffer};
+use crate::runner::{EnvRunner, EpisodeStats};
+use crate::tasks::TaskSet;
+use crate::Result;
+
+/// Rolls `student` for `buf.steps` steps in `runner` (its Gaussian, as in PPO's collection), labels
+/// every sample with `teachers[teacher_of(task)]`'s mean action, adds `(raw observation, teacher
+/// action, GAE return)` to `data`, and runs `epochs` passes of minibatch distillation steps over
+/// `data`. Returns the rollout's episode counts and the mean losses of the last pass.
+#[allow(clippy::too_many_arguments)]
+pub fn dagger_iteration(
+    runner: &mut EnvRunner,
+    student: &mut ActorCritic,
+    teachers: &mut [ActorCritic],
+    teacher_of: &dyn Fn(usize) -> usize,
+    set: &TaskSet,
+    buf: &mut RolloutBuffer,
+    data: &mut DaggerBuffer,
+    adam: &mut Adam,
+    cfg: &PpoConfig,
+    epochs: usize,
+    rng: &mut ChaCha8Rng,
+    par: Par,
+) -> Result<(EpisodeStats, DistillLoss)> {
+    let stats = runner.collect(student, set, buf, rng, cfg.gamma, cfg.clip_actions, par)?;
+    let n = buf.len();
+    buf.advantages.resize(n, 0.0);
+    buf.returns.resize(n, 0.0);
+    gae(
+        &buf.rewards,
+        &buf.values,
+        &buf.dones,
+        &buf.last_values,
+        buf.envs,
+        cfg.gamma,
+        cfg.gae_lambda,
+        &mut buf.advantages,
+        &mut buf.returns,
+    )?;
+    let (od, ad) = (buf.obs_dim, buf.act_dim);
+    for i in 0..n {
+        let raw = &buf.raw_obs[i * od..(i + 1) * od];
+        let teacher = &mut teachers[teacher_of(buf.task_ids[i])];
+        let a = teacher.mean(&teacher.normalized(raw), par);
+        let label: Vec<f32> = a.as_slice()[..ad]
+            .iter()
+            .map(|v| v.clamp(-1.0, 1.0))
+            .collect();
+        data.push(raw, &label, buf.returns[i]);
+    }
+    let mb = (data.len() / cfg.minibatches.max(1)).max(1);
+    let mut last = DistillLoss::default();
+    for _ in 0..epochs {
+        let (mut a, mut v, mut k) = (0.0, 0.0, 0);
+        for batch in permutation(data.len(), rng).chunks(mb) {
+            let l = distill_step(student, adam, data, batch, cfg.value_coef, par);
+            (a, v, k) = (a + l.action, v + l.value, k + 1);
+        }
+        last = DistillLoss {
+            action: a / k as f64,
+            value: v / k as f64,
+        };
+    }
+    Ok((stats, last))
+}

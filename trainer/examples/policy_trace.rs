@@ -29,9 +29,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     println!(" step  wrist_x  wrist_y  wrist_z  obj_z  Σtip_d   a_x   a_y   a_z  fingers  reach   lift   move");
     for t in 0..cfg.env.episode_length {
-        let x = ac.normalized(&obs);
-        let mu = ac.mean(&x, faer::Par::Seq);
-        let a: Vec<f32> = mu.as_slice().iter().map(|m| m.clamp(-1.0, 1.0)).collect();
+        let a = ac.mean_action(&obs, faer::Par::Seq);
         let (r, o) = env.step(&a)?;
         obs = o;
         if t % 10 == 0 || r.done {

@@ -175,15 +175,12 @@ pub struct GoldenVectors {
 /// The f32 targets of the trainer's own network (normaliser, actor MLP, clamp, scaling) for raw
 /// observation rows.
 pub fn f32_targets(ac: &mut ActorCritic, spec: &ExportSpec, inputs: &[Vec<f32>]) -> Vec<Vec<f32>> {
-    let flat: Vec<f32> = inputs.concat();
-    let x = ac.normalized(&flat);
-    let mu = ac.mean(&x, faer::Par::Seq);
-    (0..inputs.len())
-        .map(|r| {
-            mu.row(r)
-                .iter()
+    let a = ac.mean_action(&inputs.concat(), faer::Par::Seq);
+    a.chunks(ac.act_dim())
+        .map(|row| {
+            row.iter()
                 .enumerate()
-                .map(|(j, m)| spec.scaling[1][j] + spec.scaling[0][j] * m.clamp(-1.0, 1.0))
+                .map(|(j, m)| spec.scaling[1][j] + spec.scaling[0][j] * m)
                 .collect()
         })
         .collect()
@@ -262,9 +259,7 @@ pub fn calibration_observations(
             if t % every == 0 {
                 rows.push(obs.to_vec());
             }
-            let x = ac.normalized(&obs);
-            let mu = ac.mean(&x, faer::Par::Seq);
-            let a: Vec<f32> = mu.as_slice().iter().map(|m| m.clamp(-1.0, 1.0)).collect();
+            let a = ac.mean_action(&obs, faer::Par::Seq);
             obs = env.step(&a)?.1;
         }
     }

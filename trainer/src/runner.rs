@@ -34,11 +34,7 @@ pub struct MeanAction<'a> {
 
 impl BatchPolicy for MeanAction<'_> {
     fn act(&mut self, obs: &[f32], actions: &mut [f32]) -> Result<()> {
-        let x = self.ac.normalized(obs);
-        let mu = self.ac.mean(&x, self.par);
-        for (o, m) in actions.iter_mut().zip(mu.as_slice()) {
-            *o = m.clamp(-1.0, 1.0);
-        }
+        actions.copy_from_slice(&self.ac.mean_action(obs, self.par));
         Ok(())
     }
 }

@@ -136,9 +136,8 @@ impl Policy for CheckpointPolicy {
     fn reset(&mut self, _env: &GraspEnv) {}
 
     fn act(&mut self, _env: &GraspEnv, obs: &[f32; OBS_DIM], _t: usize) -> [f32; ACTION_DIM] {
-        let x = self.ac.normalized(obs);
-        let mu = self.ac.mean(&x, faer::Par::Seq);
-        std::array::from_fn(|j| mu.get(0, j).clamp(-1.0, 1.0))
+        let a = self.ac.mean_action(obs, faer::Par::Seq);
+        std::array::from_fn(|j| a[j])
     }
 
     fn name(&self) -> String {

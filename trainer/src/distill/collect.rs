@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::{distill_step, DaggerBuffer, DistillLoss};
 use crate::nn::Adam;
-use crate::ppo::{gae, permutation, ActorCritic, PpoConfig, RolloutBuffer};
+use crate::ppo::{permutation, ActorCritic, PpoConfig, RolloutBuffer};
 use crate::runner::{EnvRunner, EpisodeStats};
 use crate::tasks::TaskSet;
 use crate::Result;
@@ -33,19 +33,7 @@ pub fn dagger_iteration(
 ) -> Result<(EpisodeStats, DistillLoss)> {
     let stats = runner.collect(student, set, buf, rng, cfg.gamma, cfg.clip_actions, par)?;
     let n = buf.len();
-    buf.advantages.resize(n, 0.0);
-    buf.returns.resize(n, 0.0);
-    gae(
-        &buf.rewards,
-        &buf.values,
-        &buf.dones,
-        &buf.last_values,
-        buf.envs,
-        cfg.gamma,
-        cfg.gae_lambda,
-        &mut buf.advantages,
-        &mut buf.returns,
-    )?;
+    buf.compute_returns(cfg.gamma, cfg.gae_lambda)?;
     let (od, ad) = (buf.obs_dim, buf.act_dim);
     for i in 0..n {
         let raw = &buf.raw_obs[i * od..(i + 1) * od];

@@ -72,6 +72,15 @@ impl ActorCritic {
         self.actor.forward(x, par).clone()
     }
 
+    /// The deterministic policy on raw observations (`[n, obs_dim]`): normalise, `μ`, clip to `[-1, 1]`
+    /// (the env's action range). Returns `[n, act]` row-major.
+    pub fn mean_action(&mut self, raw: &[f32], par: Par) -> Vec<f32> {
+        let x = self.normalized(raw);
+        let mut a = self.mean(&x, par).into_vec();
+        a.iter_mut().for_each(|v| *v = v.clamp(-1.0, 1.0));
+        a
+    }
+
     /// Values `V(x)` for a normalised batch `x` (`n` values).
     pub fn value(&mut self, x: &Tensor, par: Par) -> Vec<f32> {
         self.critic.forward(x, par).as_slice().to_vec()

@@ -67,6 +67,24 @@ impl RolloutBuffer {
         self.last_values.clear();
     }
 
+    /// Fills [`Self::advantages`] and [`Self::returns`] by GAE (γ, λ) over the stored rollout.
+    pub fn compute_returns(&mut self, gamma: f32, lambda: f32) -> crate::Result<()> {
+        let n = self.len();
+        self.advantages.resize(n, 0.0);
+        self.returns.resize(n, 0.0);
+        super::gae(
+            &self.rewards,
+            &self.values,
+            &self.dones,
+            &self.last_values,
+            self.envs,
+            gamma,
+            lambda,
+            &mut self.advantages,
+            &mut self.returns,
+        )
+    }
+
     /// Samples stored so far.
     pub fn len(&self) -> usize {
         self.log_prob.len()

@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::actor_critic::{gaussian_kl, gaussian_log_prob, ActorCritic};
-use super::{gae, PpoConfig, RolloutBuffer};
+use super::{PpoConfig, RolloutBuffer};
 use crate::nn::{Adam, Layer, Parameters, Tensor};
 use crate::Result;
 
@@ -72,19 +72,7 @@ pub fn ppo_update(
     par: Par,
 ) -> Result<UpdateStats> {
     let n = buf.len();
-    buf.advantages.resize(n, 0.0);
-    buf.returns.resize(n, 0.0);
-    gae(
-        &buf.rewards,
-        &buf.values,
-        &buf.dones,
-        &buf.last_values,
-        buf.envs,
-        cfg.gamma,
-        cfg.gae_lambda,
-        &mut buf.advantages,
-        &mut buf.returns,
-    )?;
+    buf.compute_returns(cfg.gamma, cfg.gae_lambda)?;
     normalize_advantages(&mut buf.advantages);
     let mb = n / cfg.minibatches;
     let mut stats = UpdateStats::default();

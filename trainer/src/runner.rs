@@ -39,6 +39,16 @@ impl BatchPolicy for MeanAction<'_> {
     }
 }
 
+/// A teacher that labels states with the whole env in view (e.g. the privileged scripted grasp,
+/// which reads the object's extents from the physics world at reset and the episode step).
+pub trait Guide {
+    /// Called after every env of `envs` was reset to a new episode.
+    fn reset(&mut self, envs: &VecEnv);
+    /// Writes the teacher action for every env (`[n, ACTION_DIM]`, in `[-1, 1]`) for the raw
+    /// observations `obs` at episode step `t` (0-based).
+    fn label(&mut self, envs: &VecEnv, obs: &[f32], t: usize, actions: &mut [f32]);
+}
+
 /// Counts from a rollout or an evaluation.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct EpisodeStats {
@@ -205,6 +215,92 @@ impl EnvRunner {
         } else {
             ac.value(&ac.normalized(&self.obs), par)
         };
+        Ok(stats)
+    }
+
+    /// Runs one whole episode of every env for DAgger (Ross et al. 2011) with a [`Guide`] as the
+    /// teacher: at the reset each env draws, with probability `beta`, whether the teacher's action is
+    /// executed for this episode; the others execute the student's clipped mean action. Every sample
+    /// stores the raw observation, the teacher's label (in `buf.actions`), the student's value and
+    /// the reward (the time-limit end bootstrapped with `γ V`), so [`RolloutBuffer::compute_returns`]
+    /// gives the critic's targets. `buf.steps` must be the episode length; starts and ends at an
+    /// episode boundary.
+    #[allow(clippy::too_many_arguments)]
+    pub fn collect_guided(
+        &mut self,
+        student: &mut ActorCritic,
+        guide: &mut dyn Guide,
+        beta: f64,
+        set: &TaskSet,
+        buf: &mut RolloutBuffer,
+        rng: &mut ChaCha8Rng,
+        gamma: f32,
+        par: Par,
+    ) -> Result<EpisodeStats> {
+        let n = self.len();
+        assert!(
+            self.step == 0 && buf.steps == self.episode_length,
+            "guided collection runs whole episodes"
+        );
+        let mut stats = EpisodeStats::default();
+        buf.clear();
+        buf.log_std = student.log_std.value.as_slice().to_vec();
+        let ids: Vec<usize> = (0..n)
+            .map(|_| rng.random_range(0..set.tasks.len()))
+            .collect();
+        self.reset(&ids, set)?;
+        let teacher_acts: Vec<bool> = (0..n).map(|_| rng.random_bool(beta)).collect();
+        guide.reset(&self.envs);
+        let mut labels = vec![0.0f32; n * ACTION_DIM];
+        let mut actions = vec![0.0f32; n * ACTION_DIM];
+        for t in 0..self.episode_length {
+            student.norm.update(&self.obs);
+            buf.raw_obs.extend_from_slice(&self.obs);
+            buf.task_ids.extend_from_slice(&self.task_ids);
+            guide.label(&self.envs, &self.obs, t, &mut labels);
+            let x = student.normalized(&self.obs);
+            let mu = student.mean(&x, par);
+            let v = student.value(&x, par);
+            for e in 0..n {
+                let row = e * ACTION_DIM..(e + 1) * ACTION_DIM;
+                if teacher_acts[e] {
+                    actions[row.clone()].copy_from_slice(&labels[row]);
+                } else {
+                    for (o, m) in actions[row.clone()].iter_mut().zip(&mu.as_slice()[row]) {
+                        *o = m.clamp(-1.0, 1.0);
+                    }
+                }
+            }
+            self.envs.step(&actions, &mut self.obs, &mut self.results)?;
+            let mut rewards: Vec<f32> = self.results.iter().map(|r| r.reward.total).collect();
+            for (acc, r) in self.episode_reward.iter_mut().zip(&rewards) {
+                *acc += *r as f64;
+            }
+            let done = t + 1 == self.episode_length;
+            if done {
+                let v_final = student.value(&student.normalized(&self.obs), par);
+                for (r, vf) in rewards.iter_mut().zip(&v_final) {
+                    *r += gamma * vf;
+                }
+            }
+            buf.obs.extend_from_slice(x.as_slice());
+            buf.actions.extend_from_slice(&labels);
+            buf.mean.extend_from_slice(mu.as_slice());
+            buf.log_prob.extend(std::iter::repeat_n(0.0, n));
+            buf.values.extend_from_slice(&v);
+            buf.rewards.extend_from_slice(&rewards);
+            buf.dones.extend(std::iter::repeat_n(done, n));
+            stats.env_steps += n;
+        }
+        // Success and reward are counted over the student-executed episodes only (all of them when
+        // beta = 0), so the log shows how the student does on its own.
+        for e in (0..n).filter(|&e| !teacher_acts[e]) {
+            stats.episodes += 1;
+            stats.successes += self.results[e].success as usize;
+            stats.reward_sum += self.episode_reward[e];
+        }
+        buf.last_values = vec![0.0; n];
+        self.step = 0;
         Ok(stats)
     }
 

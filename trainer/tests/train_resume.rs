@@ -151,3 +151,53 @@ fn a_run_with_the_geometry_stage_resumes_to_the_same_weights() {
     let e = bad.validate("x.toml").unwrap_err().to_string();
     assert!(e.contains("geometry.ae"), "{e}");
 }
+
+/// The scripted-teacher warm start (DAgger rounds, then PPO with its own σ and a fresh Adam) is part
+/// of the reproducible run: a run stopped after the warm start's last checkpoint (before the hand-over
+/// to PPO ran) resumes to the uninterrupted weights, β follows its schedule, and PPO starts from the
+/// configured σ.
+#[test]
+fn warm_start_is_reproducible_across_the_hand_over_to_ppo() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny();
+    cfg.warm_start = unidex_trainer::train::WarmStartConfig {
+        teacher: unidex_trainer::train::WarmTeacher::Scripted,
+        rounds: 2,
+        beta_rounds: 1,
+        epochs: 8,
+        minibatch: 16,
+        learning_rate: 3e-3,
+        ppo_std: 0.3,
+        ..Default::default()
+    };
+    let full = dir.path().join("full");
+    train_ppo(&cfg, &full, false, None, &mut Quiet).unwrap();
+    let metrics = RunDir::new(&full).read_metrics().unwrap();
+    let warm: Vec<_> = metrics
+        .iter()
+        .filter(|m| m["phase"] == "warm_start")
+        .collect();
+    assert_eq!(warm.len(), 2, "one metrics line per round");
+    assert_eq!(warm[0]["beta"], 1.0);
+    assert_eq!(warm[1]["beta"], 0.0);
+    assert!(warm
+        .iter()
+        .all(|m| m["action_loss"].as_f64().unwrap() > 0.0));
+    // PPO iterations follow, with σ starting from ppo_std.
+    let first_ppo = metrics.iter().find(|m| m.get("phase").is_none()).unwrap();
+    assert_eq!(first_ppo["iteration"], 5);
+    let (_, ac, _) = RunDir::new(&full).load_policy().unwrap();
+    assert!(
+        ac.std().iter().all(|s| (s - 0.3).abs() < 0.1),
+        "{:?}",
+        ac.std()
+    );
+
+    // Stopped after 6 iterations: the newest checkpoint is iteration 4, the end of the warm start.
+    let part = dir.path().join("part");
+    train_ppo(&cfg, &part, false, Some(6), &mut Quiet).unwrap();
+    assert_eq!(RunDir::new(&part).checkpoint_iterations().unwrap(), vec![4]);
+    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
+    assert_eq!(weights_hash(&full), weights_hash(&part));
+    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
+}

@@ -3,6 +3,8 @@
 
 mod collect;
 mod dagger;
+mod scripted;
 
 pub use collect::dagger_iteration;
 pub use dagger::{distill_step, DaggerBuffer, DistillLoss};
+pub use scripted::ScriptedGuide;

@@ -64,6 +64,9 @@ pub struct TrainConfig {
     /// The frozen point-cloud encoder giving the observation's geometry feature `z`.
     #[serde(default)]
     pub geometry: super::GeometryConfig,
+    /// Optional DAgger warm start from the scripted grasp before PPO (not in the paper; off by default).
+    #[serde(default)]
+    pub warm_start: super::WarmStartConfig,
 }
 
 impl TrainConfig {
@@ -148,6 +151,32 @@ impl TrainConfig {
                     unidex_sim::observation::GEOMETRY_DIM
                 ),
             );
+        }
+        let w = &self.warm_start;
+        if w.enabled() {
+            if w.rounds * e > l.iterations {
+                return bad(
+                    "warm_start.rounds",
+                    format!(
+                        "{} rounds are {} iterations, more than train.iterations ({})",
+                        w.rounds,
+                        w.rounds * e,
+                        l.iterations
+                    ),
+                );
+            }
+            if !(w.learning_rate > 0.0 && w.learning_rate.is_finite()) || w.epochs == 0 {
+                return bad(
+                    "warm_start.learning_rate",
+                    "expected a positive learning rate and at least one epoch".into(),
+                );
+            }
+            if !(w.ppo_std > 0.0 && w.ppo_std.is_finite()) {
+                return bad(
+                    "warm_start.ppo_std",
+                    "expected a positive standard deviation".into(),
+                );
+            }
         }
         if l.keep_checkpoints == 0 {
             return bad("train.keep_checkpoints", "expected at least 1".into());

@@ -4,6 +4,7 @@ mod config;
 mod geometry_stage;
 mod ppo_run;
 pub mod run_dir;
+mod warm_start;
 
 pub use config::{LoopConfig, TrainConfig};
 pub use geometry_stage::{
@@ -14,3 +15,4 @@ pub use ppo_run::{
     IterationMetrics, Progress, Quiet, SplitResult, TrainSummary,
 };
 pub use run_dir::{RunDir, TrainState};
+pub use warm_start::{warm_start_round, WarmStartConfig, WarmTeacher};

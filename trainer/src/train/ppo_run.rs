@@ -209,8 +209,89 @@ fn train_inner(
     let end = stop_after.map_or(total, |s| (iteration + s).min(total));
     progress.start(iteration, total);
     // Success over the episodes of the last `window` iterations that ended episodes, for the log.
+    let warm = &cfg.warm_start;
+    let warm_iterations = if warm.enabled() {
+        warm.rounds * cfg.iterations_per_episode()
+    } else {
+        0
+    };
+    let mut warm_buf = warm.enabled().then(|| {
+        RolloutBuffer::new(
+            cfg.env.episode_length,
+            cfg.ppo.num_envs,
+            OBS_DIM,
+            ACTION_DIM,
+        )
+    });
+    if warm.enabled() && iteration == 0 {
+        adam.lr = warm.learning_rate;
+    }
     while iteration < end {
         let t0 = Instant::now();
+        if iteration < warm_iterations {
+            let round = iteration / cfg.iterations_per_episode();
+            let wb = warm_buf.as_mut().expect("warm-start buffer");
+            let (st, loss) = super::warm_start_round(
+                &mut runner,
+                &mut ac,
+                &mut adam,
+                &train_set,
+                wb,
+                round,
+                warm,
+                &cfg.ppo,
+                &mut rng,
+                par,
+            )?;
+            iteration += cfg.iterations_per_episode();
+            env_steps += st.env_steps as u64;
+            let dt = t0.elapsed().as_secs_f64();
+            wall_s += dt;
+            let line = serde_json::json!({
+                "iteration": iteration,
+                "env_steps": env_steps,
+                "phase": "warm_start",
+                "round": round + 1,
+                "beta": warm.beta(round),
+                "success_rate": (st.episodes > 0).then(|| st.success_rate()),
+                "episode_reward": (st.episodes > 0).then(|| st.mean_reward()),
+                "action_loss": loss.action,
+                "value_loss": loss.value,
+                "steps_per_s": st.env_steps as f64 / dt.max(1e-9),
+                "wall_s": wall_s,
+            });
+            run.append_metrics(&line)?;
+            progress.message(&format!(
+                "warm start round {}/{}: beta {:.2}, student success {}, action loss {:.4}, value loss {:.3}",
+                round + 1,
+                warm.rounds,
+                warm.beta(round),
+                if st.episodes > 0 {
+                    format!("{:.1}% of {}", 100.0 * st.success_rate(), st.episodes)
+                } else {
+                    "-".into()
+                },
+                loss.action,
+                loss.value
+            ));
+            if iteration.is_multiple_of(cfg.train.checkpoint_every) || iteration == total {
+                checkpoint(&run, &ac, &adam, cfg, iteration, env_steps, wall_s, &rng)?;
+            }
+            continue;
+        }
+        if warm_iterations > 0 && iteration == warm_iterations {
+            // PPO takes over from the imitated policy: its own learning rate, fresh Adam moments,
+            // and the exploration σ of the warm-start config.
+            let (_, fresh) = fresh_model(cfg);
+            adam = fresh;
+            let ls = warm.ppo_std.ln();
+            ac.log_std
+                .value
+                .as_mut_slice()
+                .iter_mut()
+                .for_each(|v| *v = ls);
+            progress.message("warm start done: PPO takes over");
+        }
         let st: EpisodeStats = runner.collect(
             &mut ac,
             &train_set,
@@ -242,16 +323,7 @@ fn train_inner(
         progress.iteration(&m);
         if iteration.is_multiple_of(cfg.train.checkpoint_every) || iteration == total {
             debug_assert!(runner.at_episode_boundary());
-            let state = TrainState {
-                format: STATE_FORMAT.into(),
-                version: STATE_VERSION,
-                iteration,
-                env_steps,
-                wall_s,
-                norm: ac.norm.clone(),
-                rng: RngState::of(&rng),
-            };
-            run.save(&ac, &adam, &state, cfg, cfg.train.keep_checkpoints)?;
+            checkpoint(&run, &ac, &adam, cfg, iteration, env_steps, wall_s, &rng)?;
         }
     }
     if iteration == total {
@@ -278,6 +350,31 @@ fn train_inner(
         wall_s,
         eval,
     })
+}
+
+/// Writes the checkpoint of `iteration`: networks, Adam, normaliser and the run RNG's position.
+#[allow(clippy::too_many_arguments)]
+fn checkpoint(
+    run: &RunDir,
+    ac: &ActorCritic,
+    adam: &Adam,
+    cfg: &TrainConfig,
+    iteration: usize,
+    env_steps: u64,
+    wall_s: f64,
+    rng: &ChaCha8Rng,
+) -> Result<()> {
+    let state = TrainState {
+        format: STATE_FORMAT.into(),
+        version: STATE_VERSION,
+        iteration,
+        env_steps,
+        wall_s,
+        norm: ac.norm.clone(),
+        rng: RngState::of(rng),
+    };
+    run.save(ac, adam, &state, cfg, cfg.train.keep_checkpoints)?;
+    Ok(())
 }
 
 /// Evaluates the mean-action policy of `ac` on the train objects (fresh rotations), unseen objects of

@@ -1,0 +1,130 @@
+//! Optional DAgger warm start of the PPO policy from the privileged scripted grasp.
+//!
+//! Not in the paper: UniDexGrasp++ trains its state-based teacher by PPO from scratch, with tens of
+//! thousands of GPU envs. On a 2-core CPU, PPO from scratch did not find a grasp in 4–5 M env
+//! steps (docs/results.md, runs 1–3), so this stage first imitates the scripted top-down grasp
+//! (`unidex_sim::scripted`) with DAgger (Ross et al. 2011) and the critic term of eq. 1, then hands
+//! the policy to the same PPO loop. Off by default.
+
+use faer::Par;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::distill::{distill_step, DaggerBuffer, DistillLoss, ScriptedGuide};
+use crate::nn::Adam;
+use crate::ppo::{permutation, ActorCritic, PpoConfig, RolloutBuffer};
+use crate::runner::{EnvRunner, EpisodeStats};
+use crate::tasks::TaskSet;
+use crate::Result;
+
+/// Which teacher the warm start imitates.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WarmTeacher {
+    /// No warm start: PPO from the initial weights (the paper).
+    #[default]
+    None,
+    /// The privileged scripted grasp of `unidex_sim::scripted`.
+    Scripted,
+}
+
+/// `[warm_start]`: DAgger rounds before PPO. Each round is one whole episode of every env and
+/// counts as `episode_length / rollout_steps` of the run's `train.iterations`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WarmStartConfig {
+    /// The teacher (`none` turns the stage off). Default `none`.
+    pub teacher: WarmTeacher,
+    /// DAgger rounds. Default 40.
+    pub rounds: usize,
+    /// Rounds over which β, the probability that an env executes the teacher's action for an
+    /// episode, falls linearly from 1 to 0 (β_r = max(0, 1 − r / beta_rounds)). Default 20.
+    pub beta_rounds: usize,
+    /// Passes of minibatch distillation steps over each round's samples. Default 4.
+    pub epochs: usize,
+    /// Samples per distillation minibatch. Default 2048.
+    pub minibatch: usize,
+    /// Adam learning rate of the distillation. Default 1e-3.
+    pub learning_rate: f32,
+    /// Weight of the critic term of eq. 1 (value MSE against the student's GAE returns). Default 1.
+    pub value_coef: f32,
+    /// σ of the Gaussian policy when PPO takes over (log σ is set to its log on every action);
+    /// PPO's exploration noise around an imitated grasp must be far below the paper's initial 0.8.
+    /// Default 0.2.
+    pub ppo_std: f32,
+}
+
+impl Default for WarmStartConfig {
+    fn default() -> Self {
+        WarmStartConfig {
+            teacher: WarmTeacher::None,
+            rounds: 40,
+            beta_rounds: 20,
+            epochs: 4,
+            minibatch: 2048,
+            learning_rate: 1e-3,
+            value_coef: 1.0,
+            ppo_std: 0.2,
+        }
+    }
+}
+
+impl WarmStartConfig {
+    /// True when the stage runs.
+    pub fn enabled(&self) -> bool {
+        self.teacher != WarmTeacher::None && self.rounds > 0
+    }
+
+    /// β of round `r` (0-based).
+    pub fn beta(&self, r: usize) -> f64 {
+        if self.beta_rounds == 0 {
+            0.0
+        } else {
+            (1.0 - r as f64 / self.beta_rounds as f64).clamp(0.0, 1.0)
+        }
+    }
+}
+
+/// One DAgger round: a whole episode of every env with the scripted teacher labelling (β of the
+/// envs execute it), then `cfg.epochs` passes of eq. 1 steps over the round's samples.
+#[allow(clippy::too_many_arguments)]
+pub fn warm_start_round(
+    runner: &mut EnvRunner,
+    student: &mut ActorCritic,
+    adam: &mut Adam,
+    set: &TaskSet,
+    buf: &mut RolloutBuffer,
+    round: usize,
+    cfg: &WarmStartConfig,
+    ppo: &PpoConfig,
+    rng: &mut ChaCha8Rng,
+    par: Par,
+) -> Result<(EpisodeStats, DistillLoss)> {
+    let mut guide = ScriptedGuide::default();
+    let beta = cfg.beta(round);
+    let stats = runner.collect_guided(student, &mut guide, beta, set, buf, rng, ppo.gamma, par)?;
+    buf.compute_returns(ppo.gamma, ppo.gae_lambda)?;
+    let n = buf.len();
+    let (od, ad) = (buf.obs_dim, buf.act_dim);
+    let mut data = DaggerBuffer::new(n, od, ad);
+    for i in 0..n {
+        data.push(
+            &buf.raw_obs[i * od..(i + 1) * od],
+            &buf.actions[i * ad..(i + 1) * ad],
+            buf.returns[i],
+        );
+    }
+    let mut last = DistillLoss::default();
+    for _ in 0..cfg.epochs {
+        let (mut a, mut v, mut k) = (0.0, 0.0, 0usize);
+        for batch in permutation(n, rng).chunks(cfg.minibatch.max(1)) {
+            let l = distill_step(student, adam, &data, batch, cfg.value_coef, par);
+            (a, v, k) = (a + l.action, v + l.value, k + 1);
+        }
+        last = DistillLoss {
+            action: a / k.max(1) as f64,
+            value: v / k.max(1) as f64,
+        };
+    }
+    Ok((stats, last))
+}

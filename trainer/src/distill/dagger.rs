@@ -14,13 +14,13 @@ use crate::ppo::ActorCritic;
 pub struct DaggerBuffer {
     /// Most samples kept.
     pub capacity: usize,
-    obs_dim: usize,
-    act_dim: usize,
-    obs: Vec<f32>,
-    actions: Vec<f32>,
-    returns: Vec<f32>,
-    next: usize,
-    len: usize,
+    pub(super) obs_dim: usize,
+    pub(super) act_dim: usize,
+    pub(super) obs: Vec<f32>,
+    pub(super) actions: Vec<f32>,
+    pub(super) returns: Vec<f32>,
+    pub(super) next: usize,
+    pub(super) len: usize,
 }
 
 impl DaggerBuffer {

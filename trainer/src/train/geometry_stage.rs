@@ -2,7 +2,7 @@
 //! (UniDexGrasp++ sec. 4.2), frozen, and the 64-d feature `z` of every task that fills the
 //! observation's geometry slot.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use faer::Par;
@@ -53,11 +53,22 @@ pub fn geometry_encoder(
     train: &TaskSet,
     par: Par,
 ) -> Result<PointCloudAe> {
+    encoder_at(cfg, &encoder_path(run), model, train, par)
+}
+
+/// [`geometry_encoder`] with the encoder file at `path` (the pipeline's geometry stage keeps it in
+/// its own folder).
+pub fn encoder_at(
+    cfg: &TrainConfig,
+    path: &Path,
+    model: Arc<HandModel>,
+    train: &TaskSet,
+    par: Par,
+) -> Result<PointCloudAe> {
     let g = &cfg.geometry;
-    let path = encoder_path(run);
     let mut ae = PointCloudAe::new(&g.ae);
     if path.exists() {
-        load_checkpoint(&path, &mut ae, None)?;
+        load_checkpoint(path, &mut ae, None)?;
         return Ok(ae);
     }
     let n = train.tasks.len();
@@ -70,7 +81,7 @@ pub fn geometry_encoder(
         path: dir.to_path_buf(),
         source,
     })?;
-    save_checkpoint(&path, &ae, None, &g.ae, rayon::current_num_threads())?;
+    save_checkpoint(path, &ae, None, &g.ae, rayon::current_num_threads())?;
     Ok(ae)
 }
 

@@ -8,11 +8,12 @@ mod warm_start;
 
 pub use config::{LoopConfig, TrainConfig};
 pub use geometry_stage::{
-    encoder_path, geometry_encoder, load_encoder, task_features, GeometryConfig,
+    encoder_at, encoder_path, geometry_encoder, load_encoder, task_features, GeometryConfig,
 };
 pub use ppo_run::{
-    eval_markdown, evaluate_splits, fresh_model, load_hand, par_for, train_ppo, with_threads,
-    IterationMetrics, Progress, Quiet, SplitResult, TrainSummary,
+    eval_markdown, evaluate_splits, fresh_model, load_hand, log_iteration, par_for, ppo_iteration,
+    save_ppo_checkpoint, train_ppo, with_threads, IterationMetrics, PpoClock, Progress, Quiet,
+    SplitResult, TrainSummary,
 };
 pub use run_dir::{RunDir, TrainState};
 pub use warm_start::{warm_start_round, WarmStartConfig, WarmTeacher};

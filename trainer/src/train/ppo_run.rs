@@ -17,7 +17,7 @@ use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
 use super::run_dir::{RngState, RunDir, TrainState, STATE_FORMAT, STATE_VERSION};
 use super::TrainConfig;
 use crate::nn::Adam;
-use crate::ppo::{ppo_update, ActorCritic, RolloutBuffer, UpdateStats};
+use crate::ppo::{ppo_update, ActorCritic, PpoConfig, RolloutBuffer, UpdateStats};
 use crate::runner::{EnvRunner, EpisodeStats, MeanAction};
 use crate::tasks::{split_name, TaskSet, EVAL_SPLITS};
 use crate::{Result, TrainError};
@@ -57,7 +57,7 @@ pub struct Quiet;
 impl Progress for Quiet {}
 
 /// Success per split after training.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct SplitResult {
     /// Split name.
     pub split: String,
@@ -121,6 +121,90 @@ pub fn fresh_model(cfg: &TrainConfig) -> (ActorCritic, Adam) {
     let mut adam = Adam::new(cfg.ppo.learning_rate);
     adam.max_grad_norm = Some(cfg.ppo.max_grad_norm);
     (ac, adam)
+}
+
+/// Where a PPO loop stands between iterations: the counters a checkpoint's `state.json` holds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PpoClock {
+    /// Iterations completed.
+    pub iteration: usize,
+    /// Control steps collected so far (summed over envs).
+    pub env_steps: u64,
+    /// Seconds of training so far (informational; never feeds a result).
+    pub wall_s: f64,
+}
+
+impl PpoClock {
+    /// The counters of a checkpoint.
+    pub fn of(state: &TrainState) -> Self {
+        PpoClock {
+            iteration: state.iteration,
+            env_steps: state.env_steps,
+            wall_s: state.wall_s,
+        }
+    }
+}
+
+/// One PPO iteration (sec. 4.1): collect `cfg.rollout_steps` steps of every env of `runner` on tasks
+/// of `set`, then the clipped-surrogate update; advances `clock` and returns the iteration's metrics.
+#[allow(clippy::too_many_arguments)]
+pub fn ppo_iteration(
+    runner: &mut EnvRunner,
+    ac: &mut ActorCritic,
+    adam: &mut Adam,
+    buf: &mut RolloutBuffer,
+    set: &TaskSet,
+    rng: &mut ChaCha8Rng,
+    cfg: &PpoConfig,
+    clock: &mut PpoClock,
+    par: Par,
+) -> Result<IterationMetrics> {
+    let t0 = Instant::now();
+    let st: EpisodeStats = runner.collect(ac, set, buf, rng, cfg.gamma, cfg.clip_actions, par)?;
+    let step_reward = buf.rewards.iter().map(|&r| r as f64).sum::<f64>() / buf.rewards.len() as f64;
+    let update = ppo_update(ac, adam, buf, cfg, rng, par)?;
+    clock.iteration += 1;
+    clock.env_steps += st.env_steps as u64;
+    let dt = t0.elapsed().as_secs_f64();
+    clock.wall_s += dt;
+    Ok(IterationMetrics {
+        iteration: clock.iteration,
+        env_steps: clock.env_steps,
+        success_rate: (st.episodes > 0).then(|| st.success_rate()),
+        episode_reward: (st.episodes > 0).then(|| st.mean_reward()),
+        step_reward,
+        update,
+        steps_per_s: st.env_steps as f64 / dt.max(1e-9),
+    })
+}
+
+/// Appends one iteration's metrics to the run's `metrics.jsonl`, with the training seconds so far.
+pub fn log_iteration(run: &RunDir, m: &IterationMetrics, wall_s: f64) -> Result<()> {
+    let mut line = serde_json::to_value(m).expect("metrics serialise");
+    line["wall_s"] = serde_json::json!(wall_s);
+    run.append_metrics(&line)
+}
+
+/// Writes a complete checkpoint of a PPO loop (taken between episodes): networks, Adam, the
+/// normaliser, the RNG position and `clock`; keeps the newest `cfg.train.keep_checkpoints`.
+pub fn save_ppo_checkpoint(
+    run: &RunDir,
+    ac: &ActorCritic,
+    adam: &Adam,
+    rng: &ChaCha8Rng,
+    clock: PpoClock,
+    cfg: &TrainConfig,
+) -> Result<std::path::PathBuf> {
+    let state = TrainState {
+        format: STATE_FORMAT.into(),
+        version: STATE_VERSION,
+        iteration: clock.iteration,
+        env_steps: clock.env_steps,
+        wall_s: clock.wall_s,
+        norm: ac.norm.clone(),
+        rng: RngState::of(rng),
+    };
+    run.save(ac, adam, &state, cfg, cfg.train.keep_checkpoints)
 }
 
 /// Trains a PPO policy as `cfg` says, in `run_dir`. With `resume`, continues from the newest complete
@@ -190,15 +274,14 @@ fn train_inner(
     let (mut ac, mut adam) = fresh_model(cfg);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     rng.set_stream(2);
-    let (mut iteration, mut env_steps, mut wall_s) = (0usize, 0u64, 0.0f64);
+    let mut clock = PpoClock::default();
     if resume {
-        if let Some(dir) = run.latest()? {
-            let st = RunDir::load_from(&dir, &mut ac, Some(&mut adam))?;
+        if let Some((st, dir)) = run.restore_latest(&mut ac, &mut adam)? {
             rng = st.rng.restore(&dir)?;
-            (iteration, env_steps, wall_s) = (st.iteration, st.env_steps, st.wall_s);
+            clock = PpoClock::of(&st);
             progress.message(&format!("resumed from {}", dir.display()));
         }
-        run.truncate_metrics(iteration)?;
+        run.truncate_metrics(clock.iteration)?;
     } else if run.metrics_path().exists() {
         run.truncate_metrics(0)?;
     }
@@ -206,9 +289,8 @@ fn train_inner(
     let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, model.clone());
     let mut buf = RolloutBuffer::new(cfg.ppo.rollout_steps, cfg.ppo.num_envs, OBS_DIM, ACTION_DIM);
     let total = cfg.train.iterations;
-    let end = stop_after.map_or(total, |s| (iteration + s).min(total));
-    progress.start(iteration, total);
-    // Success over the episodes of the last `window` iterations that ended episodes, for the log.
+    let end = stop_after.map_or(total, |s| (clock.iteration + s).min(total));
+    progress.start(clock.iteration, total);
     let warm = &cfg.warm_start;
     let warm_iterations = if warm.enabled() {
         warm.rounds * cfg.iterations_per_episode()
@@ -223,13 +305,13 @@ fn train_inner(
             ACTION_DIM,
         )
     });
-    if warm.enabled() && iteration == 0 {
+    if warm.enabled() && clock.iteration == 0 {
         adam.lr = warm.learning_rate;
     }
-    while iteration < end {
-        let t0 = Instant::now();
-        if iteration < warm_iterations {
-            let round = iteration / cfg.iterations_per_episode();
+    while clock.iteration < end {
+        if clock.iteration < warm_iterations {
+            let t0 = Instant::now();
+            let round = clock.iteration / cfg.iterations_per_episode();
             let wb = warm_buf.as_mut().expect("warm-start buffer");
             let (st, loss) = super::warm_start_round(
                 &mut runner,
@@ -243,13 +325,13 @@ fn train_inner(
                 &mut rng,
                 par,
             )?;
-            iteration += cfg.iterations_per_episode();
-            env_steps += st.env_steps as u64;
+            clock.iteration += cfg.iterations_per_episode();
+            clock.env_steps += st.env_steps as u64;
             let dt = t0.elapsed().as_secs_f64();
-            wall_s += dt;
+            clock.wall_s += dt;
             let line = serde_json::json!({
-                "iteration": iteration,
-                "env_steps": env_steps,
+                "iteration": clock.iteration,
+                "env_steps": clock.env_steps,
                 "phase": "warm_start",
                 "round": round + 1,
                 "beta": warm.beta(round),
@@ -258,7 +340,7 @@ fn train_inner(
                 "action_loss": loss.action,
                 "value_loss": loss.value,
                 "steps_per_s": st.env_steps as f64 / dt.max(1e-9),
-                "wall_s": wall_s,
+                "wall_s": clock.wall_s,
             });
             run.append_metrics(&line)?;
             progress.message(&format!(
@@ -274,12 +356,13 @@ fn train_inner(
                 loss.action,
                 loss.value
             ));
+            let iteration = clock.iteration;
             if iteration.is_multiple_of(cfg.train.checkpoint_every) || iteration == total {
-                checkpoint(&run, &ac, &adam, cfg, iteration, env_steps, wall_s, &rng)?;
+                save_ppo_checkpoint(&run, &ac, &adam, &rng, clock, cfg)?;
             }
             continue;
         }
-        if warm_iterations > 0 && iteration == warm_iterations {
+        if warm_iterations > 0 && clock.iteration == warm_iterations {
             // PPO takes over from the imitated policy: its own learning rate, fresh Adam moments,
             // and the exploration σ of the warm-start config.
             let (_, fresh) = fresh_model(cfg);
@@ -292,40 +375,30 @@ fn train_inner(
                 .for_each(|v| *v = ls);
             progress.message("warm start done: PPO takes over");
         }
-        let st: EpisodeStats = runner.collect(
+        let m = ppo_iteration(
+            &mut runner,
             &mut ac,
-            &train_set,
+            &mut adam,
             &mut buf,
+            &train_set,
             &mut rng,
-            cfg.ppo.gamma,
-            cfg.ppo.clip_actions,
+            &cfg.ppo,
+            &mut clock,
             par,
         )?;
-        let step_reward =
-            buf.rewards.iter().map(|&r| r as f64).sum::<f64>() / buf.rewards.len() as f64;
-        let update = ppo_update(&mut ac, &mut adam, &mut buf, &cfg.ppo, &mut rng, par)?;
-        iteration += 1;
-        env_steps += st.env_steps as u64;
-        let dt = t0.elapsed().as_secs_f64();
-        wall_s += dt;
-        let m = IterationMetrics {
-            iteration,
-            env_steps,
-            success_rate: (st.episodes > 0).then(|| st.success_rate()),
-            episode_reward: (st.episodes > 0).then(|| st.mean_reward()),
-            step_reward,
-            update,
-            steps_per_s: st.env_steps as f64 / dt.max(1e-9),
-        };
-        let mut line = serde_json::to_value(&m).expect("metrics serialise");
-        line["wall_s"] = serde_json::json!(wall_s);
-        run.append_metrics(&line)?;
+        log_iteration(&run, &m, clock.wall_s)?;
         progress.iteration(&m);
+        let iteration = clock.iteration;
         if iteration.is_multiple_of(cfg.train.checkpoint_every) || iteration == total {
             debug_assert!(runner.at_episode_boundary());
-            checkpoint(&run, &ac, &adam, cfg, iteration, env_steps, wall_s, &rng)?;
+            save_ppo_checkpoint(&run, &ac, &adam, &rng, clock, cfg)?;
         }
     }
+    let PpoClock {
+        iteration,
+        env_steps,
+        wall_s,
+    } = clock;
     if iteration == total {
         let curve = run.root.join("learning_curve.png");
         crate::plot::learning_curve(&curve, "PPO", &run.read_metrics()?, 4)?;
@@ -350,31 +423,6 @@ fn train_inner(
         wall_s,
         eval,
     })
-}
-
-/// Writes the checkpoint of `iteration`: networks, Adam, normaliser and the run RNG's position.
-#[allow(clippy::too_many_arguments)]
-fn checkpoint(
-    run: &RunDir,
-    ac: &ActorCritic,
-    adam: &Adam,
-    cfg: &TrainConfig,
-    iteration: usize,
-    env_steps: u64,
-    wall_s: f64,
-    rng: &ChaCha8Rng,
-) -> Result<()> {
-    let state = TrainState {
-        format: STATE_FORMAT.into(),
-        version: STATE_VERSION,
-        iteration,
-        env_steps,
-        wall_s,
-        norm: ac.norm.clone(),
-        rng: RngState::of(rng),
-    };
-    run.save(ac, adam, &state, cfg, cfg.train.keep_checkpoints)?;
-    Ok(())
 }
 
 /// Evaluates the mean-action policy of `ac` on the train objects (fresh rotations), unseen objects of

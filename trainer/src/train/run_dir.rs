@@ -176,6 +176,21 @@ impl RunDir {
         cfg: &TrainConfig,
         keep: usize,
     ) -> Result<PathBuf> {
+        self.save_with(ac, adam, state, cfg, keep, &|_| Ok(()))
+    }
+
+    /// [`RunDir::save`], with `extra` writing more files into the checkpoint folder (it is given the
+    /// temporary folder) before the folder is renamed into place, so they are part of the same
+    /// complete-or-absent checkpoint (the distillation stage keeps its DAgger buffer there).
+    pub fn save_with(
+        &self,
+        ac: &ActorCritic,
+        adam: &Adam,
+        state: &TrainState,
+        cfg: &TrainConfig,
+        keep: usize,
+        extra: &dyn Fn(&Path) -> Result<()>,
+    ) -> Result<PathBuf> {
         let dir = self.checkpoints();
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
         let fin = self.checkpoint_path(state.iteration);
@@ -188,6 +203,7 @@ impl RunDir {
         save_checkpoint(&tmp.join("model.safetensors"), ac, Some(adam), cfg, threads)?;
         let json = serde_json::to_vec_pretty(state).expect("state serialises");
         write_atomic(&tmp.join("state.json"), &json)?;
+        extra(&tmp)?;
         if fin.exists() {
             std::fs::remove_dir_all(&fin).map_err(io(&fin))?;
         }
@@ -237,6 +253,18 @@ impl RunDir {
         }
         ac.norm = state.norm.clone();
         Ok(state)
+    }
+
+    /// Loads the newest complete checkpoint, if any, into `ac` and `adam`; returns its state and folder.
+    pub fn restore_latest(
+        &self,
+        ac: &mut ActorCritic,
+        adam: &mut Adam,
+    ) -> Result<Option<(TrainState, PathBuf)>> {
+        match self.latest()? {
+            Some(dir) => Ok(Some((Self::load_from(&dir, ac, Some(adam))?, dir))),
+            None => Ok(None),
+        }
     }
 
     /// The newest complete checkpoint folder, if any.

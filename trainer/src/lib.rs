@@ -4,7 +4,7 @@
 //! attention pooling), Adam and safetensors checkpoints; [`ppo`] the PPO algorithm (Table 5 of
 //! UniDexGrasp++); [`runner`] runs policies in batched envs; [`train`] is `unidex train` (config, run
 //! folder, checkpoints, resume); [`export`] writes the runtime's int8 policy blob; [`cluster`] is K-Means
-//! and GeoClustering (sec. 4.2).
+//! and GeoClustering (sec. 4.2); [`pipeline`] the state-based GiGSL pipeline (Algorithm 3).
 
 // `!(x > 0.0)` is deliberate: it rejects NaN as well as non-positive values.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -18,6 +18,7 @@ mod error;
 pub mod export;
 pub mod geometry;
 pub mod nn;
+pub mod pipeline;
 pub mod plot;
 pub mod ppo;
 pub mod runner;

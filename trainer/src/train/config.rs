@@ -67,6 +67,10 @@ pub struct TrainConfig {
     /// Optional DAgger warm start from the scripted grasp before PPO (not in the paper; off by default).
     #[serde(default)]
     pub warm_start: super::WarmStartConfig,
+    /// The state-based GiGSL pipeline (geometry → clustering → curriculum → GiGSL); when present,
+    /// `unidex train` runs it instead of one PPO run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pipeline: Option<crate::pipeline::PipelineConfig>,
 }
 
 impl TrainConfig {
@@ -180,6 +184,9 @@ impl TrainConfig {
         }
         if l.keep_checkpoints == 0 {
             return bad("train.keep_checkpoints", "expected at least 1".into());
+        }
+        if let Some(p) = &self.pipeline {
+            p.validate(self, source)?;
         }
         Ok(())
     }

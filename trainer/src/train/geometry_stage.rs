@@ -85,13 +85,18 @@ pub fn encoder_at(
     Ok(ae)
 }
 
-/// Loads the frozen encoder of a finished or running run (`None` when its config has no geometry).
+/// Loads the frozen encoder of a finished or running run (`None` when its config has no geometry);
+/// a pipeline run keeps it in its geometry stage's folder.
 pub fn load_encoder(cfg: &TrainConfig, run: &RunDir) -> Result<Option<PointCloudAe>> {
     if !cfg.geometry.enabled {
         return Ok(None);
     }
+    let path = match cfg.pipeline {
+        Some(_) => crate::pipeline::encoder_path(&run.root),
+        None => encoder_path(run),
+    };
     let mut ae = PointCloudAe::new(&cfg.geometry.ae);
-    load_checkpoint(&encoder_path(run), &mut ae, None)?;
+    load_checkpoint(&path, &mut ae, None)?;
     Ok(Some(ae))
 }
 

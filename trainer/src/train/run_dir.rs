@@ -10,6 +10,10 @@
 //! RUN_DIR/learning_curve.png
 //! ```
 //!
+//! A pipeline run (`[pipeline]` in the config) keeps each stage in `RUN_DIR/stages/NNN-name/` (PPO
+//! stages are run folders of this layout themselves) and writes its final generalist to
+//! `RUN_DIR/checkpoints/` when it ends, so `load_policy` finds it (see [`crate::pipeline`]).
+//!
 //! A checkpoint folder is written under a temporary name and renamed when every file in it is on disk,
 //! so a killed run leaves only complete checkpoints (and perhaps a `.tmp-` folder, ignored and replaced).
 
@@ -280,7 +284,13 @@ impl RunDir {
         let cfg = self.load_config()?;
         let dir = self.latest()?.ok_or_else(|| TrainError::RunDir {
             path: self.root.clone(),
-            message: "holds no complete checkpoint (has `unidex train` run here?)".into(),
+            message: if cfg.pipeline.is_some() {
+                "the pipeline has not finished: its final generalist is written to checkpoints/ \
+                 at the end (continue it with `unidex train --resume`)"
+                    .into()
+            } else {
+                "holds no complete checkpoint (has `unidex train` run here?)".into()
+            },
         })?;
         let (mut ac, _) = crate::train::fresh_model(&cfg);
         let state = Self::load_from(&dir, &mut ac, None)?;

@@ -1,0 +1,282 @@
+//! The `[pipeline]` section of a training config: the state-based GiGSL pipeline (UniDexGrasp++
+//! Algorithm 3, lines 1–11) and the switches of its ablations (Tables 6, 8, 9).
+
+use serde::{Deserialize, Serialize};
+
+use crate::train::TrainConfig;
+use crate::{Result, TrainError};
+
+/// How the task space is split among the specialists.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClusterChoice {
+    /// GeoClustering: K-Means on the geometry features `z` (sec. 4.3, Algorithm 1).
+    Geo,
+    /// Each task to a cluster drawn by a seeded hash of its `z` (Table 9, "Random").
+    Random,
+    /// The training categories divided evenly into `N_clu` groups (Table 9, "Category Label").
+    Category,
+}
+
+/// The curriculum that trains the first generalist `SG_1`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CurriculumChoice {
+    /// One PPO stage on every training task (Table 6, "No Curriculum").
+    None,
+    /// UniDexGrasp's object curriculum: one object → similar objects → its category → all
+    /// (Table 6, "OCL").
+    Ocl,
+    /// GeoCurriculum (sec. 4.4, Algorithm 2).
+    Geo,
+}
+
+/// The state-based pipeline: geometry → clustering → curriculum (→ `SG_1`) → GiGSL cycles of
+/// specialist fine-tuning and DAgger distillation (→ `SG_2`, `SG_3`, …). Every field is optional.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PipelineConfig {
+    /// How specialists' clusters are made: `"geo"`, `"random"` or `"category"`. Default `"geo"`.
+    pub cluster: ClusterChoice,
+    /// `N_clu`, the number of clusters and so of specialists per GiGSL iteration. Default 20, the
+    /// best value of Table 8.
+    pub n_clusters: usize,
+    /// The curriculum of `SG_1`: `"geo"`, `"ocl"` or `"none"`. Default `"geo"`.
+    pub curriculum: CurriculumChoice,
+    /// GeoCurriculum level sizes before the last level (which is every training task): strictly
+    /// increasing from 1. Default `[1, 300, 900]` (appendix A.1: 1 → 300 → 900 → N_train).
+    pub curriculum_sizes: Vec<usize>,
+    /// OCL: objects of the first object's category in its second level. Default 5.
+    pub ocl_similar: usize,
+    /// Most PPO iterations of one curriculum level. Default 2,500.
+    pub level_iterations: usize,
+    /// Iterations a level runs before its saturation rule may stop it. Default 500.
+    pub level_min_iterations: usize,
+    /// Iterations per success window of a level's saturation rule (a multiple of the iterations
+    /// per episode). Default 50.
+    pub level_window: usize,
+    /// A level ends when the training success of its last window improves on the window before
+    /// by less than this (success as a fraction). Default 0.005 (Table 5's saturation threshold);
+    /// a negative value never stops a level early.
+    pub level_saturation: f64,
+    /// GiGSL iterations at most: each clones the generalist into specialists, fine-tunes them and
+    /// distils them into the next generalist. 0 disables GiGSL (`SG_1` is the policy); 1 is the
+    /// one-cycle GSL baseline. Default 5.
+    pub gigsl_iterations: usize,
+    /// GiGSL stops when the train-split success of `SG_{i+1}` improves on `SG_i`'s by less than
+    /// this. Default 0.005 (Table 5); a negative value always runs `gigsl_iterations`.
+    pub gigsl_saturation: f64,
+    /// PPO iterations of every specialist. Default 1,000.
+    pub specialist_iterations: usize,
+    /// DAgger iterations of every distillation. Default 2,000.
+    pub distill_iterations: usize,
+    /// Rollout steps per DAgger iteration. Default 1 (Table 5).
+    pub dagger_rollout_steps: usize,
+    /// Samples the DAgger buffer keeps (first in, first out). Default 2,000 (Table 5).
+    pub dagger_buffer: usize,
+    /// Passes over the DAgger buffer per iteration, each in `ppo.minibatches` minibatches.
+    /// Default 5 (Table 5's learning epochs).
+    pub distill_epochs: usize,
+    /// DAgger iterations between distillation checkpoints (a multiple of `env.episode_length /
+    /// dagger_rollout_steps`, since checkpoints are taken between episodes). Default 200.
+    pub distill_checkpoint_every: usize,
+    /// Specialist stages run at once by this process (0: one per worker thread, at most
+    /// `n_clusters`); the `threads` are shared among them. Results do not depend on it, and it
+    /// may change when a run is resumed.
+    pub workers: usize,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        PipelineConfig {
+            cluster: ClusterChoice::Geo,
+            n_clusters: 20,
+            curriculum: CurriculumChoice::Geo,
+            curriculum_sizes: vec![1, 300, 900],
+            ocl_similar: 5,
+            level_iterations: 2500,
+            level_min_iterations: 500,
+            level_window: 50,
+            level_saturation: crate::curriculum::SATURATION_THRESHOLD,
+            gigsl_iterations: 5,
+            gigsl_saturation: crate::curriculum::SATURATION_THRESHOLD,
+            specialist_iterations: 1000,
+            distill_iterations: 2000,
+            dagger_rollout_steps: 1,
+            dagger_buffer: 2000,
+            distill_epochs: 5,
+            distill_checkpoint_every: 200,
+            workers: 0,
+        }
+    }
+}
+
+impl PipelineConfig {
+    /// Checks the section against the rest of `cfg`; errors name `source` and the field.
+    pub fn validate(&self, cfg: &TrainConfig, source: &str) -> Result<()> {
+        let bad = |field: &str, message: String| {
+            Err(TrainError::Config {
+                source_name: source.into(),
+                field: format!("pipeline.{field}"),
+                message,
+            })
+        };
+        if !cfg.geometry.enabled {
+            return Err(TrainError::Config {
+                source_name: source.into(),
+                field: "geometry.enabled".into(),
+                message: "a [pipeline] needs the geometry stage (`enabled = true`): z is in every \
+                          observation and is the clustering feature"
+                    .into(),
+            });
+        }
+        if cfg.warm_start.enabled() {
+            return Err(TrainError::Config {
+                source_name: source.into(),
+                field: "warm_start".into(),
+                message: "the warm start belongs to a single PPO run; a [pipeline] does not use it"
+                    .into(),
+            });
+        }
+        if self.n_clusters == 0 {
+            return bad("n_clusters", "expected at least 1 cluster".into());
+        }
+        let s = &self.curriculum_sizes;
+        if self.curriculum == CurriculumChoice::Geo
+            && (s.first() != Some(&1) || s.windows(2).any(|w| w[1] <= w[0]))
+        {
+            return bad(
+                "curriculum_sizes",
+                format!("{s:?} must start at 1 and increase strictly"),
+            );
+        }
+        if self.ocl_similar == 0 {
+            return bad("ocl_similar", "expected at least 1 object".into());
+        }
+        let e = cfg.iterations_per_episode();
+        let episodes = |field: &str, v: usize| {
+            if v == 0 || !v.is_multiple_of(e) {
+                bad(
+                    field,
+                    format!("{v} must be a positive multiple of {e} iterations (one episode)"),
+                )
+            } else {
+                Ok(())
+            }
+        };
+        episodes("level_iterations", self.level_iterations)?;
+        episodes("level_window", self.level_window)?;
+        episodes("specialist_iterations", self.specialist_iterations)?;
+        for (field, v) in [
+            ("level_saturation", self.level_saturation),
+            ("gigsl_saturation", self.gigsl_saturation),
+        ] {
+            if !v.is_finite() {
+                return bad(field, format!("{v} is not a finite number"));
+            }
+        }
+        let (len, t) = (cfg.env.episode_length, self.dagger_rollout_steps);
+        if t == 0 || !len.is_multiple_of(t) {
+            return bad(
+                "dagger_rollout_steps",
+                format!("{t} must divide env.episode_length ({len})"),
+            );
+        }
+        if !(cfg.ppo.num_envs * t).is_multiple_of(cfg.ppo.minibatches) {
+            return bad(
+                "dagger_rollout_steps",
+                "ppo.minibatches must divide ppo.num_envs × dagger_rollout_steps".into(),
+            );
+        }
+        let d = len / t;
+        for (field, v) in [
+            ("distill_iterations", self.distill_iterations),
+            ("distill_checkpoint_every", self.distill_checkpoint_every),
+        ] {
+            if v == 0 || !v.is_multiple_of(d) {
+                return bad(
+                    field,
+                    format!(
+                        "{v} must be a positive multiple of {d} DAgger iterations (one episode)"
+                    ),
+                );
+            }
+        }
+        if self.dagger_buffer == 0 || self.distill_epochs == 0 {
+            return bad(
+                "dagger_buffer",
+                "dagger_buffer and distill_epochs must be positive".into(),
+            );
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = "[env]\nepisode_length = 16\n[ppo]\nrollout_steps = 8\nnum_envs = 4\nminibatches = 2\n\
+                        [train]\ncheckpoint_every = 2\niterations = 2\n[geometry]\nenabled = true\n";
+
+    fn parse(pipeline: &str) -> Result<TrainConfig> {
+        TrainConfig::from_toml_str(&format!("{BASE}[pipeline]\n{pipeline}"), "p.toml")
+    }
+
+    fn err(pipeline: &str) -> String {
+        parse(pipeline).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn bad_pipeline_fields_are_errors_naming_the_file_and_field() {
+        let e = err("n_cluster = 3\n");
+        assert!(e.contains("p.toml") && e.contains("n_cluster"), "{e}");
+        let e = err("cluster = \"kmeans\"\n");
+        assert!(e.contains("p.toml") && e.contains("kmeans"), "{e}");
+        let e = err("curriculum = \"geo\"\ncurriculum_sizes = [2, 5]\n");
+        assert!(e.contains("pipeline.curriculum_sizes"), "{e}");
+        let e = err("n_clusters = 0\n");
+        assert!(e.contains("pipeline.n_clusters"), "{e}");
+        let e = err("level_iterations = 3\n");
+        assert!(
+            e.contains("pipeline.level_iterations") && e.contains("2 iterations"),
+            "{e}"
+        );
+        let e = err("dagger_rollout_steps = 5\n");
+        assert!(e.contains("pipeline.dagger_rollout_steps"), "{e}");
+        let e = err("dagger_rollout_steps = 2\ndistill_iterations = 12\n");
+        assert!(e.contains("pipeline.distill_iterations"), "{e}");
+        let e = TrainConfig::from_toml_str(
+            &format!(
+                "{}[pipeline]\n",
+                BASE.replace("enabled = true", "enabled = false")
+            ),
+            "p.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("geometry.enabled"), "{e}");
+        let e = TrainConfig::from_toml_str(
+            &format!("{BASE}[warm_start]\nteacher = \"scripted\"\nrounds = 1\n[pipeline]\n"),
+            "p.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("field `warm_start`"), "{e}");
+    }
+
+    #[test]
+    fn an_empty_section_takes_the_paper_defaults_and_round_trips() {
+        let cfg = parse("level_iterations = 100\nlevel_window = 10\nspecialist_iterations = 10\ndistill_iterations = 32\ndistill_checkpoint_every = 16\n").unwrap();
+        let p = cfg.pipeline.as_ref().unwrap();
+        assert_eq!(p.n_clusters, 20);
+        assert_eq!(p.curriculum_sizes, vec![1, 300, 900]);
+        assert_eq!((p.dagger_buffer, p.dagger_rollout_steps), (2000, 1));
+        assert_eq!(p.gigsl_saturation, 0.005);
+        let again = TrainConfig::from_toml_str(&cfg.to_toml(), "again").unwrap();
+        assert_eq!(again, cfg);
+        // No [pipeline]: none is written back either.
+        let plain = TrainConfig::from_toml_str("", "plain").unwrap();
+        assert!(plain.pipeline.is_none() && !plain.to_toml().contains("[pipeline]"));
+    }
+}

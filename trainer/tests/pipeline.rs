@@ -1,0 +1,421 @@
+//! The state-based GiGSL pipeline end to end on `assets/configs/tiny-pipeline.toml`: every stage runs
+//! and does its job (geometry → clustering → curriculum → SG_1 → specialists ⇄ distillation → SG_3);
+//! a run stopped inside GiGSL (mid-distillation, then mid-specialist) and resumed — the second time
+//! with a worker pool of another size — ends with every tensor of every stage bit-identical to an
+//! uninterrupted run; a resumed run refuses a different config.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use safetensors::SafeTensors;
+use sha2::{Digest, Sha256};
+use unidex_sim::objects::{LibraryConfig, ObjectLibrary, Split};
+use unidex_sim::observation::GEOMETRY_DIM;
+use unidex_trainer::cluster::Clustering;
+use unidex_trainer::pipeline::{
+    run_pipeline, LevelRule, Manifest, PipelineOptions, StageResult, StopAt,
+};
+use unidex_trainer::train::{Quiet, RunDir, TrainConfig};
+
+fn tiny() -> TrainConfig {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny-pipeline.toml");
+    TrainConfig::from_toml_file(&path).unwrap()
+}
+
+fn opts(resume: bool, stop_at: Option<(&str, usize)>) -> PipelineOptions {
+    PipelineOptions {
+        resume,
+        stop_at: stop_at.map(|(stage, iteration)| StopAt {
+            stage: stage.into(),
+            iteration,
+        }),
+    }
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join("pipeline-tests")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.parent().unwrap()).unwrap();
+    dir
+}
+
+/// The uninterrupted tiny pipeline, run once for all tests of this file.
+fn reference() -> &'static Path {
+    static RUN: OnceLock<PathBuf> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let root = scratch("reference");
+        let t0 = std::time::Instant::now();
+        let s = run_pipeline(&tiny(), &root, &opts(false, None), &mut Quiet).unwrap();
+        println!("tiny pipeline: {:.1} s", t0.elapsed().as_secs_f64());
+        assert!(s.finished, "{s:?}");
+        root
+    })
+}
+
+/// `name → sha256` of every tensor's bytes in a safetensors file.
+fn tensors(path: &Path) -> BTreeMap<String, String> {
+    let bytes = std::fs::read(path).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    st.tensors()
+        .into_iter()
+        .map(|(name, v)| {
+            let h: String = Sha256::digest(v.data())
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect();
+            (name, h)
+        })
+        .collect()
+}
+
+/// Adds the tensors of every file of checkpoint folder `dir` (networks, Adam, DAgger buffer) and
+/// its counters, normaliser and RNG position (not its timing) to `out`.
+fn add_checkpoint(out: &mut BTreeMap<String, String>, key: &str, dir: &Path) {
+    for f in ["model.safetensors", "dagger.safetensors"] {
+        if dir.join(f).exists() {
+            out.insert(format!("{key}/{f}"), format!("{:?}", tensors(&dir.join(f))));
+        }
+    }
+    let mut st: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("state.json")).unwrap()).unwrap();
+    st.as_object_mut().unwrap().remove("wall_s");
+    out.insert(format!("{key}/state.json"), st.to_string());
+}
+
+/// Everything a run computed, without timings: each stage's result and final checkpoint, and the
+/// published policy.
+fn fingerprint(root: &Path) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    let m = Manifest::load(root).unwrap().unwrap();
+    assert!(m.finished);
+    for s in &m.stages {
+        let mut rec = serde_json::to_value(s).unwrap();
+        rec.as_object_mut().unwrap().remove("wall_s");
+        out.insert(format!("{}/result", s.name), rec.to_string());
+        let iterations = match &s.result {
+            StageResult::Ppo(r) => r.iterations,
+            StageResult::Distill(r) => r.iterations,
+            _ => continue,
+        };
+        let dir = RunDir::new(&stage_dir(root, &s.name)).checkpoint_path(iterations);
+        add_checkpoint(&mut out, &s.name, &dir);
+    }
+    let published = RunDir::new(root).latest().unwrap().unwrap();
+    add_checkpoint(&mut out, "published", &published);
+    out
+}
+
+fn stage_dir(root: &Path, name: &str) -> PathBuf {
+    root.join("stages").join(name)
+}
+
+fn ppo(m: &Manifest, name: &str) -> unidex_trainer::pipeline::PpoResult {
+    match &m
+        .get(name)
+        .unwrap_or_else(|| panic!("{name} not done"))
+        .result
+    {
+        StageResult::Ppo(r) => r.clone(),
+        other => panic!("{name}: {other:?}"),
+    }
+}
+
+fn tasks_of(root: &Path, name: &str) -> Vec<usize> {
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(stage_dir(root, name).join("tasks.json")).unwrap())
+            .unwrap();
+    serde_json::from_value(v["tasks"].clone()).unwrap()
+}
+
+fn norm_count(checkpoint: &Path) -> f64 {
+    let st: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(checkpoint.join("state.json")).unwrap()).unwrap();
+    st["norm"]["count"].as_f64().unwrap()
+}
+
+#[test]
+fn the_tiny_pipeline_runs_every_stage() {
+    let root = reference();
+    let cfg = tiny();
+    let p = cfg.pipeline.clone().unwrap();
+    let m = Manifest::load(root).unwrap().unwrap();
+    let names: Vec<&str> = m.stages.iter().map(|s| s.name.as_str()).collect();
+    let want = [
+        "001-geometry",
+        "002-clustering",
+        "003-curriculum",
+        "004-level-0",
+        "005-level-1",
+        "006-eval-sg1",
+        "007-gigsl1-specialist-00",
+        "008-gigsl1-specialist-01",
+        "009-gigsl1-distill",
+        "010-eval-sg2",
+        "011-gigsl2-specialist-00",
+        "012-gigsl2-specialist-01",
+        "013-gigsl2-distill",
+        "014-eval-sg3",
+    ];
+    let mut sorted = names.clone();
+    sorted.sort_unstable();
+    assert_eq!(sorted, want, "stages done");
+    assert!(m.finished);
+    for n in want {
+        assert!(stage_dir(root, n).join("result.json").exists(), "{n}");
+    }
+
+    // Geometry and clustering: every task's online assignment is its nearest centre.
+    let n_tasks = match m.get("001-geometry").unwrap().result {
+        StageResult::Geometry { tasks, .. } => tasks,
+        ref r => panic!("{r:?}"),
+    };
+    assert_eq!(n_tasks, 8);
+    let z = {
+        let bytes = std::fs::read(stage_dir(root, "001-geometry").join("z.safetensors")).unwrap();
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        let v = st.tensor("z").unwrap();
+        assert_eq!(v.shape(), [n_tasks, GEOMETRY_DIM]);
+        v.data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+            .collect::<Vec<f32>>()
+    };
+    let clustering =
+        Clustering::load(&stage_dir(root, "002-clustering").join("clusters.json")).unwrap();
+    assert_eq!(clustering.n_clusters(), 2);
+    let nearest: Vec<usize> = z
+        .chunks_exact(GEOMETRY_DIM)
+        .map(|x| clustering.assign(x).unwrap())
+        .collect();
+
+    // The curriculum: 1 task, then all 8; level 1 starts from level 0's weights; each level ends
+    // exactly where its saturation rule (or budget) says, given its recorded success.
+    let rule = LevelRule {
+        min_iterations: p.level_min_iterations,
+        window: p.level_window,
+        threshold: p.level_saturation,
+    };
+    assert_eq!(tasks_of(root, "004-level-0").len(), 1);
+    assert_eq!(tasks_of(root, "005-level-1"), (0..8).collect::<Vec<_>>());
+    for name in ["004-level-0", "005-level-1"] {
+        let r = ppo(&m, name);
+        let success: Vec<Option<f64>> = RunDir::new(&stage_dir(root, name))
+            .read_metrics()
+            .unwrap()
+            .iter()
+            .map(|v| v["success_rate"].as_f64())
+            .collect();
+        assert_eq!(success.len(), r.iterations);
+        let first = (1..=p.level_iterations)
+            .find(|&k| k <= success.len() && rule.saturated(&success[..k]))
+            .unwrap_or(p.level_iterations);
+        assert_eq!(r.iterations, first, "{name}");
+        assert_eq!(r.saturated, first < p.level_iterations, "{name}");
+    }
+    let ckpt = |name: &str, it: usize| RunDir::new(&stage_dir(root, name)).checkpoint_path(it);
+    let per_iteration = (cfg.ppo.num_envs * cfg.ppo.rollout_steps) as f64;
+    let (l0, l1) = (ppo(&m, "004-level-0"), ppo(&m, "005-level-1"));
+    // The normaliser continues across warm starts: counts add up.
+    let base = norm_count(&ckpt("004-level-0", l0.iterations));
+    assert_eq!(
+        norm_count(&ckpt("005-level-1", l1.iterations)),
+        base + per_iteration * l1.iterations as f64
+    );
+
+    // Specialists: each fine-tunes SG_i on exactly the tasks nearest to its centre.
+    for (i, sg) in [
+        (1, ckpt("005-level-1", l1.iterations)),
+        (2, ckpt("009-gigsl1-distill", p.distill_iterations)),
+    ] {
+        let first = if i == 1 { 7 } else { 11 };
+        for j in 0..2 {
+            let name = format!("{:03}-gigsl{i}-specialist-{j:02}", first + j);
+            let want: Vec<usize> = (0..8).filter(|&t| nearest[t] == j).collect();
+            assert!(!want.is_empty());
+            assert_eq!(tasks_of(root, &name), want, "{name}");
+            let r = ppo(&m, &name);
+            assert_eq!(r.iterations, p.specialist_iterations);
+            assert_eq!(
+                norm_count(&ckpt(&name, r.iterations)),
+                norm_count(&sg) + per_iteration * r.iterations as f64,
+                "{name} does not start from SG_{i}"
+            );
+        }
+    }
+
+    // Distillation: the student starts from SG_i and ends with a wrapped 64-sample DAgger buffer.
+    for (name, sg) in [
+        ("009-gigsl1-distill", ckpt("005-level-1", l1.iterations)),
+        (
+            "013-gigsl2-distill",
+            ckpt("009-gigsl1-distill", p.distill_iterations),
+        ),
+    ] {
+        let end = ckpt(name, p.distill_iterations);
+        assert_eq!(
+            norm_count(&end),
+            norm_count(&sg) + (cfg.ppo.num_envs * p.distill_iterations) as f64,
+            "{name}"
+        );
+        let buf = tensors(&end.join("dagger.safetensors"));
+        assert_eq!(buf.len(), 3, "{buf:?}");
+        match &m.get(name).unwrap().result {
+            StageResult::Distill(d) => {
+                assert_eq!((d.teachers, d.iterations), (2, p.distill_iterations));
+                assert!(d.action_loss.is_finite() && d.value_loss.is_finite());
+            }
+            r => panic!("{r:?}"),
+        }
+    }
+
+    // The published policy is SG_3, the last distillation's student.
+    let published = RunDir::new(root).latest().unwrap().unwrap();
+    let model = |d: &Path| {
+        let mut t = tensors(&d.join("model.safetensors"));
+        t.retain(|k, _| k.starts_with("model."));
+        t
+    };
+    assert_eq!(
+        model(&published),
+        model(&ckpt("013-gigsl2-distill", p.distill_iterations))
+    );
+    let (_, _, state) = RunDir::new(root).load_policy().unwrap();
+    let total =
+        l0.iterations + l1.iterations + 4 * p.specialist_iterations + 2 * p.distill_iterations;
+    assert_eq!(state.iteration, total);
+    let md = std::fs::read_to_string(root.join("eval.md")).unwrap();
+    for s in [
+        "| train |",
+        "unseen objects (seen categories)",
+        "| unseen categories |",
+        "| SG_1 |",
+        "| SG_2 |",
+        "**SG_3 (final)**",
+    ] {
+        assert!(md.contains(s), "{s} missing from\n{md}");
+    }
+}
+
+#[test]
+fn a_pipeline_stopped_inside_gigsl_resumes_to_the_same_tensors() {
+    let root = scratch("stopped");
+    let cfg = tiny();
+    // Stopped mid-distillation, after its checkpoint at 16 of 32 DAgger iterations (4 more lost).
+    let s = run_pipeline(
+        &cfg,
+        &root,
+        &opts(false, Some(("gigsl1-distill", 20))),
+        &mut Quiet,
+    )
+    .unwrap();
+    assert!(!s.finished);
+    let m = Manifest::load(&root).unwrap().unwrap();
+    assert!(m.get("008-gigsl1-specialist-01").is_some());
+    assert!(m.get("009-gigsl1-distill").is_none());
+    let distill = RunDir::new(&stage_dir(&root, "009-gigsl1-distill"));
+    assert_eq!(distill.checkpoint_iterations().unwrap(), vec![16]);
+    assert_eq!(distill.read_metrics().unwrap().len(), 20);
+    // A fresh start in the same folder is refused.
+    let e = run_pipeline(&cfg, &root, &opts(false, None), &mut Quiet).unwrap_err();
+    assert!(e.to_string().contains("--resume"), "{e}");
+
+    // Resumed on one worker thread, stopped again mid-specialist of the second cycle (after its
+    // checkpoint at 2 of 4 iterations).
+    let mut one = cfg.clone();
+    one.threads = 1;
+    one.pipeline.as_mut().unwrap().workers = 1;
+    let s = run_pipeline(
+        &one,
+        &root,
+        &opts(true, Some(("gigsl2-specialist-01", 3))),
+        &mut Quiet,
+    )
+    .unwrap();
+    assert!(!s.finished);
+    assert!(
+        s.ran.contains(&"009-gigsl1-distill".to_string()),
+        "{:?}",
+        s.ran
+    );
+    let m = Manifest::load(&root).unwrap().unwrap();
+    assert!(m.get("012-gigsl2-specialist-01").is_none());
+
+    // Resumed to the end: every tensor of every stage equals the uninterrupted run's.
+    let s = run_pipeline(&cfg, &root, &opts(true, None), &mut Quiet).unwrap();
+    assert!(s.finished);
+    let (a, b) = (fingerprint(reference()), fingerprint(&root));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (k, v) in &a {
+        assert_eq!(v, &b[k], "{k} differs");
+    }
+}
+
+#[test]
+fn a_resumed_pipeline_refuses_another_config() {
+    let root = scratch("refuse");
+    let cfg = tiny();
+    // Stop before the clustering: only the geometry stage ran.
+    let s = run_pipeline(
+        &cfg,
+        &root,
+        &opts(false, Some(("clustering", 0))),
+        &mut Quiet,
+    )
+    .unwrap();
+    assert_eq!(s.ran, vec!["001-geometry".to_string()]);
+    let mut other = cfg.clone();
+    other.pipeline.as_mut().unwrap().n_clusters = 3;
+    let e = run_pipeline(&other, &root, &opts(true, None), &mut Quiet)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("pipeline.json") && e.contains("pipeline.n_clusters"),
+        "{e}"
+    );
+    // Threads and the worker pool may change (results do not depend on them).
+    let mut spread = cfg.clone();
+    spread.threads = 1;
+    spread.pipeline.as_mut().unwrap().workers = 5;
+    let s = run_pipeline(
+        &spread,
+        &root,
+        &opts(true, Some(("curriculum", 0))),
+        &mut Quiet,
+    )
+    .unwrap();
+    assert_eq!(s.ran, vec!["002-clustering".to_string()]);
+    // A manifest written for another config is refused even when config.toml matches.
+    let mut m = Manifest::load(&root).unwrap().unwrap();
+    m.config_sha256 = "0".repeat(64);
+    m.save(&root).unwrap();
+    let e = run_pipeline(&cfg, &root, &opts(true, None), &mut Quiet)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("pipeline.json") && e.contains("different config"),
+        "{e}"
+    );
+}
+
+#[test]
+fn the_full_size_config_is_valid_and_has_the_paper_task_counts() {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/unidexgrasp-state.toml");
+    let cfg = TrainConfig::from_toml_file(&path).unwrap();
+    let p = cfg.pipeline.as_ref().unwrap();
+    assert_eq!((p.n_clusters, p.dagger_buffer), (20, 2000));
+    assert_eq!(p.curriculum_sizes, vec![1, 300, 900]);
+    // N_train = 3,200 tasks: the level sizes fit, and every cluster can be non-empty.
+    assert_eq!(cfg.tasks.max_objects * cfg.tasks.rotations, 3200);
+    let lib = ObjectLibrary::generate(&LibraryConfig {
+        seed: cfg.tasks.library_seed,
+        instances_per_category: cfg.tasks.instances_per_category,
+        ..Default::default()
+    })
+    .unwrap();
+    let train = lib.split(Split::Train).count();
+    assert!(train >= cfg.tasks.max_objects, "{train} training objects");
+}

@@ -1,4 +1,4 @@
-//! `unidex`: the command-line entry point (rollout, replay; training comes with the trainer).
+//! `unidex`: the command-line entry point (rollout, replay, train, stage, eval, plot, export).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -66,7 +66,8 @@ enum Command {
         #[arg(long, requires = "record")]
         record_points: bool,
     },
-    /// Train a state-based PPO grasping policy (checkpoints, metrics and evaluation in --out).
+    /// Train a state-based grasping policy: one PPO run, or with a `[pipeline]` config the GiGSL
+    /// pipeline (checkpoints, metrics and evaluation in --out).
     Train {
         /// Training config (TOML), e.g. assets/configs/tiny.toml.
         #[arg(long)]
@@ -77,6 +78,20 @@ enum Command {
         /// Continue from the newest complete checkpoint in --out.
         #[arg(long)]
         resume: bool,
+    },
+    /// Run one stage of a pipeline run as its own process (e.g. one GiGSL specialist, on another
+    /// machine sharing the run folder), or list the stages that can run now.
+    Stage {
+        /// Run folder of a `[pipeline]` config.
+        #[arg(long)]
+        run: PathBuf,
+        /// Create the run folder from this config first (or check that it is the run's config).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The stage to run: its folder name (`007-gigsl1-specialist-00`) or label
+        /// (`gigsl1-specialist-00`). Without it, the stages ready to run are listed.
+        #[arg(long)]
+        stage: Option<String>,
     },
     /// Evaluate a run's newest checkpoint on the train / unseen-object / unseen-category splits.
     Eval {
@@ -296,6 +311,9 @@ fn main() -> Result<()> {
             out,
             resume,
         } => train_cmd::train(config.as_deref(), &out, resume),
+        Command::Stage { run, config, stage } => {
+            train_cmd::stage(&run, config.as_deref(), stage.as_deref())
+        }
         Command::Eval { run } => train_cmd::eval(&run),
         Command::Plot { run } => train_cmd::plot(&run),
         Command::Export {

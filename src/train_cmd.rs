@@ -1,9 +1,13 @@
-//! `unidex train`: a PPO run with a progress bar.
+//! `unidex train`: a PPO run or the state-based pipeline, with a progress bar; `unidex stage`: one
+//! stage of a pipeline run as its own process.
 
 use std::path::Path;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
+use unidex_trainer::pipeline::{
+    init_pipeline, ready_stages, run_pipeline, run_stage, PipelineOptions,
+};
 use unidex_trainer::train::{
     eval_markdown, train_ppo, IterationMetrics, Progress, RunDir, TrainConfig,
 };
@@ -38,8 +42,76 @@ impl Progress for Bar {
         ));
     }
     fn message(&mut self, text: &str) {
-        self.bar.println(text);
+        if self.bar.is_hidden() {
+            // Not a terminal (a log file): the messages still go somewhere.
+            eprintln!("{text}");
+        } else {
+            self.bar.println(text);
+        }
     }
+}
+
+impl Bar {
+    fn new(len: usize) -> Self {
+        let bar = ProgressBar::new(len as u64);
+        bar.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} it  {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        Bar {
+            bar,
+            last_success: None,
+        }
+    }
+}
+
+/// `unidex train` on a `[pipeline]` config.
+fn train_pipeline(cfg: &TrainConfig, out: &Path, resume: bool) -> Result<()> {
+    let mut p = Bar::new(0);
+    let opts = PipelineOptions {
+        resume,
+        stop_at: None,
+    };
+    let s = run_pipeline(cfg, out, &opts, &mut p)?;
+    p.bar.finish_and_clear();
+    println!(
+        "{} stages ({} run by this call); run folder {}",
+        s.stages.len(),
+        s.ran.len(),
+        out.display()
+    );
+    if let Some(md) = &s.eval_markdown {
+        print!("{md}");
+    }
+    Ok(())
+}
+
+/// Runs `unidex stage`: initialises a pipeline run from `config` when given, then runs `stage`, or
+/// lists the stages that can run now.
+pub fn stage(run: &Path, config: Option<&Path>, stage: Option<&str>) -> Result<()> {
+    if let Some(c) = config {
+        let cfg = TrainConfig::from_toml_file(c)?;
+        init_pipeline(&cfg, run).with_context(|| format!("--run {}", run.display()))?;
+    }
+    let Some(name) = stage else {
+        let ready = ready_stages(run).with_context(|| format!("--run {}", run.display()))?;
+        if ready.is_empty() {
+            println!(
+                "every stage is done; `unidex train --resume --out {}` publishes the final generalist",
+                run.display()
+            );
+        }
+        for n in ready {
+            println!("{n}");
+        }
+        return Ok(());
+    };
+    let mut p = Bar::new(0);
+    let rec = run_stage(run, name, &mut p)?;
+    p.bar.finish_and_clear();
+    println!("{}: {}", rec.name, rec.result.summary());
+    Ok(())
 }
 
 /// Runs `unidex train`.
@@ -54,16 +126,10 @@ pub fn train(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
         })?,
         None => anyhow::bail!("--config is required for a new run"),
     };
-    let bar = ProgressBar::new(cfg.train.iterations as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} it  {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    let mut p = Bar {
-        bar,
-        last_success: None,
-    };
+    if cfg.pipeline.is_some() {
+        return train_pipeline(&cfg, out, resume);
+    }
+    let mut p = Bar::new(cfg.train.iterations);
     let summary = train_ppo(&cfg, out, resume, None, &mut p)?;
     p.bar.finish();
     println!(

@@ -1,0 +1,156 @@
+//! The state-based pipeline from the CLI: `unidex stage --config` creates a run and lists its first
+//! stage; a stage whose inputs are missing is refused; `unidex train --resume` killed with SIGKILL
+//! inside GiGSL, the stages then ready run as separate `unidex stage` processes, and a second
+//! `unidex train --resume` finish with a published policy byte-identical to an uninterrupted
+//! in-process run; `unidex eval` and `unidex export` work on the pipeline run.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use safetensors::SafeTensors;
+use unidex_runtime::PolicyBlob;
+use unidex_trainer::pipeline::{run_pipeline, Manifest, PipelineOptions};
+use unidex_trainer::train::{Quiet, RunDir, TrainConfig};
+
+fn unidex() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_unidex"))
+}
+
+fn run_ok(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The published policy: every tensor of its `model.safetensors` (networks and Adam) with the
+/// file's metadata (file bytes differ between processes only in the metadata's key order), and its
+/// `state.json` without the timing.
+fn published(
+    run: &Path,
+) -> (
+    BTreeMap<String, Vec<u8>>,
+    BTreeMap<String, String>,
+    serde_json::Value,
+) {
+    let dir = RunDir::new(run)
+        .latest()
+        .unwrap()
+        .expect("a published policy");
+    let mut state: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("state.json")).unwrap()).unwrap();
+    state.as_object_mut().unwrap().remove("wall_s");
+    let bytes = std::fs::read(dir.join("model.safetensors")).unwrap();
+    let (_, header) = SafeTensors::read_metadata(&bytes).unwrap();
+    let meta = header.metadata().clone().unwrap().into_iter().collect();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let tensors = st
+        .tensors()
+        .into_iter()
+        .map(|(name, v)| (name, v.data().to_vec()))
+        .collect();
+    (tensors, meta, state)
+}
+
+#[test]
+fn a_killed_pipeline_with_stages_run_apart_resumes_to_the_same_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    // The tiny pipeline with longer specialists, so the kill lands inside GiGSL.
+    let tiny = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/configs/tiny-pipeline.toml");
+    let mut cfg = TrainConfig::from_toml_file(&tiny).unwrap();
+    cfg.pipeline.as_mut().unwrap().specialist_iterations = 40;
+    let cfg_path = dir.path().join("pipeline.toml");
+    std::fs::write(&cfg_path, cfg.to_toml()).unwrap();
+    let (reference, run) = (dir.path().join("reference"), dir.path().join("run"));
+    let s = run_pipeline(&cfg, &reference, &PipelineOptions::default(), &mut Quiet).unwrap();
+    assert!(s.finished);
+
+    let out = run_ok(
+        unidex()
+            .args(["stage", "--run"])
+            .arg(&run)
+            .arg("--config")
+            .arg(&cfg_path),
+    );
+    assert_eq!(out.trim(), "001-geometry");
+    let o = unidex()
+        .args(["stage", "--stage", "gigsl1-distill", "--run"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("001-geometry must finish first"),
+        "{err}"
+    );
+
+    let mut child = unidex()
+        .args(["train", "--resume", "--out"])
+        .arg(&run)
+        .spawn()
+        .unwrap();
+    let specialist: PathBuf = run.join("stages/007-gigsl1-specialist-00/checkpoints");
+    let t0 = Instant::now();
+    while !specialist.exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(300),
+            "no specialist checkpoint appeared"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let m = Manifest::load(&run).unwrap().unwrap();
+    assert!(!m.finished, "the run was not interrupted");
+    assert!(m.get("006-eval-sg1").is_some());
+
+    let ready = run_ok(unidex().args(["stage", "--run"]).arg(&run));
+    let ready: Vec<&str> = ready.lines().collect();
+    println!("ready after the kill: {ready:?}");
+    assert!(
+        !ready.is_empty() && ready.iter().all(|n| n.contains("gigsl1-")),
+        "{ready:?}"
+    );
+    for name in &ready {
+        let out = run_ok(unidex().args(["stage", "--stage", name, "--run"]).arg(&run));
+        assert!(out.starts_with(name), "{out}");
+    }
+    let out = run_ok(unidex().args(["train", "--resume", "--out"]).arg(&run));
+    assert!(out.contains("**SG_3 (final)**"), "{out}");
+    let (a, b) = (published(&reference), published(&run));
+    assert_eq!(
+        a.0.keys().collect::<Vec<_>>(),
+        b.0.keys().collect::<Vec<_>>()
+    );
+    for (name, bytes) in &a.0 {
+        assert!(bytes == &b.0[name], "tensor {name} differs");
+    }
+    assert_eq!(a.1, b.1, "metadata");
+    assert_eq!(a.2, b.2, "state.json");
+
+    // A done stage reports its record.
+    let out = run_ok(
+        unidex()
+            .args(["stage", "--stage", "gigsl1-distill", "--run"])
+            .arg(&run),
+    );
+    assert!(out.starts_with("009-gigsl1-distill: 32 DAgger iterations"), "{out}");
+
+    let out = run_ok(unidex().args(["eval", "--run"]).arg(&run));
+    assert!(out.contains("| unseen categories |"), "{out}");
+    let blob = dir.path().join("policy.udx");
+    run_ok(
+        unidex()
+            .args(["export", "--calibration-episodes", "1", "--run"])
+            .arg(&run)
+            .arg("--out")
+            .arg(&blob),
+    );
+    PolicyBlob::parse(&std::fs::read(&blob).unwrap()).unwrap();
+}

@@ -140,7 +140,10 @@ fn a_killed_pipeline_with_stages_run_apart_resumes_to_the_same_policy() {
             .args(["stage", "--stage", "gigsl1-distill", "--run"])
             .arg(&run),
     );
-    assert!(out.starts_with("009-gigsl1-distill: 32 DAgger iterations"), "{out}");
+    assert!(
+        out.starts_with("009-gigsl1-distill: 32 DAgger iterations"),
+        "{out}"
+    );
 
     let out = run_ok(unidex().args(["eval", "--run"]).arg(&run));
     assert!(out.contains("| unseen categories |"), "{out}");

@@ -1,8 +1,8 @@
 //! The state-based GiGSL pipeline end to end on `assets/configs/tiny-pipeline.toml`: every stage runs
 //! and does its job (geometry → clustering → curriculum → SG_1 → specialists ⇄ distillation → SG_3);
-//! a run stopped inside GiGSL (mid-distillation, then mid-specialist) and resumed — the second time
-//! with a worker pool of another size — ends with every tensor of every stage bit-identical to an
-//! uninterrupted run; a resumed run refuses a different config.
+//! a run stopped inside the autoencoder's fit, then mid-distillation, then mid-specialist, and
+//! resumed each time — once with a worker pool of another size — ends with every tensor of every
+//! stage bit-identical to an uninterrupted run; a resumed run refuses a different config.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -91,6 +91,13 @@ fn fingerprint(root: &Path) -> BTreeMap<String, String> {
     let mut out = BTreeMap::new();
     let m = Manifest::load(root).unwrap().unwrap();
     assert!(m.finished);
+    let geometry = stage_dir(root, "001-geometry");
+    for f in ["encoder.safetensors", "z.safetensors"] {
+        out.insert(
+            format!("001-geometry/{f}"),
+            format!("{:?}", tensors(&geometry.join(f))),
+        );
+    }
     for s in &m.stages {
         let mut rec = serde_json::to_value(s).unwrap();
         rec.as_object_mut().unwrap().remove("wall_s");
@@ -303,11 +310,22 @@ fn the_tiny_pipeline_runs_every_stage() {
 fn a_pipeline_stopped_inside_gigsl_resumes_to_the_same_tensors() {
     let root = scratch("stopped");
     let cfg = tiny();
-    // Stopped mid-distillation, after its checkpoint at 16 of 32 DAgger iterations (4 more lost).
+    // Stopped inside the autoencoder's fit, after 2 of its 3 epochs.
+    let s = run_pipeline(&cfg, &root, &opts(false, Some(("geometry", 2))), &mut Quiet).unwrap();
+    assert!(!s.finished && s.ran.is_empty());
+    let geometry = stage_dir(&root, "001-geometry");
+    assert!(geometry.join("checkpoints/epoch-000002").exists());
+    assert!(!geometry.join("encoder.safetensors").exists());
+    // A fresh start in the same folder is refused.
+    let e = run_pipeline(&cfg, &root, &opts(false, None), &mut Quiet).unwrap_err();
+    assert!(e.to_string().contains("--resume"), "{e}");
+
+    // Resumed, then stopped mid-distillation, after its checkpoint at 16 of 32 DAgger iterations
+    // (4 more lost).
     let s = run_pipeline(
         &cfg,
         &root,
-        &opts(false, Some(("gigsl1-distill", 20))),
+        &opts(true, Some(("gigsl1-distill", 20))),
         &mut Quiet,
     )
     .unwrap();
@@ -318,9 +336,6 @@ fn a_pipeline_stopped_inside_gigsl_resumes_to_the_same_tensors() {
     let distill = RunDir::new(&stage_dir(&root, "009-gigsl1-distill"));
     assert_eq!(distill.checkpoint_iterations().unwrap(), vec![16]);
     assert_eq!(distill.read_metrics().unwrap().len(), 20);
-    // A fresh start in the same folder is refused.
-    let e = run_pipeline(&cfg, &root, &opts(false, None), &mut Quiet).unwrap_err();
-    assert!(e.to_string().contains("--resume"), "{e}");
 
     // Resumed on one worker thread, stopped again mid-specialist of the second cycle (after its
     // checkpoint at 2 of 4 iterations).

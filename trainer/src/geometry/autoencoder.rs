@@ -161,26 +161,60 @@ impl PointCloudAe {
     /// Trains on `clouds` (flat, `points` points each) for `cfg.epochs` shuffled passes; returns the
     /// mean training Chamfer distance of each epoch (m²).
     pub fn fit(&mut self, clouds: &[f32], cfg: &AeConfig, par: Par) -> Vec<f64> {
+        let mut fit = AeFit::new(cfg);
+        while fit.epoch < cfg.epochs {
+            self.fit_epoch(clouds, cfg, &mut fit, par);
+        }
+        fit.curve
+    }
+
+    /// One shuffled pass over `clouds`, continuing `fit` (whose epoch it advances); returns the
+    /// epoch's mean training Chamfer distance (m²). [`PointCloudAe::fit`] is `cfg.epochs` of these.
+    pub fn fit_epoch(&mut self, clouds: &[f32], cfg: &AeConfig, fit: &mut AeFit, par: Par) -> f64 {
         let n = 3 * self.points;
         let k = clouds.len() / n;
-        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xAE);
+        let mut batch = Vec::with_capacity(cfg.batch * n);
+        let (mut sum, mut steps) = (0.0, 0);
+        for chunk in permutation(k, &mut fit.rng).chunks(cfg.batch.max(1)) {
+            batch.clear();
+            for &i in chunk {
+                batch.extend_from_slice(&clouds[i * n..(i + 1) * n]);
+            }
+            sum += self.train_step(&batch, &mut fit.adam, par);
+            steps += 1;
+        }
+        let mean = sum / steps as f64;
+        fit.curve.push(mean);
+        fit.epoch += 1;
+        mean
+    }
+}
+
+/// Where an autoencoder fit stands between epochs: with the network's weights, enough to continue
+/// it exactly (the pipeline's geometry stage checkpoints it).
+#[derive(Clone, Debug)]
+pub struct AeFit {
+    /// Epochs completed.
+    pub epoch: usize,
+    /// The optimiser (no gradient clipping).
+    pub adam: Adam,
+    /// The batch-order RNG.
+    pub rng: ChaCha8Rng,
+    /// Mean training Chamfer distance of each completed epoch (m²).
+    pub curve: Vec<f64>,
+}
+
+impl AeFit {
+    /// A fit of `cfg` before its first epoch.
+    pub fn new(cfg: &AeConfig) -> Self {
         let mut adam = Adam::new(cfg.learning_rate);
         adam.max_grad_norm = None;
-        let mut curve = Vec::with_capacity(cfg.epochs);
-        let mut batch = Vec::with_capacity(cfg.batch * n);
-        for _ in 0..cfg.epochs {
-            let (mut sum, mut steps) = (0.0, 0);
-            for chunk in permutation(k, &mut rng).chunks(cfg.batch.max(1)) {
-                batch.clear();
-                for &i in chunk {
-                    batch.extend_from_slice(&clouds[i * n..(i + 1) * n]);
-                }
-                sum += self.train_step(&batch, &mut adam, par);
-                steps += 1;
-            }
-            curve.push(sum / steps as f64);
+        AeFit {
+            epoch: 0,
+            adam,
+            rng: ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xAE),
+            curve: Vec::with_capacity(cfg.epochs),
         }
-        curve
     }
 }
 

@@ -6,6 +6,6 @@ mod autoencoder;
 mod chamfer;
 mod dataset;
 
-pub use autoencoder::{mean_shape_baseline, AeConfig, PointCloudAe, INPUT_SCALE};
+pub use autoencoder::{mean_shape_baseline, AeConfig, AeFit, PointCloudAe, INPUT_SCALE};
 pub use chamfer::chamfer;
 pub use dataset::object_clouds;

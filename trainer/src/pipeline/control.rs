@@ -8,7 +8,7 @@ use crate::train::{IterationMetrics, Progress};
 
 /// Where an in-process pipeline stops early, as if killed there (for tests): when the stage
 /// labelled `stage` (its folder name without the `NNN-` number, e.g. `gigsl2-specialist-01`) has
-/// completed `iteration` iterations (the geometry stage counts its trained encoder as one);
+/// completed `iteration` iterations (the geometry stage counts autoencoder epochs);
 /// `iteration = 0` stops before the stage starts. Iterations
 /// after the stage's last checkpoint are lost, as in a kill; every stage running at the time stops
 /// after its current iteration.
@@ -28,6 +28,7 @@ pub(crate) struct Control {
 }
 
 impl Control {
+    /// A signal that stops at `stop_at`, if given.
     pub(crate) fn new(stop_at: Option<StopAt>) -> Self {
         Control {
             stop_at,
@@ -64,6 +65,7 @@ pub(crate) struct StageProgress<'a, 'p> {
 }
 
 impl<'a, 'p> StageProgress<'a, 'p> {
+    /// The view of stage `name`; `bar`: pass iteration updates through.
     pub(crate) fn new(inner: &'a Mutex<&'p mut dyn Progress>, name: &str, bar: bool) -> Self {
         StageProgress {
             inner,

@@ -78,6 +78,7 @@ pub(crate) struct Driver<'p> {
 }
 
 impl<'p> Driver<'p> {
+    /// A driver of the run of `cfg` at `root`, starting from `manifest`.
     pub(crate) fn new(
         cfg: &TrainConfig,
         root: &Path,
@@ -163,7 +164,9 @@ impl<'p> Driver<'p> {
     fn record(&self, rec: &StageRecord, ran: bool) -> Result<()> {
         let mut m = self.manifest.lock().unwrap_or_else(|e| e.into_inner());
         if m.get(&rec.name).is_none() {
+            // In stage order (the numbers), whatever order parallel stages finished in.
             m.stages.push(rec.clone());
+            m.stages.sort_by(|a, b| a.name.cmp(&b.name));
             if self.mode == Mode::Run {
                 m.save(&self.root)?;
             }

@@ -137,7 +137,7 @@ pub struct Manifest {
     pub version: u32,
     /// [`config_sha256`] of the config the run was started with.
     pub config_sha256: String,
-    /// Finished stages, in the order they finished.
+    /// Finished stages, in stage order.
     pub stages: Vec<StageRecord>,
     /// True once the final generalist is in `RUN_DIR/checkpoints/` and `eval.md` is written.
     pub finished: bool,

@@ -17,10 +17,10 @@
 //!
 //! A finished stage writes `result.json` into its folder and is recorded in the manifest
 //! `RUN_DIR/pipeline.json` (both atomically); a resumed run skips recorded stages and continues the
-//! others from their own checkpoints (PPO and DAgger stages checkpoint between episodes), ending
-//! bit-identical to an uninterrupted run. Each stage's seed comes from the run seed and its label
-//! ([`stage_seed`]), so results depend neither on the order stages run in nor on how many run at
-//! once. At the end the last generalist is copied to `RUN_DIR/checkpoints/`, so `unidex eval`,
+//! others from their own checkpoints (the autoencoder after every epoch; PPO and DAgger stages
+//! between episodes), ending bit-identical to an uninterrupted run. Each stage's seed comes from
+//! the run seed and its label ([`stage_seed`]), so results depend neither on the order stages run
+//! in nor on how many run at once. At the end the last generalist is copied to `RUN_DIR/checkpoints/`, so `unidex eval`,
 //! `export` and `rollout` treat the run like any other, and `RUN_DIR/eval.md` shows every
 //! generalist in the layout of Table 1.
 

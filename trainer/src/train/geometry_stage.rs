@@ -2,7 +2,7 @@
 //! (UniDexGrasp++ sec. 4.2), frozen, and the 64-d feature `z` of every task that fills the
 //! observation's geometry slot.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use faer::Par;
@@ -53,36 +53,36 @@ pub fn geometry_encoder(
     train: &TaskSet,
     par: Par,
 ) -> Result<PointCloudAe> {
-    encoder_at(cfg, &encoder_path(run), model, train, par)
-}
-
-/// [`geometry_encoder`] with the encoder file at `path` (the pipeline's geometry stage keeps it in
-/// its own folder).
-pub fn encoder_at(
-    cfg: &TrainConfig,
-    path: &Path,
-    model: Arc<HandModel>,
-    train: &TaskSet,
-    par: Par,
-) -> Result<PointCloudAe> {
     let g = &cfg.geometry;
+    let path = encoder_path(run);
     let mut ae = PointCloudAe::new(&g.ae);
     if path.exists() {
-        load_checkpoint(path, &mut ae, None)?;
+        load_checkpoint(&path, &mut ae, None)?;
         return Ok(ae);
     }
-    let n = train.tasks.len();
-    let k = g.samples.clamp(1, n);
-    let tasks: Vec<_> = (0..k).map(|i| train.tasks[i * n / k]).collect();
-    let clouds = object_clouds(&cfg.env, model, train, &tasks, g.ae.points)?;
+    let clouds = sample_clouds(cfg, model, train)?;
     ae.fit(&clouds, &g.ae, par);
     let dir = path.parent().expect("has a parent");
     std::fs::create_dir_all(dir).map_err(|source| crate::TrainError::Io {
         path: dir.to_path_buf(),
         source,
     })?;
-    save_checkpoint(path, &ae, None, &g.ae, rayon::current_num_threads())?;
+    save_checkpoint(&path, &ae, None, &g.ae, rayon::current_num_threads())?;
     Ok(ae)
+}
+
+/// The first-frame object clouds the autoencoder trains on: those of `geometry.samples` training
+/// tasks taken evenly from `train` (`N_sample`), flat `[samples · points · 3]`.
+pub fn sample_clouds(
+    cfg: &TrainConfig,
+    model: Arc<HandModel>,
+    train: &TaskSet,
+) -> Result<Vec<f32>> {
+    let g = &cfg.geometry;
+    let n = train.tasks.len();
+    let k = g.samples.clamp(1, n);
+    let tasks: Vec<_> = (0..k).map(|i| train.tasks[i * n / k]).collect();
+    object_clouds(&cfg.env, model, train, &tasks, g.ae.points)
 }
 
 /// Loads the frozen encoder of a finished or running run (`None` when its config has no geometry);

@@ -55,6 +55,12 @@ pub struct ScriptedGrasp {
     pub spread: f32,
     /// A yawed hand is used only when it narrows the object's half extent along the fingers by more than this (m).
     pub yaw_margin: f32,
+    /// 0 (default): the phases follow the control step alone. Positive: the descent starts as soon
+    /// as the wrist is within this distance (m) of the approach point, and not before, and every
+    /// later phase keeps its length from there; the phase then depends on the state the hand
+    /// reached rather than on the clock, which a policy that sees only the state can imitate.
+    pub approach_tolerance: f32,
+    descent_shift: Option<isize>,
     lift_start: Option<Vector>,
     yaw: f32,
     object_bottom: f32,
@@ -83,6 +89,8 @@ impl Default for ScriptedGrasp {
             thumb_reach: 0.06,
             spread: 0.18,
             yaw_margin: 0.005,
+            approach_tolerance: 0.0,
+            descent_shift: None,
             lift_start: None,
             yaw: 0.0,
             object_bottom: 0.0,
@@ -130,6 +138,7 @@ impl ScriptedGrasp {
             }
         }
         self.lift_start = None;
+        self.descent_shift = None;
     }
 
     /// Hand yaw about world z chosen at reset (rad) and the object half extent along the fingers (m).
@@ -159,6 +168,19 @@ impl ScriptedGrasp {
             + u * (self.wrist_offset_x + self.wrist_offset_per_hx * half_along)
             + v * self.wrist_offset_y;
         let (gx, gy) = (g.x, g.y);
+        let approach = Vector::new(gx, gy, above + self.approach_clearance);
+        let t = if self.approach_tolerance > 0.0 {
+            if self.descent_shift.is_none() && (wrist - approach).length() < self.approach_tolerance
+            {
+                self.descent_shift = Some(t_app as isize - t as isize);
+            }
+            match self.descent_shift {
+                Some(shift) => (t as isize + shift).max(0) as usize,
+                None => t.min(t_app.saturating_sub(1)),
+            }
+        } else {
+            t
+        };
         let target = if t < t_app {
             Vector::new(gx, gy, above + self.approach_clearance)
         } else if t < t_desc {

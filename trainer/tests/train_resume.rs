@@ -152,19 +152,21 @@ fn a_run_with_the_geometry_stage_resumes_to_the_same_weights() {
     assert!(e.contains("geometry.ae"), "{e}");
 }
 
-/// The scripted-teacher warm start (DAgger rounds, then PPO with its own σ and a fresh Adam) is part
-/// of the reproducible run: a run stopped after the warm start's last checkpoint (before the hand-over
-/// to PPO ran) resumes to the uninterrupted weights, β follows its schedule, and PPO starts from the
-/// configured σ.
+/// The scripted-teacher warm start (DAgger rounds with an aggregated dataset, then PPO with its own
+/// σ and a fresh Adam) is part of the reproducible run: runs stopped inside the warm start (resumed
+/// with the dataset saved beside the checkpoint) and right after it (before the hand-over to PPO
+/// ran) resume to the uninterrupted weights; β follows its schedule; PPO starts from the configured σ.
 #[test]
 fn warm_start_is_reproducible_across_the_hand_over_to_ppo() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = tiny();
+    cfg.train.checkpoint_every = 2;
     cfg.warm_start = unidex_trainer::train::WarmStartConfig {
         teacher: unidex_trainer::train::WarmTeacher::Scripted,
-        rounds: 2,
-        beta_rounds: 1,
-        epochs: 8,
+        rounds: 3,
+        beta_rounds: 2,
+        buffer_rounds: 2,
+        epochs: 3,
         minibatch: 16,
         learning_rate: 3e-3,
         ppo_std: 0.3,
@@ -177,27 +179,58 @@ fn warm_start_is_reproducible_across_the_hand_over_to_ppo() {
         .iter()
         .filter(|m| m["phase"] == "warm_start")
         .collect();
-    assert_eq!(warm.len(), 2, "one metrics line per round");
-    assert_eq!(warm[0]["beta"], 1.0);
-    assert_eq!(warm[1]["beta"], 0.0);
+    assert_eq!(warm.len(), 3, "one metrics line per round");
+    let betas: Vec<f64> = warm.iter().map(|m| m["beta"].as_f64().unwrap()).collect();
+    assert_eq!(betas, vec![1.0, 0.5, 0.0]);
     assert!(warm
         .iter()
         .all(|m| m["action_loss"].as_f64().unwrap() > 0.0));
     // PPO iterations follow, with σ starting from ppo_std.
     let first_ppo = metrics.iter().find(|m| m.get("phase").is_none()).unwrap();
-    assert_eq!(first_ppo["iteration"], 5);
+    assert_eq!(first_ppo["iteration"], 7);
     let (_, ac, _) = RunDir::new(&full).load_policy().unwrap();
     assert!(
         ac.std().iter().all(|s| (s - 0.3).abs() < 0.1),
         "{:?}",
         ac.std()
     );
+    // Warm-start checkpoints carry the DAgger dataset, PPO checkpoints do not.
+    let ck = RunDir::new(&full).checkpoint_path(6);
+    assert!(ck.join("warm_start_dagger.safetensors").exists());
+    assert!(!RunDir::new(&full)
+        .checkpoint_path(8)
+        .join("warm_start_dagger.safetensors")
+        .exists());
 
-    // Stopped after 6 iterations: the newest checkpoint is iteration 4, the end of the warm start.
-    let part = dir.path().join("part");
-    train_ppo(&cfg, &part, false, Some(6), &mut Quiet).unwrap();
-    assert_eq!(RunDir::new(&part).checkpoint_iterations().unwrap(), vec![4]);
-    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
-    assert_eq!(weights_hash(&full), weights_hash(&part));
-    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
+    // Stopped after 3 iterations (a round is 2 iterations, so it stops at 4: inside the warm start)
+    // and after 7 (newest checkpoint 6, the end of the warm start).
+    for (stop, newest) in [(3, 4), (7, 6)] {
+        let part = dir.path().join(format!("part-{stop}"));
+        train_ppo(&cfg, &part, false, Some(stop), &mut Quiet).unwrap();
+        assert_eq!(
+            RunDir::new(&part).checkpoint_iterations().unwrap().last(),
+            Some(&newest)
+        );
+        train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
+        assert_eq!(
+            weights_hash(&full),
+            weights_hash(&part),
+            "stopped after {stop}"
+        );
+        assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
+    }
+    // A damaged dataset is an error naming its file.
+    let part = dir.path().join("damaged");
+    train_ppo(&cfg, &part, false, Some(3), &mut Quiet).unwrap();
+    let p = RunDir::new(&part)
+        .checkpoint_path(4)
+        .join("warm_start_dagger.safetensors");
+    std::fs::write(&p, b"not a buffer").unwrap();
+    let e = train_ppo(&cfg, &part, true, None, &mut Quiet)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("iter-000004") && e.contains("warm_start_dagger"),
+        "{e}"
+    );
 }

@@ -38,6 +38,16 @@ impl DaggerBuffer {
         }
     }
 
+    /// Observation width of a sample.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Action width of a sample.
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
     /// Samples stored.
     pub fn len(&self) -> usize {
         self.len

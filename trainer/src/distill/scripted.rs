@@ -7,17 +7,29 @@ use unidex_sim::VecEnv;
 
 use crate::runner::Guide;
 
-/// One [`ScriptedGrasp`] per env.
+/// One [`ScriptedGrasp`] per env, all made from one template (its gains, posture and timing).
 #[derive(Debug, Default)]
 pub struct ScriptedGuide {
+    /// The script every env starts from at its reset.
+    pub template: ScriptedGrasp,
     grasps: Vec<ScriptedGrasp>,
+}
+
+impl ScriptedGuide {
+    /// A guide whose envs all run copies of `template`.
+    pub fn new(template: ScriptedGrasp) -> Self {
+        ScriptedGuide {
+            template,
+            grasps: Vec::new(),
+        }
+    }
 }
 
 impl Guide for ScriptedGuide {
     fn reset(&mut self, envs: &VecEnv) {
         self.grasps = (0..envs.len())
             .map(|e| {
-                let mut g = ScriptedGrasp::default();
+                let mut g = self.template;
                 g.reset(envs.env(e));
                 g
             })

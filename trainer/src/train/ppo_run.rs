@@ -16,6 +16,7 @@ use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
 
 use super::run_dir::{RngState, RunDir, TrainState, STATE_FORMAT, STATE_VERSION};
 use super::TrainConfig;
+use crate::distill::DaggerBuffer;
 use crate::nn::Adam;
 use crate::ppo::{ppo_update, ActorCritic, PpoConfig, RolloutBuffer, UpdateStats};
 use crate::runner::{EnvRunner, EpisodeStats, MeanAction};
@@ -195,6 +196,23 @@ pub fn save_ppo_checkpoint(
     clock: PpoClock,
     cfg: &TrainConfig,
 ) -> Result<std::path::PathBuf> {
+    save_ppo_checkpoint_with(run, ac, adam, rng, clock, cfg, &|_| Ok(()))
+}
+
+/// The checkpoint file of the warm start's aggregated DAgger dataset, inside its checkpoint folder.
+pub const WARM_DATA_FILE: &str = "warm_start_dagger.safetensors";
+
+/// [`save_ppo_checkpoint`] with `extra` files written into the checkpoint folder before it is
+/// renamed into place ([`RunDir::save_with`]).
+fn save_ppo_checkpoint_with(
+    run: &RunDir,
+    ac: &ActorCritic,
+    adam: &Adam,
+    rng: &ChaCha8Rng,
+    clock: PpoClock,
+    cfg: &TrainConfig,
+    extra: &dyn Fn(&Path) -> Result<()>,
+) -> Result<std::path::PathBuf> {
     let state = TrainState {
         format: STATE_FORMAT.into(),
         version: STATE_VERSION,
@@ -204,7 +222,7 @@ pub fn save_ppo_checkpoint(
         norm: ac.norm.clone(),
         rng: RngState::of(rng),
     };
-    run.save(ac, adam, &state, cfg, cfg.train.keep_checkpoints)
+    run.save_with(ac, adam, &state, cfg, cfg.train.keep_checkpoints, extra)
 }
 
 /// Trains a PPO policy as `cfg` says, in `run_dir`. With `resume`, continues from the newest complete
@@ -308,6 +326,34 @@ fn train_inner(
     if warm.enabled() && clock.iteration == 0 {
         adam.lr = warm.learning_rate;
     }
+    // The aggregated DAgger dataset of the warm start: saved in every warm-start checkpoint, so a
+    // run resumed inside the warm start continues with the same samples.
+    let mut warm_data = if warm.enabled() && clock.iteration < warm_iterations {
+        let capacity = warm.buffer_rounds.max(1) * cfg.ppo.num_envs * cfg.env.episode_length;
+        Some(match run.latest()? {
+            Some(dir) if clock.iteration > 0 => {
+                let path = dir.join(WARM_DATA_FILE);
+                let data = DaggerBuffer::load(&path)?;
+                if (data.capacity, data.obs_dim(), data.act_dim())
+                    != (capacity, OBS_DIM, ACTION_DIM)
+                {
+                    return Err(TrainError::CheckpointMismatch {
+                        path,
+                        what: format!(
+                            "the DAgger dataset holds {} samples of {} + {} values, expected {capacity} of {OBS_DIM} + {ACTION_DIM} (warm_start.buffer_rounds × ppo.num_envs × env.episode_length)",
+                            data.capacity,
+                            data.obs_dim(),
+                            data.act_dim()
+                        ),
+                    });
+                }
+                data
+            }
+            _ => DaggerBuffer::new(capacity, OBS_DIM, ACTION_DIM),
+        })
+    } else {
+        None
+    };
     while clock.iteration < end {
         if clock.iteration < warm_iterations {
             let t0 = Instant::now();
@@ -319,6 +365,7 @@ fn train_inner(
                 &mut adam,
                 &train_set,
                 wb,
+                warm_data.as_mut().expect("warm-start dataset"),
                 round,
                 warm,
                 &cfg.ppo,
@@ -358,7 +405,10 @@ fn train_inner(
             ));
             let iteration = clock.iteration;
             if iteration.is_multiple_of(cfg.train.checkpoint_every) || iteration == total {
-                save_ppo_checkpoint(&run, &ac, &adam, &rng, clock, cfg)?;
+                let data = warm_data.as_ref().expect("warm-start dataset");
+                save_ppo_checkpoint_with(&run, &ac, &adam, &rng, clock, cfg, &|dir| {
+                    data.save(&dir.join(WARM_DATA_FILE))
+                })?;
             }
             continue;
         }

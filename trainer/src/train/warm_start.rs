@@ -40,7 +40,14 @@ pub struct WarmStartConfig {
     /// Rounds over which β, the probability that an env executes the teacher's action for an
     /// episode, falls linearly from 1 to 0 (β_r = max(0, 1 − r / beta_rounds)). Default 20.
     pub beta_rounds: usize,
-    /// Passes of minibatch distillation steps over each round's samples. Default 4.
+    /// Distance (m) of the wrist from the scripted approach point at which the teacher starts its
+    /// descent (`ScriptedGrasp::approach_tolerance`); 0 keeps the clock-driven script, whose phase
+    /// the student cannot see. Default 0.01.
+    pub approach_tolerance: f32,
+    /// The aggregated DAgger dataset keeps the samples of this many most recent rounds (first in,
+    /// first out). Default 4.
+    pub buffer_rounds: usize,
+    /// Passes of minibatch distillation steps over the dataset after each round. Default 4.
     pub epochs: usize,
     /// Samples per distillation minibatch. Default 2048.
     pub minibatch: usize,
@@ -60,6 +67,8 @@ impl Default for WarmStartConfig {
             teacher: WarmTeacher::None,
             rounds: 40,
             beta_rounds: 20,
+            approach_tolerance: 0.01,
+            buffer_rounds: 4,
             epochs: 4,
             minibatch: 2048,
             learning_rate: 1e-3,
@@ -86,7 +95,8 @@ impl WarmStartConfig {
 }
 
 /// One DAgger round: a whole episode of every env with the scripted teacher labelling (β of the
-/// envs execute it), then `cfg.epochs` passes of eq. 1 steps over the round's samples.
+/// envs execute it), its samples added to the aggregated dataset `data`, then `cfg.epochs` passes of
+/// eq. 1 steps over all of `data`.
 #[allow(clippy::too_many_arguments)]
 pub fn warm_start_round(
     runner: &mut EnvRunner,
@@ -94,19 +104,21 @@ pub fn warm_start_round(
     adam: &mut Adam,
     set: &TaskSet,
     buf: &mut RolloutBuffer,
+    data: &mut DaggerBuffer,
     round: usize,
     cfg: &WarmStartConfig,
     ppo: &PpoConfig,
     rng: &mut ChaCha8Rng,
     par: Par,
 ) -> Result<(EpisodeStats, DistillLoss)> {
-    let mut guide = ScriptedGuide::default();
+    let mut script = unidex_sim::scripted::ScriptedGrasp::default();
+    script.approach_tolerance = cfg.approach_tolerance;
+    let mut guide = ScriptedGuide::new(script);
     let beta = cfg.beta(round);
     let stats = runner.collect_guided(student, &mut guide, beta, set, buf, rng, ppo.gamma, par)?;
     buf.compute_returns(ppo.gamma, ppo.gae_lambda)?;
     let n = buf.len();
     let (od, ad) = (buf.obs_dim, buf.act_dim);
-    let mut data = DaggerBuffer::new(n, od, ad);
     for i in 0..n {
         data.push(
             &buf.raw_obs[i * od..(i + 1) * od],
@@ -117,8 +129,8 @@ pub fn warm_start_round(
     let mut last = DistillLoss::default();
     for _ in 0..cfg.epochs {
         let (mut a, mut v, mut k) = (0.0, 0.0, 0usize);
-        for batch in permutation(n, rng).chunks(cfg.minibatch.max(1)) {
-            let l = distill_step(student, adam, &data, batch, cfg.value_coef, par);
+        for batch in permutation(data.len(), rng).chunks(cfg.minibatch.max(1)) {
+            let l = distill_step(student, adam, data, batch, cfg.value_coef, par);
             (a, v, k) = (a + l.action, v + l.value, k + 1);
         }
         last = DistillLoss {

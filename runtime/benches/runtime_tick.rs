@@ -3,7 +3,15 @@
 //! a tick without inference; and the f32 reference forward of the same network for the ratio.
 //!
 //! Criterion reports means/medians; a custom loop of 100,000 timed ticks per case prints the
-//! median, p99, p99.9 and max (the tail criterion does not give).
+//! median, p99, p99.9 and max (the tail criterion does not give), and the mean.
+//!
+//! Both measure the same work on the same bytes: one fixture (blob and observations at fixed,
+//! 64-byte aligned places) serves criterion and the tail loop. They report different
+//! statistics of it: a criterion sample is the average over hundreds to thousands of
+//! back-to-back ticks, so its mean and median are the *mean* tick time, interrupts, other
+//! processes' time slices and the slow shoulder of the distribution included; the tail loop's
+//! median is the middle single tick. Compare criterion with the tail loop's mean, not its
+//! median.
 //!
 //! Run: `cargo bench -p unidex-runtime --bench runtime_tick`
 #![allow(clippy::needless_range_loop)] // index-parallel numeric loops
@@ -12,7 +20,7 @@
 mod common;
 
 use common::{hand_limits, Policy, Rng, N_ACT, PAPER_DIMS};
-use criterion::{criterion_group, BenchmarkId, Criterion};
+use criterion::{BenchmarkId, Criterion};
 use std::hint::black_box;
 use std::time::{Duration, Instant as WallInstant};
 use unidex_runtime::reference::forward_f32;
@@ -23,21 +31,63 @@ use unidex_runtime::{
 
 const TAIL_SAMPLES: usize = 100_000;
 
+/// Observations the fixture cycles through (one per tick).
+const N_OBSERVATIONS: usize = 256;
+
+/// The paper-size policy and its observations, built once and shared by criterion and the tail
+/// loop, at fixed alignment so that neither (nor two builds compared with each other) depends
+/// on where the allocator happened to put the blob: the blob starts on a 64-byte boundary and
+/// the observations are one contiguous, 64-byte aligned block.
 struct Fixture {
     policy: Policy,
-    bytes: Vec<u8>,
-    observations: Vec<Vec<f32>>,
+    blob_store: Vec<u8>,
+    blob_at: usize,
+    blob_len: usize,
+    obs_store: Vec<f32>,
+    obs_at: usize,
+    n_obs: usize,
 }
 
-fn fixture() -> Fixture {
-    let policy = Policy::random(&PAPER_DIMS, 2024);
-    let bytes = policy.blob();
-    let mut rng = Rng(1);
-    let observations = (0..256).map(|_| policy.observation(&mut rng)).collect();
-    Fixture {
-        policy,
-        bytes,
-        observations,
+/// Index of the first element of `v` on a 64-byte boundary.
+fn aligned_start<T>(v: &[T]) -> usize {
+    let size = std::mem::size_of::<T>();
+    (64 - v.as_ptr() as usize % 64) % 64 / size
+}
+
+impl Fixture {
+    fn new() -> Fixture {
+        let policy = Policy::random(&PAPER_DIMS, 2024);
+        let bytes = policy.blob();
+        let mut blob_store = vec![0u8; bytes.len() + 64];
+        let blob_at = aligned_start(&blob_store);
+        blob_store[blob_at..blob_at + bytes.len()].copy_from_slice(&bytes);
+        let n_obs = PAPER_DIMS[0];
+        let mut obs_store = vec![0f32; N_OBSERVATIONS * n_obs + 16];
+        let obs_at = aligned_start(&obs_store);
+        let mut rng = Rng(1);
+        for k in 0..N_OBSERVATIONS {
+            let at = obs_at + k * n_obs;
+            obs_store[at..at + n_obs].copy_from_slice(&policy.observation(&mut rng));
+        }
+        Fixture {
+            policy,
+            blob_store,
+            blob_at,
+            blob_len: bytes.len(),
+            obs_store,
+            obs_at,
+            n_obs,
+        }
+    }
+
+    fn bytes(&self) -> &[u8] {
+        &self.blob_store[self.blob_at..self.blob_at + self.blob_len]
+    }
+
+    /// Observation `k % N_OBSERVATIONS`.
+    fn observation(&self, k: usize) -> &[f32] {
+        let at = self.obs_at + (k % N_OBSERVATIONS) * self.n_obs;
+        &self.obs_store[at..at + self.n_obs]
     }
 }
 
@@ -74,7 +124,7 @@ impl TickRunner<'_, '_> {
         let stamp = if self.fresh { self.t } else { 1 };
         let o = Observation {
             stamp: Instant::from_millis(stamp),
-            values: &self.fx.observations[(self.t % 256) as usize],
+            values: self.fx.observation(self.t as usize),
             joint_position: &[0.1; N_ACT],
             joint_velocity: &[0.0; N_ACT],
         };
@@ -86,9 +136,8 @@ fn kernels() -> Vec<VerifiedKernel> {
     Kernel::ALL.iter().filter_map(|k| k.verify().ok()).collect()
 }
 
-fn bench(c: &mut Criterion) {
-    let fx = fixture();
-    let blob = PolicyBlob::parse(&fx.bytes).unwrap();
+fn bench(c: &mut Criterion, fx: &Fixture) {
+    let blob = PolicyBlob::parse(fx.bytes()).unwrap();
     let mut g = c.benchmark_group("runtime_tick");
     g.warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(3))
@@ -96,7 +145,7 @@ fn bench(c: &mut Criterion) {
     for k in kernels() {
         let mut r = TickRunner {
             c: controller(blob, k, true),
-            fx: &fx,
+            fx,
             t: 0,
             fresh: true,
         };
@@ -107,7 +156,7 @@ fn bench(c: &mut Criterion) {
     }
     let mut r = TickRunner {
         c: controller(blob, VerifiedKernel::best(), false),
-        fx: &fx,
+        fx,
         t: 0,
         fresh: false,
     };
@@ -123,7 +172,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("f32_reference_forward", |b| {
         b.iter(|| {
             i += 1;
-            forward_f32(&spec, &fx.observations[i % 256], &mut scratch, &mut out).unwrap();
+            forward_f32(&spec, fx.observation(i), &mut scratch, &mut out).unwrap();
             black_box(&out);
         })
     });
@@ -200,10 +249,11 @@ fn tail(name: &str, samples: usize, mut f: impl FnMut()) -> f64 {
         f();
         t.push(s.elapsed().as_secs_f64() * 1e6);
     }
+    let mean = t.iter().sum::<f64>() / t.len() as f64;
     t.sort_by(f64::total_cmp);
     let median = percentile(&t, 0.5);
     println!(
-        "{name:<44} n={samples:>6}  median {median:>8.2} µs  p99 {:>8.2} µs  p99.9 {:>8.2} µs  max {:>8.2} µs",
+        "{name:<44} n={samples:>6}  median {median:>8.2} µs  p99 {:>8.2} µs  p99.9 {:>8.2} µs  max {:>8.2} µs  mean {mean:>8.2} µs",
         percentile(&t, 0.99),
         percentile(&t, 0.999),
         t[t.len() - 1]
@@ -211,15 +261,14 @@ fn tail(name: &str, samples: usize, mut f: impl FnMut()) -> f64 {
     median
 }
 
-fn tail_report() {
-    let fx = fixture();
-    let blob = PolicyBlob::parse(&fx.bytes).unwrap();
+fn tail_report(fx: &Fixture) {
+    let blob = PolicyBlob::parse(fx.bytes()).unwrap();
     println!("\nruntime_tick tail latency (custom loop, one core):");
     let mut medians = Vec::new();
     for k in kernels() {
         let mut r = TickRunner {
             c: controller(blob, k, true),
-            fx: &fx,
+            fx,
             t: 0,
             fresh: true,
         };
@@ -236,7 +285,7 @@ fn tail_report() {
     }
     let mut r = TickRunner {
         c: controller(blob, VerifiedKernel::best(), false),
-        fx: &fx,
+        fx,
         t: 0,
         fresh: false,
     };
@@ -254,7 +303,7 @@ fn tail_report() {
             || {
                 i += 1;
                 scratch
-                    .forward(&blob, k, &fx.observations[i % 256], &mut out)
+                    .forward(&blob, k, fx.observation(i), &mut out)
                     .unwrap();
                 black_box(&out);
             },
@@ -281,7 +330,7 @@ fn tail_report() {
     let mut i = 0;
     let f32_median = tail("f32_reference_forward", 2_000, || {
         i += 1;
-        forward_f32(&spec, &fx.observations[i % 256], &mut fscratch, &mut out).unwrap();
+        forward_f32(&spec, fx.observation(i), &mut fscratch, &mut out).unwrap();
         black_box(&out);
     });
     let _ = (f32_median, medians);
@@ -297,14 +346,14 @@ fn tail_report() {
     for k in kernels() {
         let mut r = TickRunner {
             c: controller(blob, k, true),
-            fx: &fx,
+            fx,
             t: 0,
             fresh: true,
         };
         let (mut tf, mut tq) = (Vec::new(), Vec::new());
         for n in 0..2_000 {
             let s = WallInstant::now();
-            forward_f32(&spec, &fx.observations[n % 256], &mut fscratch, &mut out).unwrap();
+            forward_f32(&spec, fx.observation(n), &mut fscratch, &mut out).unwrap();
             black_box(&out);
             tf.push(s.elapsed().as_secs_f64());
             let s = WallInstant::now();
@@ -322,16 +371,14 @@ fn tail_report() {
     }
 }
 
-criterion_group!(benches, bench);
-
 fn main() {
-    benches();
-    criterion::Criterion::default()
-        .configure_from_args()
-        .final_summary();
+    let fx = Fixture::new();
+    let mut c = Criterion::default().configure_from_args();
+    bench(&mut c, &fx);
+    c.final_summary();
     // `cargo bench` passes `--bench`; `cargo test --benches` does not (criterion then runs each
     // benchmark once as a smoke test), so the long tail loop runs only under `cargo bench`.
     if std::env::args().any(|a| a == "--bench") {
-        tail_report();
+        tail_report(&fx);
     }
 }

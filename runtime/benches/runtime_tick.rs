@@ -319,7 +319,7 @@ fn tail_report(fx: &Fixture) {
             &format!("layer_1024x1024_cache_hot/{:?}", k.kernel()),
             TAIL_SAMPLES / 4,
             || {
-                k.dot_rows(l1.weights, l1.stride, black_box(&x1), &mut acc);
+                k.dot_rows(l1.weights, l1.n_in, black_box(&x1), &mut acc);
                 black_box(&acc);
             },
         );

@@ -110,14 +110,8 @@ impl<const MAX_W: usize> InferenceScratch<MAX_W> {
             let acc = &mut self.acc[..layer.n_out];
             // Dot products, bias and requantisation (reading the blob's little-endian entries in
             // place), then the LUT.
-            let (w, stride) = (layer.weights, layer.stride);
-            let (bias, requant) = (layer.bias_bytes(), layer.requant_bytes());
-            let (lo, hi) = if layer.is_output() {
-                (-Q15_ONE, Q15_ONE)
-            } else {
-                (-128, 127)
-            };
-            kernel.dense(w, stride, &x[..stride], bias, requant, lo, hi, acc);
+            let x = &x[..layer.stride];
+            kernel.dense(layer.weights, layer.n_in, x, &layer.epilogue(), acc);
             match layer.lut() {
                 None => {
                     for (q, &a) in out_q15.iter_mut().zip(acc.iter()) {

@@ -37,7 +37,7 @@ pub use crc32::crc32;
 pub use fault::{Fault, LimitFlags};
 pub use fixed_point::{round_saturate, Requant};
 pub use inference::{dequantise_action, InferenceError, InferenceScratch};
-pub use kernel::{CpuFeatures, Kernel, VerifiedKernel};
+pub use kernel::{CpuFeatures, Epilogue, Kernel, VerifiedKernel};
 pub use observation::Observation;
 pub use projection::{project, Ball, PairHalfspace, ProjectionProblem, ProjectionReport};
 pub use safety::{SafetyState, COUPLED_TOLERANCE};

@@ -57,8 +57,9 @@ fn header_errors_are_specific() {
     let mut c = b.clone();
     c[0] = b'X';
     assert_eq!(PolicyBlob::parse(&c).unwrap_err(), BlobError::BadMagic);
-    // Version 1 (row-major weights) and any later version are refused.
-    for v in [1u8, 3] {
+    // Versions 1 (row-major weights) and 2 (64-byte rows, 8-byte requantisation entries) and
+    // any later version are refused with a typed error.
+    for v in [0u8, 1, 2, 4] {
         let mut c = b.clone();
         c[8] = v;
         assert_eq!(
@@ -102,26 +103,32 @@ fn header_errors_are_specific() {
     ));
 }
 
-/// Weight and padding checks follow the row-group layout: rows in a partial last group and
-/// weights in the second piece column of a row are found where `weight_index` puts them.
+/// Weight and padding checks follow the row-group layout: rows in a partial last group,
+/// weights in the second piece column of a row and the rows' short last pieces are found where
+/// `weight_index` puts them.
 #[test]
 fn weight_checks_follow_the_row_group_layout() {
-    // Layer 0: 100 inputs (stride 128, two piece columns) → 13 outputs (groups of 8 and 5).
-    let dims = [100, 13, 24];
+    // Layer 0: 98 inputs (one full piece, a last piece of 34 weights stored as 36 bytes, so
+    // rows of 100 bytes) → 13 outputs (groups of 8 and 5).
+    let dims = [98, 13, 24];
     let b = Policy::random(&dims, 12).blob();
     let l0 = Layout::new(&dims).unwrap().layers[0];
-    let at = |o: usize, i: usize| l0.weights + weight_index(13, l0.stride, o, i);
+    assert_eq!(l0.row_len, 100);
+    assert_eq!(l0.bias - l0.weights, 13 * 100);
+    let at = |o: usize, i: usize| l0.weights + weight_index(98, 13, o, i);
     let parsed = PolicyBlob::parse(&b).unwrap();
     let layer = parsed.layer(0);
-    for (o, i) in [(0, 0), (3, 99), (8, 64), (12, 99), (10, 1)] {
+    for (o, i) in [(0, 0), (3, 97), (8, 64), (12, 97), (10, 1), (12, 99)] {
         assert_eq!(layer.weight(o, i), b[at(o, i)] as i8);
     }
     for (o, i, value, want) in [
-        (10, 99, 0x80, BlobError::WeightOutOfRange { layer: 0 }),
+        (10, 97, 0x80, BlobError::WeightOutOfRange { layer: 0 }),
         (5, 70, 0x80, BlobError::WeightOutOfRange { layer: 0 }),
-        (10, 100, 1, BlobError::NonZeroPadding { layer: 0 }),
-        (12, 127, 0xFF, BlobError::NonZeroPadding { layer: 0 }),
-        (7, 101, 1, BlobError::NonZeroPadding { layer: 0 }),
+        (2, 3, 0x80, BlobError::WeightOutOfRange { layer: 0 }),
+        (10, 98, 1, BlobError::NonZeroPadding { layer: 0 }),
+        (12, 99, 0xFF, BlobError::NonZeroPadding { layer: 0 }),
+        (7, 98, 1, BlobError::NonZeroPadding { layer: 0 }),
+        (0, 99, 1, BlobError::NonZeroPadding { layer: 0 }),
     ] {
         let mut c = b.clone();
         c[at(o, i)] = value;
@@ -130,7 +137,7 @@ fn weight_checks_follow_the_row_group_layout() {
     }
     // A real weight equal to 0 is not padding: zeroing one keeps the blob valid.
     let mut c = b.clone();
-    c[at(12, 99)] = 0;
+    c[at(12, 97)] = 0;
     reseal(&mut c);
     assert!(PolicyBlob::parse(&c).is_ok());
 }
@@ -152,23 +159,13 @@ fn value_errors_behind_a_valid_crc_are_specific() {
         BlobError::WeightOutOfRange { layer: 0 },
     );
     check(
-        &|c| c[l1.weights + weight_index(24, l1.stride, 2, 20)] = 1,
-        BlobError::NonZeroPadding { layer: 1 },
-    );
-    check(
         &|c| c[l0.bias + 3] = 0x7F,
         BlobError::BiasOutOfRange { layer: 0 },
     );
+    check(&|c| c[l1.shift + 5] = 0, BlobError::BadRequant { layer: 1 }); // shift 0
+    check(&|c| c[l0.shift] = 63, BlobError::BadRequant { layer: 0 }); // shift 63
     check(
-        &|c| c[l1.requant + 4] = 0,
-        BlobError::BadRequant { layer: 1 },
-    ); // shift 0
-    check(
-        &|c| c[l0.requant + 4] = 63,
-        BlobError::BadRequant { layer: 0 },
-    ); // shift 63
-    check(
-        &|c| c[l0.requant + 3] = 0x80,
+        &|c| c[l0.multiplier + 3] = 0x80,
         BlobError::BadRequant { layer: 0 },
     ); // negative mult
     check(
@@ -201,6 +198,18 @@ fn value_errors_behind_a_valid_crc_are_specific() {
         &|c| c[layout.act + 8..layout.act + 12].copy_from_slice(&1e9f32.to_le_bytes()),
         BlobError::BadRange(Section::Action),
     );
+    // Row padding (layer 1 of [8, 18, 24]: 18 inputs stored as 20 bytes per row).
+    let p = Policy::random(&[8, 18, 24], 11).blob();
+    let pl = Layout::new(&[8, 18, 24]).unwrap().layers[1];
+    for i in [18, 19] {
+        let mut c = p.clone();
+        c[pl.weights + weight_index(18, 24, 2, i)] = 1;
+        reseal(&mut c);
+        assert_eq!(
+            PolicyBlob::parse(&c).unwrap_err(),
+            BlobError::NonZeroPadding { layer: 1 }
+        );
+    }
     // Changing a width changes the implied length: a size error, not an out-of-bounds read.
     check(
         &|c| c[layout.layer_table + 2] = 17,
@@ -237,8 +246,7 @@ proptest! {
     fn arbitrary_bytes_never_panic(mut bytes in proptest::collection::vec(any::<u8>(), 0..600), prefix in any::<bool>()) {
         if prefix && bytes.len() >= 10 {
             bytes[..8].copy_from_slice(b"UDXPOLCY");
-            bytes[8] = 1;
-            bytes[9] = 0;
+            bytes[8..10].copy_from_slice(&unidex_runtime::blob::FORMAT_VERSION.to_le_bytes());
         }
         let _ = PolicyBlob::parse(&bytes);
     }

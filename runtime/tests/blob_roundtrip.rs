@@ -26,7 +26,7 @@ fn exported_blob_parses_with_the_declared_shape() {
 #[test]
 fn paper_blob_size_matches_the_format_doc() {
     // docs/policy-format.md, "Size of the paper network".
-    assert_eq!(Layout::new(&PAPER_DIMS).unwrap().total, 2_218_412);
+    assert_eq!(Layout::new(&PAPER_DIMS).unwrap().total, 2_188_644);
     assert_eq!(Layout::new(&PAPER_DIMS).unwrap().max_width(), 1024);
 }
 

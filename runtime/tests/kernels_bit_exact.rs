@@ -5,9 +5,9 @@ mod common;
 
 use common::{Policy, Rng};
 use proptest::prelude::*;
-use unidex_runtime::blob::weight_index;
+use unidex_runtime::blob::{row_len, row_stride, weight_index};
 use unidex_runtime::reference::forward_quantised_q15;
-use unidex_runtime::{InferenceScratch, Kernel, PolicyBlob, Requant, VerifiedKernel};
+use unidex_runtime::{Epilogue, InferenceScratch, Kernel, PolicyBlob, Requant, VerifiedKernel};
 
 fn available() -> Vec<VerifiedKernel> {
     Kernel::ALL.iter().filter_map(|k| k.verify().ok()).collect()
@@ -28,54 +28,110 @@ fn detection_agrees_with_std() {
     println!("kernels available here: {:?}", available());
 }
 
-/// Scalar dot products over the blob's row-group layout (`weight_index`).
-fn scalar_dot(w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
+/// Scalar dot products over the blob's row-group layout (`weight_index`), inputs `i < n_in`.
+fn scalar_dot(w: &[u8], n_in: usize, x: &[i8], out: &mut [i32]) {
     let n_out = out.len();
     for (o, acc) in out.iter_mut().enumerate() {
-        *acc = (0..stride)
-            .map(|i| w[weight_index(n_out, stride, o, i)] as i8 as i32 * x[i] as i32)
+        *acc = (0..n_in)
+            .map(|i| w[weight_index(n_in, n_out, o, i)] as i8 as i32 * x[i] as i32)
             .sum();
     }
 }
 
+/// `n_out` random rows for `n_in` inputs in the blob's layout: weights from `weight`, the
+/// padding after `n_in` in each row's last piece zero (as the blob validates it).
+fn random_rows(n_in: usize, n_out: usize, mut weight: impl FnMut() -> u8) -> Vec<u8> {
+    let mut w = vec![0u8; n_out * row_len(n_in)];
+    for o in 0..n_out {
+        for i in 0..n_in {
+            w[weight_index(n_in, n_out, o, i)] = weight();
+        }
+    }
+    w
+}
+
+/// Input widths with every kind of last piece: none, 4 to 32 bytes (one AVX2 half), 36 to 60
+/// bytes (two halves), 64 bytes (61 to 63 weights and padding), padding 0 to 3 bytes.
+const INPUT_WIDTHS: [usize; 15] = [1, 3, 4, 5, 31, 32, 33, 61, 63, 64, 65, 100, 128, 300, 383];
+
 #[test]
 fn weight_index_is_a_bijection_onto_the_section() {
     for n_out in [1usize, 5, 8, 9, 16, 23, 24, 1024] {
-        for stride in [64usize, 128, 320] {
-            let mut seen = vec![false; n_out * stride];
+        for n_in in INPUT_WIDTHS {
+            let len = row_len(n_in);
+            let mut seen = vec![false; n_out * len];
             for o in 0..n_out {
-                for i in 0..stride {
-                    let k = weight_index(n_out, stride, o, i);
-                    assert!(!seen[k], "{n_out} {stride} {o} {i}");
+                for i in 0..len {
+                    let k = weight_index(n_in, n_out, o, i);
+                    assert!(!seen[k], "{n_out} {n_in} {o} {i}");
                     seen[k] = true;
                 }
             }
             assert!(seen.iter().all(|&s| s));
         }
     }
+    assert_eq!(row_len(300), 300);
+    assert_eq!(row_len(273), 276);
+    assert_eq!(row_len(64), 64);
+    assert_eq!(row_len(1), 4);
+    assert_eq!(row_len(62), 64);
     // Group 1 of 9 rows has one row: plain row-major for it; group 0 is interleaved.
-    assert_eq!(weight_index(9, 128, 8, 70), 8 * 128 + 70);
-    assert_eq!(weight_index(9, 128, 3, 70), 64 * 8 + 3 * 64 + 6);
+    assert_eq!(weight_index(128, 9, 8, 70), 8 * 128 + 70);
+    assert_eq!(weight_index(128, 9, 3, 70), 64 * 8 + 3 * 64 + 6);
+    // 300 inputs: 4 full pieces per row, then the 8 rows' 44-byte last pieces.
+    assert_eq!(weight_index(300, 16, 10, 5), 8 * 300 + 2 * 64 + 5);
+    assert_eq!(
+        weight_index(300, 16, 10, 260),
+        8 * 300 + 8 * 256 + 2 * 44 + 4
+    );
 }
 
-/// Lengths past the rows' bytes are allowed and ignored (the layout depends on `out.len()`).
+/// Lengths past the rows' bytes are allowed and ignored (the layout depends on `out.len()`), and
+/// so is whatever the input holds after `n_in` (it meets zero padding).
 #[test]
-fn dot_rows_ignores_bytes_after_the_rows() {
-    let (n_out, stride) = (13, 192);
-    let mut rng = Rng(5);
-    let mut w: Vec<u8> = (0..n_out * stride)
-        .map(|_| (rng.below(255) as i32 - 127) as i8 as u8)
-        .collect();
-    let x: Vec<i8> = (0..stride + 64)
-        .map(|_| rng.below(256) as u8 as i8)
-        .collect();
-    let mut want = vec![0i32; n_out];
-    scalar_dot(&w, stride, &x, &mut want);
-    w.extend(std::iter::repeat_n(0x55, 3 * stride));
-    for k in available() {
-        let mut got = vec![0i32; n_out];
-        k.dot_rows(&w, stride, &x, &mut got);
-        assert_eq!(got, want, "kernel {:?}", k.kernel());
+fn dot_rows_ignores_bytes_after_the_rows_and_the_inputs() {
+    for n_in in [125, 150, 160, 192] {
+        let n_out = 13;
+        let mut rng = Rng(5);
+        let mut w = random_rows(n_in, n_out, || (rng.below(255) as i32 - 127) as i8 as u8);
+        let x: Vec<i8> = (0..row_stride(n_in) + 64)
+            .map(|_| rng.below(256) as u8 as i8)
+            .collect();
+        let mut want = vec![0i32; n_out];
+        scalar_dot(&w, n_in, &x, &mut want);
+        w.extend(std::iter::repeat_n(0x55, 3 * row_len(n_in)));
+        for k in available() {
+            let mut got = vec![0i32; n_out];
+            k.dot_rows(&w, n_in, &x, &mut got);
+            assert_eq!(got, want, "kernel {:?} n_in {n_in}", k.kernel());
+        }
+    }
+}
+
+/// Bias, multiplier and shift arrays as the blob stores them, for `Epilogue`.
+#[derive(Default)]
+struct Entries {
+    bias: Vec<u8>,
+    multiplier: Vec<u8>,
+    shift: Vec<u8>,
+}
+
+impl Entries {
+    fn push(&mut self, b: i32, r: Requant) {
+        self.bias.extend_from_slice(&b.to_le_bytes());
+        self.multiplier
+            .extend_from_slice(&r.multiplier.to_le_bytes());
+        self.shift.push(r.shift as u8);
+    }
+
+    fn epilogue(&self, lo: i32, hi: i32) -> Epilogue<'_> {
+        Epilogue {
+            bias: &self.bias,
+            multiplier: &self.multiplier,
+            shift: &self.shift,
+            lo,
+            hi,
+        }
     }
 }
 
@@ -85,21 +141,18 @@ proptest! {
     /// Random int8 rows (weights in [-127, 127], activations over the full int8 range), for row
     /// counts below, at and above whole groups of 8 (partial last groups included).
     #[test]
-    fn dot_rows_matches_scalar(n_out in 1usize..42, blocks in 1usize..9, seed in any::<u64>(), extreme in any::<bool>()) {
-        let stride = 64 * blocks;
+    fn dot_rows_matches_scalar(n_out in 1usize..42, n_in in 1usize..520, seed in any::<u64>(), extreme in any::<bool>()) {
         let mut rng = Rng(seed);
-        let w: Vec<u8> = (0..n_out * stride)
-            .map(|_| if extreme { [127i8, -127][rng.below(2)] as u8 } else { (rng.below(255) as i32 - 127) as i8 as u8 })
-            .collect();
-        let x: Vec<i8> = (0..stride)
+        let w = random_rows(n_in, n_out, || if extreme { [127i8, -127][rng.below(2)] as u8 } else { (rng.below(255) as i32 - 127) as i8 as u8 });
+        let x: Vec<i8> = (0..row_stride(n_in))
             .map(|_| if extreme { [127i8, -128][rng.below(2)] } else { rng.below(256) as i32 as u8 as i8 })
             .collect();
         let mut want = vec![0i32; n_out];
-        scalar_dot(&w, stride, &x, &mut want);
+        scalar_dot(&w, n_in, &x, &mut want);
         for k in available() {
             let mut got = vec![0i32; n_out];
-            k.dot_rows(&w, stride, &x, &mut got);
-            prop_assert_eq!(&got, &want, "kernel {:?}", k.kernel());
+            k.dot_rows(&w, n_in, &x, &mut got);
+            prop_assert_eq!(&got, &want, "kernel {:?} n_in {}", k.kernel(), n_in);
         }
     }
 
@@ -117,8 +170,7 @@ proptest! {
             }
         };
         let mut acc = Vec::new();
-        let mut bias = Vec::new();
-        let mut requant = Vec::new();
+        let mut entries = Entries::default();
         let mut want = Vec::new();
         let (lo, hi) = if output { (-32767, 32767) } else { (-128, 127) };
         for _ in 0..n {
@@ -127,15 +179,13 @@ proptest! {
             let m = pick(&mut rng, &[0, 1, 1 << 30, i32::MAX as i64], 0, i32::MAX as i64) as i32;
             let sh = pick(&mut rng, &[1, 2, 31, 32, 61, 62], 1, 62) as u32;
             acc.push(a);
-            bias.extend_from_slice(&b.to_le_bytes());
-            requant.extend_from_slice(&m.to_le_bytes());
-            requant.extend_from_slice(&sh.to_le_bytes());
             let r = Requant { multiplier: m, shift: sh };
+            entries.push(b, r);
             want.push(r.apply_clamped(a.wrapping_add(b), lo, hi));
         }
         for k in available() {
             let mut got = acc.clone();
-            k.requantise(&mut got, &bias, &requant, lo, hi);
+            k.requantise(&mut got, &entries.epilogue(lo, hi));
             prop_assert_eq!(&got, &want, "kernel {:?}", k.kernel());
         }
     }
@@ -143,30 +193,27 @@ proptest! {
     /// The fused layer (dot products + requantisation per row group) equals the scalar dot
     /// products followed by `apply_clamped`, for row counts with and without a partial group.
     #[test]
-    fn dense_matches_scalar(n_out in 1usize..42, blocks in 1usize..6, seed in any::<u64>(), output in any::<bool>()) {
-        let stride = 64 * blocks;
+    fn dense_matches_scalar(n_out in 1usize..42, n_in in 1usize..330, seed in any::<u64>(), output in any::<bool>()) {
         let mut rng = Rng(seed);
-        let w: Vec<u8> = (0..n_out * stride).map(|_| (rng.below(255) as i32 - 127) as i8 as u8).collect();
-        let x: Vec<i8> = (0..stride).map(|_| rng.below(256) as u8 as i8).collect();
+        let w = random_rows(n_in, n_out, || (rng.below(255) as i32 - 127) as i8 as u8);
+        let x: Vec<i8> = (0..row_stride(n_in)).map(|_| rng.below(256) as u8 as i8).collect();
         let mut dots = vec![0i32; n_out];
-        scalar_dot(&w, stride, &x, &mut dots);
+        scalar_dot(&w, n_in, &x, &mut dots);
         let (lo, hi) = if output { (-32767, 32767) } else { (-128, 127) };
-        let mut bias = Vec::new();
-        let mut requant = Vec::new();
+        let mut entries = Entries::default();
         let mut want = Vec::new();
         for &d in &dots {
             let b = [-(1i32 << 30), 1 << 30, 0][rng.below(3)] + rng.below(1 << 20) as i32 - (1 << 19);
             let m = (1i32 << 30) + rng.below(1 << 30) as i32;
             let sh = 1 + rng.below(62) as u32;
-            bias.extend_from_slice(&b.to_le_bytes());
-            requant.extend_from_slice(&m.to_le_bytes());
-            requant.extend_from_slice(&sh.to_le_bytes());
-            want.push(Requant { multiplier: m, shift: sh }.apply_clamped(d.wrapping_add(b), lo, hi));
+            let r = Requant { multiplier: m, shift: sh };
+            entries.push(b, r);
+            want.push(r.apply_clamped(d.wrapping_add(b), lo, hi));
         }
         for k in available() {
             let mut got = vec![0i32; n_out];
-            k.dense(&w, stride, &x, &bias, &requant, lo, hi, &mut got);
-            prop_assert_eq!(&got, &want, "kernel {:?}", k.kernel());
+            k.dense(&w, n_in, &x, &entries.epilogue(lo, hi), &mut got);
+            prop_assert_eq!(&got, &want, "kernel {:?} n_in {}", k.kernel(), n_in);
         }
     }
 

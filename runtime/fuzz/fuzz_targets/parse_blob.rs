@@ -1,7 +1,8 @@
 //! Fuzz `PolicyBlob::parse`: any input must be rejected with a typed error or accepted as a
 //! blob whose every accessor and a full quantised forward pass stay in bounds, and on which
-//! every kernel this CPU runs (over the row-group weight layout of format version 2) gives the
-//! scalar reference's Q15 actions bit for bit.
+//! every kernel this CPU runs (over the row-group weight layout of format version 3: short,
+//! masked last pieces of each row; separate multiplier and shift arrays) gives the scalar
+//! reference's Q15 actions bit for bit.
 //!
 //! Run: `cd fuzz && cargo +nightly fuzz run parse_blob` (seed corpus: any exported blob).
 #![no_main]

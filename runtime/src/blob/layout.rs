@@ -2,29 +2,48 @@
 
 use super::{
     BlobError, ACT_ENTRY_LEN, HEADER_LEN, LAYER_ENTRY_LEN, LUT_LEN, MAX_DIM, MAX_LAYERS,
-    OBS_ENTRY_LEN, REQUANT_ENTRY_LEN, ROW_ALIGN, ROW_GROUP,
+    OBS_ENTRY_LEN, ROW_ALIGN, ROW_GROUP, TAIL_ALIGN,
 };
 
-/// Bytes per stored weight row for an input width `n_in` (rounded up to [`ROW_ALIGN`]).
+/// Activation stride for a width `n`: `n` rounded up to [`ROW_ALIGN`]. Layer inputs are held
+/// zero-padded to this length, so a kernel may load whole 64-byte pieces of them.
 #[must_use]
-pub const fn row_stride(n_in: usize) -> usize {
-    n_in.div_ceil(ROW_ALIGN) * ROW_ALIGN
+pub const fn row_stride(n: usize) -> usize {
+    n.div_ceil(ROW_ALIGN) * ROW_ALIGN
 }
 
-/// Byte index of weight `W[o][i]` within a layer's weight section (`n_out` rows of `stride`
-/// bytes, `o < n_out`, `i < stride`).
+/// Bytes per stored weight row for an input width `n_in`: `n_in / 64` full 64-byte pieces and
+/// a last piece of `n_in % 64` weights rounded up to [`TAIL_ALIGN`] (absent when `n_in` is a
+/// multiple of 64). 300 inputs: 4 · 64 + 44 = 300 bytes (format version 2 stored 320).
+#[must_use]
+pub const fn row_len(n_in: usize) -> usize {
+    let full = n_in / ROW_ALIGN * ROW_ALIGN;
+    full + (n_in - full).div_ceil(TAIL_ALIGN) * TAIL_ALIGN
+}
+
+/// Byte index of weight `W[o][i]` within a layer's weight section (`n_out` rows of
+/// [`row_len`]`(n_in)` bytes, `o < n_out`, `i < row_len(n_in)`).
 ///
 /// Rows are stored in groups of [`ROW_GROUP`]: group `g` holds rows `8g .. 8g + r_g` with
-/// `r_g = min(8, n_out - 8g)` and starts at byte `8g · stride`; inside it the 64-byte pieces go
-/// piece column by piece column, row by row (`[i / 64][o % 8][i % 64]`), so the group is read as
-/// one sequential stream by a kernel that computes its `r_g` outputs together.
+/// `r_g = min(8, n_out - 8g)` and starts at byte `8g · row_len`; inside it the full 64-byte
+/// pieces go piece column by piece column, row by row (`[i / 64][o % 8][i % 64]`), then the rows'
+/// last pieces one after the other (`[o % 8][i % 64]`, each `row_len % 64` bytes), so the group is
+/// read as one sequential stream by a kernel that computes its `r_g` outputs together.
 #[must_use]
-pub const fn weight_index(n_out: usize, stride: usize, o: usize, i: usize) -> usize {
+pub const fn weight_index(n_in: usize, n_out: usize, o: usize, i: usize) -> usize {
+    let len = row_len(n_in);
+    let full = n_in / ROW_ALIGN * ROW_ALIGN;
     let g = o / ROW_GROUP;
     let first = g * ROW_GROUP;
     let left = n_out.saturating_sub(first);
     let rows = if left < ROW_GROUP { left } else { ROW_GROUP };
-    first * stride + (i / ROW_ALIGN) * ROW_ALIGN * rows + (o - first) * ROW_ALIGN + i % ROW_ALIGN
+    let r = o - first;
+    let group = first * len;
+    if i < full {
+        group + (i / ROW_ALIGN) * ROW_ALIGN * rows + r * ROW_ALIGN + i % ROW_ALIGN
+    } else {
+        group + full * rows + r * (len - full) + (i - full)
+    }
 }
 
 /// Where one layer's sections start (byte offsets from the start of the blob).
@@ -34,14 +53,18 @@ pub struct LayerLayout {
     pub n_in: usize,
     /// Output width.
     pub n_out: usize,
-    /// Bytes per weight row.
+    /// Activation stride of the input ([`row_stride`]`(n_in)`): bytes of input a kernel reads.
     pub stride: usize,
-    /// `n_out × stride` int8 weights in row groups ([`weight_index`]), zero padded.
+    /// Bytes per stored weight row ([`row_len`]`(n_in)`).
+    pub row_len: usize,
+    /// `n_out × row_len` int8 weights in row groups ([`weight_index`]), zero padded.
     pub weights: usize,
     /// `n_out` little-endian int32 biases.
     pub bias: usize,
-    /// `n_out` (int32 multiplier, int32 shift) pairs.
-    pub requant: usize,
+    /// `n_out` little-endian int32 requantisation multipliers.
+    pub multiplier: usize,
+    /// `n_out` requantisation shifts, one byte each.
+    pub shift: usize,
     /// 256-entry int8 activation LUT (hidden layers only; equals `end` for the output layer).
     pub lut: usize,
     /// One past the layer's last byte.
@@ -91,19 +114,22 @@ impl Layout {
         let mut layers = [LayerLayout::default(); MAX_LAYERS];
         for (l, layer) in layers.iter_mut().enumerate().take(n_layers) {
             let (n_in, n_out) = (dims[l], dims[l + 1]);
-            let stride = row_stride(n_in);
+            let row_len = row_len(n_in);
             let weights = at;
-            let bias = weights + n_out * stride;
-            let requant = bias + n_out * 4;
-            let lut = requant + n_out * REQUANT_ENTRY_LEN;
+            let bias = weights + n_out * row_len;
+            let multiplier = bias + n_out * 4;
+            let shift = multiplier + n_out * 4;
+            let lut = shift + n_out;
             let end = if l + 1 < n_layers { lut + LUT_LEN } else { lut };
             *layer = LayerLayout {
                 n_in,
                 n_out,
-                stride,
+                stride: row_stride(n_in),
+                row_len,
                 weights,
                 bias,
-                requant,
+                multiplier,
+                shift,
                 lut,
                 end,
             };

@@ -9,17 +9,20 @@ mod reader;
 mod writer;
 
 pub use error::{BlobError, Section};
-pub use layout::{row_stride, weight_index, LayerLayout, Layout};
+pub use layout::{row_len, row_stride, weight_index, LayerLayout, Layout};
 pub use reader::{LayerView, PolicyBlob};
 pub use writer::{write_blob, BlobSpec, LayerSpec};
 
 /// First 8 bytes of every policy blob.
 pub const MAGIC: [u8; 8] = *b"UDXPOLCY";
-/// Format version written by [`write_blob`] and the only one [`PolicyBlob::parse`] accepts.
+/// Format version written by [`write_blob`] and the only one [`PolicyBlob::parse`] accepts
+/// (older versions get [`BlobError::UnsupportedVersion`]).
 ///
-/// Version 2 stores each layer's weights in groups of [`ROW_GROUP`] rows interleaved in 64-byte
-/// pieces (version 1 was plain row-major); every other section is unchanged.
-pub const FORMAT_VERSION: u16 = 2;
+/// Version 3 stores each weight row's last, partial piece only [`TAIL_ALIGN`]-rounded instead of
+/// padded to 64 bytes ([`row_len`]), and the requantisation as separate int32 multiplier and
+/// one-byte shift arrays (9 instead of 12 bytes per output with the bias). Version 2 had the same
+/// row groups with 64-byte rows and (i32, i32) requantisation pairs; version 1 was row-major.
+pub const FORMAT_VERSION: u16 = 3;
 /// Size of the fixed header in bytes.
 pub const HEADER_LEN: usize = 32;
 /// Bytes per entry of the layer table.
@@ -28,8 +31,9 @@ pub const LAYER_ENTRY_LEN: usize = 8;
 pub const OBS_ENTRY_LEN: usize = 16;
 /// Bytes per action channel (scale, offset, joint min, joint max).
 pub const ACT_ENTRY_LEN: usize = 16;
-/// Bytes per requantisation entry (i32 multiplier, i32 shift).
-pub const REQUANT_ENTRY_LEN: usize = 8;
+/// Bytes per output channel of a layer's bias, multiplier and shift arrays together
+/// (i32 bias, i32 multiplier, u8 shift).
+pub const EPILOGUE_ENTRY_LEN: usize = 9;
 /// Entries of an activation look-up table (one per int8 pre-activation value).
 pub const LUT_LEN: usize = 256;
 /// Maximum number of dense layers.
@@ -37,8 +41,13 @@ pub const MAX_LAYERS: usize = 8;
 /// Maximum width of any layer input or output (keeps int32 accumulators far from overflow:
 /// `4096 · 127² + 2^30 < 2^31`).
 pub const MAX_DIM: usize = 4096;
-/// Weight rows are zero-padded to a multiple of this many bytes, so SIMD kernels need no tail.
+/// Weight rows are cut into pieces of this many bytes (one SIMD load each), and activation
+/// buffers are zero-padded to a multiple of it ([`row_stride`]), so kernels may load whole
+/// pieces of the input.
 pub const ROW_ALIGN: usize = 64;
+/// The last, partial piece of a weight row is zero-padded to a multiple of this many bytes only
+/// (groups of four products are what `vpdpbusd` / `vpmaddwd` sum), see [`row_len`].
+pub const TAIL_ALIGN: usize = 4;
 /// Weight rows are stored in groups of this many consecutive output rows, interleaved piece by
 /// piece ([`weight_index`]), so a kernel computing a group's outputs reads one sequential stream.
 pub const ROW_GROUP: usize = 8;

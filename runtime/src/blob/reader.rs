@@ -2,11 +2,12 @@
 
 use super::{
     weight_index, Activation, BlobError, Layout, Section, ACT_ENTRY_LEN, FORMAT_VERSION,
-    HEADER_LEN, LAYER_ENTRY_LEN, LUT_LEN, MAGIC, MAX_ABS_BIAS, MAX_LAYERS, OBS_ENTRY_LEN,
-    REQUANT_ENTRY_LEN, ROW_ALIGN, ROW_GROUP,
+    HEADER_LEN, LAYER_ENTRY_LEN, LUT_LEN, MAGIC, MAX_ABS_BIAS, MAX_LAYERS, OBS_ENTRY_LEN, Q15_ONE,
+    ROW_ALIGN, ROW_GROUP,
 };
 use crate::crc32::crc32;
 use crate::fixed_point::Requant;
+use crate::kernel::Epilogue;
 
 #[inline(always)]
 fn rd_u16(b: &[u8], at: usize) -> u16 {
@@ -49,28 +50,33 @@ pub struct LayerView<'a> {
     pub n_in: usize,
     /// Output width.
     pub n_out: usize,
-    /// Bytes per weight row (`n_in` rounded up to 64; padding is zero).
+    /// Activation stride of the input (`n_in` rounded up to 64): the input buffer a kernel
+    /// reads is this long, zero-padded after `n_in`.
     pub stride: usize,
-    /// Weights as raw bytes (`n_out × stride`, each byte an `i8`) in groups of
+    /// Bytes per stored weight row ([`row_len`](super::row_len)`(n_in)`; padding is zero).
+    pub row_len: usize,
+    /// Weights as raw bytes (`n_out × row_len`, each byte an `i8`) in groups of
     /// [`ROW_GROUP`](super::ROW_GROUP) interleaved rows ([`weight_index`]).
     pub weights: &'a [u8],
     bias: &'a [u8],
-    requant: &'a [u8],
+    multiplier: &'a [u8],
+    shift: &'a [u8],
     lut: Option<&'a [u8; LUT_LEN]>,
     /// Activation the LUT implements (`Identity` for the output layer).
     pub activation: Activation,
 }
 
 impl<'a> LayerView<'a> {
-    /// Weight `W[o][i]` (`o < n_out`, `i < stride`; panics otherwise).
+    /// Weight `W[o][i]` (`o < n_out`, `i < row_len`, the bytes from `n_in` on being the zero
+    /// padding; panics otherwise).
     #[inline(always)]
     #[must_use]
     pub fn weight(&self, o: usize, i: usize) -> i8 {
         assert!(
-            o < self.n_out && i < self.stride,
+            o < self.n_out && i < self.row_len,
             "weight index out of range"
         );
-        self.weights[weight_index(self.n_out, self.stride, o, i)] as i8
+        self.weights[weight_index(self.n_in, self.n_out, o, i)] as i8
     }
 
     /// Int32 bias of output `o` (in units of `input scale × weight scale of row o`).
@@ -85,10 +91,9 @@ impl<'a> LayerView<'a> {
     #[inline(always)]
     #[must_use]
     pub fn requant(&self, o: usize) -> Requant {
-        let at = o * REQUANT_ENTRY_LEN;
         Requant {
-            multiplier: rd_i32(self.requant, at),
-            shift: rd_u32(self.requant, at + 4),
+            multiplier: rd_i32(self.multiplier, o * 4),
+            shift: u32::from(self.shift[o]),
         }
     }
 
@@ -115,10 +120,35 @@ impl<'a> LayerView<'a> {
         self.bias
     }
 
-    /// Requantisation entries as raw bytes (`8 · n_out`: i32 multiplier, i32 shift, LE).
+    /// Requantisation multipliers as raw little-endian int32 bytes (`4 · n_out`).
     #[must_use]
-    pub fn requant_bytes(&self) -> &'a [u8] {
-        self.requant
+    pub fn multiplier_bytes(&self) -> &'a [u8] {
+        self.multiplier
+    }
+
+    /// Requantisation shifts, one byte per output (`n_out`).
+    #[must_use]
+    pub fn shift_bytes(&self) -> &'a [u8] {
+        self.shift
+    }
+
+    /// Everything after the dot products but the LUT: bias, requantisation and the clamp range
+    /// (`[-128, 127]` for hidden layers, `[-32767, 32767]` Q15 for the output layer), as the
+    /// kernels' [`VerifiedKernel::dense`](crate::VerifiedKernel::dense) take it.
+    #[must_use]
+    pub fn epilogue(&self) -> Epilogue<'a> {
+        let (lo, hi) = if self.is_output() {
+            (-Q15_ONE, Q15_ONE)
+        } else {
+            (-128, 127)
+        };
+        Epilogue {
+            bias: self.bias,
+            multiplier: self.multiplier,
+            shift: self.shift,
+            lo,
+            hi,
+        }
     }
 
     /// Whether this is the output layer (Q15 output, no LUT).
@@ -252,13 +282,18 @@ impl<'a> PolicyBlob<'a> {
         for li in 0..l.n_layers {
             let layer = self.layer(li);
             let tag = li as u8;
-            // Walk the row groups in storage order; in every 64-byte piece the bytes below
-            // `n_in - column` are weights, the rest (last piece column only) padding.
-            for group in layer.weights.chunks(ROW_GROUP * layer.stride) {
-                let rows = group.len() / layer.stride;
-                for (k, piece) in group.chunks_exact(ROW_ALIGN).enumerate() {
-                    let column = (k / rows) * ROW_ALIGN;
-                    let valid = layer.n_in.saturating_sub(column).min(ROW_ALIGN);
+            // Walk the row groups in storage order: the full 64-byte pieces hold weights only;
+            // in each row's last piece (`row_len - full` bytes) the first `n_in - full` are
+            // weights and the rest padding.
+            let full = layer.n_in / ROW_ALIGN * ROW_ALIGN;
+            let (tail, valid) = (layer.row_len - full, layer.n_in - full);
+            for group in layer.weights.chunks(ROW_GROUP * layer.row_len) {
+                let rows = group.len() / layer.row_len;
+                let (pieces, tails) = group.split_at(full * rows);
+                if pieces.contains(&0x80) {
+                    return Err(BlobError::WeightOutOfRange { layer: tag });
+                }
+                for piece in tails.chunks_exact(tail.max(1)) {
                     if piece[..valid].contains(&0x80) {
                         return Err(BlobError::WeightOutOfRange { layer: tag });
                     }
@@ -353,9 +388,11 @@ impl<'a> PolicyBlob<'a> {
             n_in: ll.n_in,
             n_out: ll.n_out,
             stride: ll.stride,
+            row_len: ll.row_len,
             weights: &b[ll.weights..ll.bias],
-            bias: &b[ll.bias..ll.requant],
-            requant: &b[ll.requant..ll.lut],
+            bias: &b[ll.bias..ll.multiplier],
+            multiplier: &b[ll.multiplier..ll.shift],
+            shift: &b[ll.shift..ll.lut],
             lut: if ll.end > ll.lut {
                 b[ll.lut..ll.lut + LUT_LEN].try_into().ok()
             } else {

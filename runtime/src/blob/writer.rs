@@ -14,7 +14,7 @@
 use super::{
     weight_index, Activation, BlobError, Layout, Section, ACT_ENTRY_LEN, FORMAT_VERSION,
     HEADER_LEN, LAYER_ENTRY_LEN, LUT_LEN, MAGIC, MAX_ABS_BIAS, MAX_DIM, MAX_LAYERS, OBS_ENTRY_LEN,
-    Q15_ONE, REQUANT_ENTRY_LEN,
+    Q15_ONE,
 };
 use crate::crc32::crc32;
 use crate::fixed_point::{round_saturate, Requant};
@@ -289,7 +289,7 @@ pub fn write_blob(spec: &BlobSpec<'_>, out: &mut [u8]) -> Result<usize, BlobErro
             let s_w = if wmax > 0.0 { wmax / 127.0 } else { 1.0 };
             for (i, &w) in row.iter().enumerate() {
                 let q = round_f64(w as f64 / s_w).clamp(-127.0, 127.0) as i8;
-                out[ll.weights + weight_index(ll.n_out, ll.stride, o, i)] = q as u8;
+                out[ll.weights + weight_index(ll.n_in, ll.n_out, o, i)] = q as u8;
             }
             let acc_scale = s_in * s_w;
             let b = round_f64(ls.bias[o] as f64 / acc_scale);
@@ -303,9 +303,9 @@ pub fn write_blob(spec: &BlobSpec<'_>, out: &mut [u8]) -> Result<usize, BlobErro
                 acc_scale / s_pre
             };
             let r = requant_of(m, tag)?;
-            let at = ll.requant + o * REQUANT_ENTRY_LEN;
-            put_u32(out, at, r.multiplier as u32);
-            put_u32(out, at + 4, r.shift);
+            put_u32(out, ll.multiplier + o * 4, r.multiplier as u32);
+            // `requant_of` keeps the shift in `1..=62`.
+            out[ll.shift + o] = r.shift as u8;
         }
         if !last {
             let act = ls.activation;

@@ -74,15 +74,41 @@ impl Kernel {
     }
 }
 
-/// Bias and requantisation of a layer, applied by a kernel's [`VerifiedKernel::dense`] (see
-/// [`VerifiedKernel::requantise`]).
-#[derive(Clone, Copy)]
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-struct Epilogue<'a> {
-    bias: &'a [u8],
-    requant: &'a [u8],
-    lo: i32,
-    hi: i32,
+/// What follows a dense layer's dot products, as the blob stores it: per output `o`,
+/// `out[o] = clamp(requant(acc[o] + bias[o]), lo, hi)` with the requantisation
+/// `(multiplier[o], shift[o])` of [`Requant::apply_clamped`](crate::Requant::apply_clamped).
+/// [`LayerView::epilogue`](crate::blob::LayerView::epilogue) gives a layer's.
+#[derive(Clone, Copy, Debug)]
+pub struct Epilogue<'a> {
+    /// Little-endian int32 biases, 4 bytes per output.
+    pub bias: &'a [u8],
+    /// Little-endian int32 multipliers in `[0, 2^31)`, 4 bytes per output.
+    pub multiplier: &'a [u8],
+    /// Shifts in `1..=62`, one byte per output.
+    pub shift: &'a [u8],
+    /// Lower clamp bound.
+    pub lo: i32,
+    /// Upper clamp bound (`lo ≤ hi`).
+    pub hi: i32,
+}
+
+impl<'a> Epilogue<'a> {
+    /// Whether the arrays hold at least `n` outputs.
+    #[must_use]
+    pub fn covers(&self, n: usize) -> bool {
+        self.bias.len() >= 4 * n && self.multiplier.len() >= 4 * n && self.shift.len() >= n
+    }
+
+    /// The entries from output `first` on (panics unless `covers(first)`).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    fn starting_at(&self, first: usize) -> Epilogue<'a> {
+        Epilogue {
+            bias: &self.bias[4 * first..],
+            multiplier: &self.multiplier[4 * first..],
+            shift: &self.shift[first..],
+            ..*self
+        }
+    }
 }
 
 /// A [`Kernel`] known to run on this CPU. Only [`Kernel::verify`], [`VerifiedKernel::best`] and
@@ -113,119 +139,99 @@ impl VerifiedKernel {
         self.0
     }
 
-    /// `out[o] = Σ_i W[o][i] · x[i]` for `o < out.len()`, `i < stride`, with weights and
-    /// activations as int8 (weights passed as their raw bytes) and `W[o][i]` stored at
-    /// `w[weight_index(out.len(), stride, o, i)]`: the blob's layout of `out.len()` rows in groups
-    /// of [`ROW_GROUP`](crate::blob::ROW_GROUP) interleaved rows ([`crate::blob::weight_index`]).
+    /// `out[o] = Σ_{i < n_in} W[o][i] · x[i]` for `o < out.len()`, with weights and activations
+    /// as int8 (weights passed as their raw bytes) and `W[o][i]` stored at
+    /// `w[weight_index(n_in, out.len(), o, i)]`: the blob's layout of `out.len()` rows of
+    /// [`row_len`](crate::blob::row_len)`(n_in)` bytes in groups of
+    /// [`ROW_GROUP`](crate::blob::ROW_GROUP) interleaved rows ([`crate::blob::weight_index`]).
     ///
-    /// Requires `stride % 64 == 0`, `w.len() ≥ out.len() · stride`, `x.len() ≥ stride`, no weight
-    /// equal to -128 and `stride ≤ 4096` (then no sum can overflow). Panics if the lengths are
-    /// wrong (never reached from the controller, which checks them at load).
+    /// Requires `1 ≤ n_in ≤ 4096` (then no sum can overflow), `w.len() ≥ out.len() · row_len`,
+    /// `x.len() ≥ row_stride(n_in)` (the kernels load whole 64-byte pieces of `x`; what it holds
+    /// from `x[n_in]` on does not matter), zero padding bytes and no weight equal to -128. Panics if the lengths are wrong (never reached from the controller, which checks
+    /// them at load).
     #[inline]
-    pub fn dot_rows(self, w: &[u8], stride: usize, x: &[i8], out: &mut [i32]) {
+    pub fn dot_rows(self, w: &[u8], n_in: usize, x: &[i8], out: &mut [i32]) {
+        let len = crate::blob::row_len(n_in);
         assert!(
-            stride.is_multiple_of(64) && w.len() >= out.len() * stride && x.len() >= stride,
+            (1..=crate::blob::MAX_DIM).contains(&n_in)
+                && w.len() >= out.len() * len
+                && x.len() >= crate::blob::row_stride(n_in),
             "dot_rows: bad shapes"
         );
         // Exactly the rows' bytes: the group layout depends on the number of rows.
-        let w = &w[..out.len() * stride];
+        let w = &w[..out.len() * len];
         match self.0 {
-            Kernel::Portable => portable::dot_rows(w, stride, x, out),
+            Kernel::Portable => portable::dot_rows(w, n_in, x, out),
             #[cfg(target_arch = "x86_64")]
             // SAFETY: a VerifiedKernel(Avx2) exists only if CPUID reported AVX2 with OS support,
             // and the shape assert above is the kernel's bounds precondition.
-            Kernel::Avx2 => unsafe { x86_avx2::dense(w, stride, x, None, out) },
+            Kernel::Avx2 => unsafe { x86_avx2::dense(w, n_in, x, None, out) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above, for AVX-512F/BW/VNNI with ZMM state enabled by the OS.
-            Kernel::Avx512Vnni => unsafe { x86_avx512::dense(w, stride, x, None, out) },
+            Kernel::Avx512Vnni => unsafe { x86_avx512::dense(w, n_in, x, None, out) },
             #[cfg(not(target_arch = "x86_64"))]
-            _ => portable::dot_rows(w, stride, x, out),
+            _ => portable::dot_rows(w, n_in, x, out),
         }
     }
 
     /// A whole dense layer before its LUT: [`Self::dot_rows`] followed by [`Self::requantise`]
-    /// (`out[o] = clamp(requant[o](Σ_i W[o][i] · x[i] + bias[o]), lo, hi)`), with the
-    /// requantisation of each row group done by the SIMD kernels right after its dot products,
-    /// so the bias and requantisation entries are read while the weights stream in.
+    /// with `epilogue`, the requantisation of each row group done by the SIMD kernels right after
+    /// its dot products, so the bias and requantisation entries are read while the weights
+    /// stream in.
     ///
     /// Same requirements (and panics) as the two calls it fuses.
-    #[allow(clippy::too_many_arguments)] // the layer's parts, as the blob stores them
     #[inline]
-    pub fn dense(
-        self,
-        w: &[u8],
-        stride: usize,
-        x: &[i8],
-        bias: &[u8],
-        requant: &[u8],
-        lo: i32,
-        hi: i32,
-        out: &mut [i32],
-    ) {
+    pub fn dense(self, w: &[u8], n_in: usize, x: &[i8], epilogue: &Epilogue<'_>, out: &mut [i32]) {
+        let len = crate::blob::row_len(n_in);
         assert!(
-            stride.is_multiple_of(64) && w.len() >= out.len() * stride && x.len() >= stride,
+            (1..=crate::blob::MAX_DIM).contains(&n_in)
+                && w.len() >= out.len() * len
+                && x.len() >= crate::blob::row_stride(n_in)
+                && epilogue.covers(out.len()),
             "dense: bad shapes"
         );
-        assert!(
-            bias.len() >= 4 * out.len()
-                && requant.len() >= crate::blob::REQUANT_ENTRY_LEN * out.len(),
-            "dense: bad shapes"
-        );
-        let w = &w[..out.len() * stride];
-        let epilogue = Epilogue {
-            bias,
-            requant,
-            lo,
-            hi,
-        };
+        let w = &w[..out.len() * len];
         match self.0 {
             Kernel::Portable => {
-                portable::dot_rows(w, stride, x, out);
-                portable::requantise(out, bias, requant, lo, hi);
+                portable::dot_rows(w, n_in, x, out);
+                portable::requantise(out, epilogue);
             }
             #[cfg(target_arch = "x86_64")]
             // SAFETY: a VerifiedKernel(Avx2) exists only if CPUID reported AVX2 with OS support,
-            // and the shape asserts above are the kernel's bounds preconditions.
-            Kernel::Avx2 => unsafe { x86_avx2::dense(w, stride, x, Some(epilogue), out) },
+            // and the shape assert above is the kernel's bounds precondition.
+            Kernel::Avx2 => unsafe { x86_avx2::dense(w, n_in, x, Some(epilogue), out) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above, for AVX-512F/BW/VNNI with ZMM state enabled by the OS.
-            Kernel::Avx512Vnni => unsafe { x86_avx512::dense(w, stride, x, Some(epilogue), out) },
+            Kernel::Avx512Vnni => unsafe { x86_avx512::dense(w, n_in, x, Some(epilogue), out) },
             #[cfg(not(target_arch = "x86_64"))]
             _ => {
-                let _ = epilogue;
-                portable::dot_rows(w, stride, x, out);
-                portable::requantise(out, bias, requant, lo, hi);
+                portable::dot_rows(w, n_in, x, out);
+                portable::requantise(out, epilogue);
             }
         }
     }
 
-    /// Layer epilogue in place: `acc[o] = clamp(requant[o](acc[o] + bias[o]), lo, hi)`, with
-    /// `bias` the layer's little-endian int32 entries and `requant` its (multiplier, shift)
-    /// pairs as stored in the blob ([`crate::blob::LayerView::bias_bytes`],
-    /// [`crate::blob::LayerView::requant_bytes`]); exactly
+    /// Layer epilogue in place: `acc[o] = clamp(requant[o](acc[o] + bias[o]), lo, hi)` with the
+    /// entries of `epilogue` ([`crate::blob::LayerView::epilogue`]); exactly
     /// [`Requant::apply_clamped`](crate::Requant::apply_clamped) after a wrapping add.
     ///
-    /// Requires `bias.len() ≥ 4 · acc.len()`, `requant.len() ≥ 8 · acc.len()`, multipliers in
-    /// `[0, 2^31)`, shifts in `1..=62` (what [`crate::PolicyBlob::parse`] checks) and
-    /// `lo ≤ hi`. Panics if the lengths are wrong (never reached from the controller).
+    /// Requires `epilogue` to cover `acc.len()` outputs ([`Epilogue::covers`]), multipliers in
+    /// `[0, 2^31)`, shifts in `1..=62` (what [`crate::PolicyBlob::parse`] checks) and `lo ≤ hi`.
+    /// Panics if the lengths are wrong (never reached from the controller).
     #[inline]
-    pub fn requantise(self, acc: &mut [i32], bias: &[u8], requant: &[u8], lo: i32, hi: i32) {
-        assert!(
-            bias.len() >= 4 * acc.len()
-                && requant.len() >= crate::blob::REQUANT_ENTRY_LEN * acc.len(),
-            "requantise: bad shapes"
-        );
+    pub fn requantise(self, acc: &mut [i32], epilogue: &Epilogue<'_>) {
+        assert!(epilogue.covers(acc.len()), "requantise: bad shapes");
         match self.0 {
-            Kernel::Portable => portable::requantise(acc, bias, requant, lo, hi),
+            Kernel::Portable => portable::requantise(acc, epilogue),
             #[cfg(target_arch = "x86_64")]
             // SAFETY: a VerifiedKernel(Avx2) exists only if CPUID reported AVX2 with OS support,
             // and the shape assert above is the kernel's bounds precondition.
-            Kernel::Avx2 => unsafe { x86_avx2::requantise(acc, bias, requant, lo, hi) },
+            Kernel::Avx2 => unsafe { x86_avx2::requantise(acc, epilogue) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above, for AVX-512F/BW/VNNI with ZMM state enabled by the OS.
-            Kernel::Avx512Vnni => unsafe { x86_avx512::requantise(acc, bias, requant, lo, hi) },
+            Kernel::Avx512Vnni => unsafe { x86_avx512::requantise(acc, epilogue) },
             #[cfg(not(target_arch = "x86_64"))]
-            _ => portable::requantise(acc, bias, requant, lo, hi),
+            _ => portable::requantise(acc, epilogue),
         }
     }
 }

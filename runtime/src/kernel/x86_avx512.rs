@@ -5,13 +5,14 @@
 //! the negation done with a byte mask from the sign bits of `x`; exact since `w ≠ -128`.
 //!
 //! The weights come in the blob's row groups (`blob::weight_index`): a full group of 8 rows is
-//! one sequential stream of 64-byte pieces `[column][row]`, so each loaded input vector serves 8
-//! accumulators, and the 8 sums are reduced together at the end of the group. A software
+//! one sequential stream of 64-byte pieces `[column][row]` followed by the 8 rows' shorter last
+//! pieces (masked loads), so each loaded input vector serves 8 accumulators, and the 8 sums are
+//! reduced together at the end of the group. A software
 //! prefetch [`PREFETCH_AHEAD`] bytes ahead in that stream keeps more L2/L3 misses in flight
 //! than the hardware prefetcher alone (it stops at 4 KiB page boundaries).
 
 use super::Epilogue;
-use crate::blob::{REQUANT_ENTRY_LEN, ROW_ALIGN, ROW_GROUP};
+use crate::blob::{row_len, row_stride, ROW_ALIGN, ROW_GROUP};
 use core::arch::x86_64::*;
 
 /// How far ahead of the current piece the weight stream is prefetched (bytes).
@@ -45,6 +46,25 @@ fn prefetch(p: *const u8) {
 unsafe fn step(acc: __m512i, w: *const u8, xa: __m512i, neg: __mmask64) -> __m512i {
     // SAFETY: guaranteed by the caller.
     let wv = unsafe { load(w) };
+    let ws = _mm512_mask_sub_epi8(wv, neg, _mm512_setzero_si512(), wv);
+    _mm512_dpbusd_epi32(acc, xa, ws)
+}
+
+/// [`step`] for a row's last piece: only the bytes selected by `m` are loaded, the rest are 0.
+///
+/// # Safety
+/// `w` must be valid for reads of the bytes selected by `m` (masked-off bytes are not accessed).
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+unsafe fn step_masked(
+    acc: __m512i,
+    w: *const u8,
+    m: __mmask64,
+    xa: __m512i,
+    neg: __mmask64,
+) -> __m512i {
+    // SAFETY: guaranteed by the caller.
+    let wv = unsafe { _mm512_maskz_loadu_epi8(m, w.cast()) };
     let ws = _mm512_mask_sub_epi8(wv, neg, _mm512_setzero_si512(), wv);
     _mm512_dpbusd_epi32(acc, xa, ws)
 }
@@ -85,31 +105,57 @@ fn reduce8(v: [__m512i; 8]) -> __m256i {
 /// [`super::VerifiedKernel::dense`] (here `w` holds exactly `out.len()` rows).
 ///
 /// # Panics
-/// Unless `stride % 64 == 0`, `w.len() == out.len() · stride`, `x.len() ≥ stride` and the
-/// epilogue's `bias.len() ≥ 4 · out.len()`, `requant.len() ≥ 8 · out.len()` (these make every
-/// load below in bounds).
+/// Unless `1 ≤ n_in`, `w.len() == out.len() · row_len(n_in)`, `x.len() ≥ row_stride(n_in)` and
+/// the epilogue covers `out.len()` outputs (these make every load below in bounds).
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
 pub(super) fn dense(
     w: &[u8],
-    stride: usize,
+    n_in: usize,
     x: &[i8],
-    epilogue: Option<Epilogue<'_>>,
+    epilogue: Option<&Epilogue<'_>>,
     out: &mut [i32],
 ) {
-    assert!(stride.is_multiple_of(ROW_ALIGN) && w.len() == out.len() * stride);
-    assert!(x.len() >= stride);
-    if let Some(e) = &epilogue {
-        assert!(e.bias.len() >= 4 * out.len() && e.requant.len() >= REQUANT_ENTRY_LEN * out.len());
+    let len = row_len(n_in);
+    assert!(n_in >= 1 && w.len() == out.len() * len && x.len() >= row_stride(n_in));
+    if let Some(e) = epilogue {
+        assert!(e.covers(out.len()));
     }
     let xp = x.as_ptr().cast::<u8>();
-    let columns = stride / ROW_ALIGN;
-    let full = out.len() / ROW_GROUP;
+    let columns = n_in / ROW_ALIGN;
+    let full = columns * ROW_ALIGN;
+    // Bytes of each row's last piece: 0, or a multiple of 4 up to 64.
+    let tail = len - full;
+    let tail_mask: __mmask64 = if tail == 0 {
+        0
+    } else {
+        u64::MAX >> (64 - tail)
+    };
+    // The input's last piece, used by every row that has a tail: when `tail > 0`,
+    // `row_stride(n_in) = full + 64 ≤ x.len()`, so the load is in bounds. The rows' last
+    // pieces are loaded masked to their `tail` bytes (a masked load costs what a plain one
+    // does here, and touches one cache line fewer when the piece does not cross one).
+    let (x_tail, neg_tail) = if tail > 0 {
+        // SAFETY: see above.
+        let xv = unsafe { load(xp.add(full)) };
+        (_mm512_abs_epi8(xv), _mm512_movepi8_mask(xv))
+    } else {
+        (_mm512_setzero_si512(), 0)
+    };
+    // `a` plus the products of a row's last piece, the `tail` bytes at offset `at` of `w`.
+    // Callers pass the offset of a row's last piece, so `at + tail ≤ w.len()`.
+    let last_piece = |a: __m512i, at: usize| -> __m512i {
+        debug_assert!(at + tail <= w.len());
+        // SAFETY: the `tail` bytes from `at` are within `w`, and `tail_mask` selects exactly
+        // those.
+        unsafe { step_masked(a, w.as_ptr().add(at), tail_mask, x_tail, neg_tail) }
+    };
+    let groups = out.len() / ROW_GROUP;
     let z = _mm512_setzero_si512();
-    for g in 0..full {
-        // SAFETY (all loads in this group): group `g` occupies bytes `8g · stride ..
-        // 8(g + 1) · stride ≤ w.len()`, as `columns · 8` pieces of 64 bytes read in order by `p`;
-        // the `x` loads end within `stride ≤ x.len()`.
-        let mut p = unsafe { w.as_ptr().add(g * ROW_GROUP * stride) };
+    for g in 0..groups {
+        // SAFETY (all loads in this group): group `g` occupies bytes `8g · len .. 8(g + 1) · len
+        // ≤ w.len()`: `columns · 8` pieces of 64 bytes read in order by `p`, then 8 last pieces
+        // of `tail` bytes; the `x` loads end within `full ≤ x.len()`.
+        let mut p = unsafe { w.as_ptr().add(g * ROW_GROUP * len) };
         let mut acc = [z; ROW_GROUP];
         for c in 0..columns {
             // SAFETY: see above.
@@ -121,21 +167,36 @@ pub(super) fn dense(
                 // SAFETY: see above.
                 *a = unsafe { step(*a, p.add(r * ROW_ALIGN), xa, neg) };
             }
-            // SAFETY: at most one past the group's end, which is within or one past `w`.
+            // SAFETY: at most at the group's end, which is within or one past `w`.
             p = unsafe { p.add(ROW_GROUP * ROW_ALIGN) };
         }
+        if tail > 0 {
+            // The rows' last pieces follow the full pieces: offset `8g · len + 8 · full`.
+            let at = g * ROW_GROUP * len + ROW_GROUP * full;
+            for (r, a) in acc.iter_mut().enumerate() {
+                prefetch(p.wrapping_add(r * tail + PREFETCH_AHEAD));
+                *a = last_piece(*a, at + r * tail);
+            }
+        }
         let mut sums = reduce8(acc);
-        if let Some(e) = &epilogue {
+        if let Some(e) = epilogue {
             let o = g * ROW_GROUP;
-            // SAFETY: outputs `o .. o + 8 ≤ out.len()`: 32 bytes of `bias` from `4o` and 64 bytes
-            // of `requant` from `8o`, within the lengths asserted above.
+            // SAFETY: outputs `o .. o + 8 ≤ out.len()`: 32 bytes of `bias` and `multiplier` from
+            // `4o`, 8 bytes of `shift` from `o`, within the lengths asserted above.
             sums = unsafe {
                 let b = _mm256_loadu_si256(e.bias.as_ptr().add(4 * o).cast());
-                let rq = load(e.requant.as_ptr().add(REQUANT_ENTRY_LEN * o));
+                let m = _mm256_loadu_si256(e.multiplier.as_ptr().add(4 * o).cast());
+                let sh = _mm_loadl_epi64(e.shift.as_ptr().add(o).cast());
                 let s64 = _mm512_cvtepi32_epi64(_mm256_add_epi32(sums, b));
                 let lo = _mm512_set1_epi64(i64::from(e.lo));
                 let hi = _mm512_set1_epi64(i64::from(e.hi));
-                requant8(s64, rq, lo, hi)
+                requant8(
+                    s64,
+                    _mm512_cvtepi32_epi64(m),
+                    _mm512_cvtepu8_epi64(sh),
+                    lo,
+                    hi,
+                )
             };
         }
         let mut group = [0i32; ROW_GROUP];
@@ -143,77 +204,82 @@ pub(super) fn dense(
         unsafe { _mm256_storeu_si256(group.as_mut_ptr().cast(), sums) };
         out[g * ROW_GROUP..(g + 1) * ROW_GROUP].copy_from_slice(&group);
     }
-    // The last, partial group (`rows < 8`): its pieces are `[column][row]` with `rows` rows.
-    let first = full * ROW_GROUP;
+    // The last, partial group (`rows < 8`): its full pieces are `[column][row]` with `rows`
+    // rows, then the rows' last pieces.
+    let first = groups * ROW_GROUP;
     let rows = out.len() - first;
+    let base = first * len;
     for r in 0..rows {
         let mut a = z;
         for c in 0..columns {
-            // SAFETY: piece (c, r) of the partial group starts at `first · stride + (c · rows +
-            // r) · 64` and ends within `first · stride + rows · stride = w.len()`; the `x` load
-            // ends within `stride ≤ x.len()`.
+            // SAFETY: piece (c, r) of the partial group starts at `base + (c · rows + r) · 64`
+            // and ends within `base + rows · full ≤ w.len()`; the `x` load ends within
+            // `full ≤ x.len()`.
             unsafe {
                 let xv = load(xp.add(c * ROW_ALIGN));
-                let piece = w.as_ptr().add(first * stride + (c * rows + r) * ROW_ALIGN);
+                let piece = w.as_ptr().add(base + (c * rows + r) * ROW_ALIGN);
                 a = step(a, piece, _mm512_abs_epi8(xv), _mm512_movepi8_mask(xv));
             }
         }
+        if tail > 0 {
+            // Row `r`'s last piece: the `tail` bytes from `base + rows · full + r · tail`.
+            a = last_piece(a, base + rows * full + r * tail);
+        }
         out[first + r] = _mm512_reduce_add_epi32(a);
     }
-    if let Some(e) = &epilogue {
-        let (b, rq) = (
-            &e.bias[4 * first..],
-            &e.requant[REQUANT_ENTRY_LEN * first..],
-        );
-        super::portable::requantise(&mut out[first..], b, rq, e.lo, e.hi);
+    if let Some(e) = epilogue {
+        super::portable::requantise(&mut out[first..], &e.starting_at(first));
     }
 }
 
-/// `clamp((s · m + 2^(sh-1)) >> sh, lo, hi)` for 8 int64 lanes: `s` in the low dword of each
-/// lane of `s64`, `(m, sh)` the little-endian (multiplier, shift) pair of each lane of `rq`.
-/// Exactly [`crate::fixed_point::Requant::apply_clamped`]: the product of two int32 values is
-/// exact in int64, and `|s · m| < 2^62` leaves room for the rounding term.
+/// `clamp((s · m + 2^(sh-1)) >> sh, lo, hi)` for 8 int64 lanes: `s`, `m` and `sh` in the low
+/// dword of each lane of `s64`, `m64` and `sh64`. Exactly
+/// [`crate::fixed_point::Requant::apply_clamped`]: the product of two int32 values is exact in
+/// int64, and `|s · m| < 2^62` leaves room for the rounding term.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-fn requant8(s64: __m512i, rq: __m512i, lo: __m512i, hi: __m512i) -> __m256i {
-    let prod = _mm512_mul_epi32(s64, rq);
-    let sh = _mm512_srli_epi64::<32>(rq);
+fn requant8(s64: __m512i, m64: __m512i, sh64: __m512i, lo: __m512i, hi: __m512i) -> __m256i {
+    let prod = _mm512_mul_epi32(s64, m64);
     let one = _mm512_set1_epi64(1);
-    let half = _mm512_sllv_epi64(one, _mm512_sub_epi64(sh, one));
-    let r = _mm512_srav_epi64(_mm512_add_epi64(prod, half), sh);
+    let half = _mm512_sllv_epi64(one, _mm512_sub_epi64(sh64, one));
+    let r = _mm512_srav_epi64(_mm512_add_epi64(prod, half), sh64);
     _mm512_cvtepi64_epi32(_mm512_min_epi64(_mm512_max_epi64(r, lo), hi))
 }
 
 /// See [`super::VerifiedKernel::requantise`].
 ///
 /// # Panics
-/// Unless `bias.len() ≥ 4 · acc.len()` and `requant.len() ≥ 8 · acc.len()` (these make every
-/// load below in bounds).
+/// Unless the epilogue covers `acc.len()` outputs (this makes every load below in bounds).
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-pub(super) fn requantise(acc: &mut [i32], bias: &[u8], requant: &[u8], lo: i32, hi: i32) {
+pub(super) fn requantise(acc: &mut [i32], e: &Epilogue<'_>) {
     let n = acc.len();
-    assert!(bias.len() >= 4 * n && requant.len() >= REQUANT_ENTRY_LEN * n);
+    assert!(e.covers(n));
     let (vlo, vhi) = (
-        _mm512_set1_epi64(i64::from(lo)),
-        _mm512_set1_epi64(i64::from(hi)),
+        _mm512_set1_epi64(i64::from(e.lo)),
+        _mm512_set1_epi64(i64::from(e.hi)),
     );
     let mut o = 0;
     while o + 16 <= n {
-        // SAFETY: outputs `o .. o + 16 ≤ n`: 64 bytes of `acc` and `bias` from `4o`, 128 bytes of
-        // `requant` from `8o`, all within the lengths asserted above.
+        // SAFETY: outputs `o .. o + 16 ≤ n`: 64 bytes of `acc`, `bias` and `multiplier` from
+        // `4o`, 16 bytes of `shift` from `o`, all within the lengths asserted above.
         unsafe {
             let a = _mm512_loadu_si512(acc.as_ptr().add(o).cast());
-            let b = _mm512_loadu_si512(bias.as_ptr().add(4 * o).cast());
-            let rq = requant.as_ptr().add(REQUANT_ENTRY_LEN * o);
+            let b = _mm512_loadu_si512(e.bias.as_ptr().add(4 * o).cast());
+            let m = _mm512_loadu_si512(e.multiplier.as_ptr().add(4 * o).cast());
+            let sh = _mm_loadu_si128(e.shift.as_ptr().add(o).cast());
             let s = _mm512_add_epi32(a, b);
             let s_lo = _mm512_cvtepi32_epi64(_mm512_castsi512_si256(s));
             let s_hi = _mm512_cvtepi32_epi64(_mm512_extracti64x4_epi64::<1>(s));
-            let r_lo = requant8(s_lo, _mm512_loadu_si512(rq.cast()), vlo, vhi);
-            let r_hi = requant8(s_hi, _mm512_loadu_si512(rq.add(64).cast()), vlo, vhi);
+            let m_lo = _mm512_cvtepi32_epi64(_mm512_castsi512_si256(m));
+            let m_hi = _mm512_cvtepi32_epi64(_mm512_extracti64x4_epi64::<1>(m));
+            let sh_lo = _mm512_cvtepu8_epi64(sh);
+            let sh_hi = _mm512_cvtepu8_epi64(_mm_srli_si128::<8>(sh));
+            let r_lo = requant8(s_lo, m_lo, sh_lo, vlo, vhi);
+            let r_hi = requant8(s_hi, m_hi, sh_hi, vlo, vhi);
             let r = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(r_lo), r_hi);
             _mm512_storeu_si512(acc.as_mut_ptr().add(o).cast(), r);
         }
         o += 16;
     }
-    super::portable::requantise(&mut acc[o..], &bias[4 * o..], &requant[8 * o..], lo, hi);
+    super::portable::requantise(&mut acc[o..], &e.starting_at(o));
 }

@@ -12,11 +12,12 @@ use rand::{Rng, SeedableRng};
 use unidex_sim::config::asset_path;
 use unidex_sim::hand::HandModel;
 use unidex_sim::objects::{Category, LibraryConfig, ObjectLibrary, Split, UserMesh};
+use unidex_sim::observation::GEOMETRY_DIM;
 use unidex_sim::rollout::{run_episode_with_points, Policy};
 use unidex_sim::scripted::ScriptedGrasp;
 use unidex_sim::task::{Task, TaskObject};
 use unidex_sim::{EnvConfig, GraspEnv, VisionConfig};
-use unidex_trainer::runtime_policy::{CheckpointPolicy, RuntimePolicy};
+use unidex_trainer::runtime_policy::{CheckpointPolicy, RuntimePolicy, WithGeometry};
 
 #[derive(Parser)]
 #[command(
@@ -190,18 +191,21 @@ fn rollout(
     } else {
         None
     };
-    if run_cfg.as_ref().is_some_and(|c| c.geometry.enabled) {
-        bail!(
-            "--policy {policy}: this run's policy reads the geometry feature z of its encoder; \
-             `rollout` does not compute z yet (use `unidex eval --run`)"
-        );
-    }
+    // A geometry-conditioned run: its frozen encoder gives every episode's task its z.
+    let mut encoder = match &run_cfg {
+        Some(c) => unidex_trainer::train::load_encoder(
+            c,
+            &unidex_trainer::train::RunDir::new(Path::new(policy)),
+        )
+        .with_context(|| format!("--policy {policy}: loading the run's point-cloud encoder"))?,
+        None => None,
+    };
     let cfg = match (&config, &run_cfg) {
         (Some(p), _) => EnvConfig::from_toml_file(p)?,
         (None, Some(r)) => r.env.clone(),
         (None, None) => EnvConfig::default(),
     };
-    let mut policy_impl: Box<dyn Policy> = match policy {
+    let inner: Box<dyn Policy> = match policy {
         "scripted" => Box::new(ScriptedGrasp::default()),
         p if run_cfg.is_some() => {
             let (_, ac, _) = unidex_trainer::train::RunDir::new(Path::new(p))
@@ -215,6 +219,7 @@ fn rollout(
             Box::new(RuntimePolicy::new(bytes, p, cfg.control_hz)?)
         }
     };
+    let mut policy_impl = WithGeometry { inner, z: None };
     let urdf = asset_path(&cfg.hand_urdf);
     let urdf_text = std::fs::read_to_string(&urdf)
         .with_context(|| format!("reading hand URDF {}", urdf.display()))?;
@@ -247,7 +252,7 @@ fn rollout(
     }
     let cache = unidex_sim::objects::default_cache_dir();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut env = GraspEnv::new(cfg, model);
+    let mut env = GraspEnv::new(cfg, model.clone());
     let vision = record_points.then(VisionConfig::default);
     let mut ok = 0;
     for k in 0..episodes {
@@ -255,11 +260,26 @@ fn rollout(
         let object = TaskObject::from_spec(spec, Some(&cache))?;
         let task = Task::random(0, &mut rng);
         let path = record.as_ref().map(|r| episode_path(r, k, episodes));
+        if let (Some(ae), Some(run)) = (encoder.as_mut(), &run_cfg) {
+            let one = unidex_trainer::tasks::TaskSet {
+                objects: vec![object.clone()],
+                tasks: vec![Task { object: 0, ..task }],
+                features: None,
+            };
+            let z = unidex_trainer::train::task_features(
+                ae,
+                run,
+                model.clone(),
+                &one,
+                unidex_trainer::train::par_for(1),
+            )?;
+            policy_impl.z = Some(z[..GEOMETRY_DIM].try_into().expect("GEOMETRY_DIM values"));
+        }
         let out = run_episode_with_points(
             &mut env,
             task,
             &object,
-            policy_impl.as_mut(),
+            &mut policy_impl,
             seed,
             path.as_deref().map(|p| (p, urdf_text.as_str())),
             vision.as_ref(),

@@ -192,3 +192,74 @@ fn train_export_and_roll_out_through_the_runtime() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("bad.udx"), "{err}");
 }
+
+/// `unidex rollout --policy RUN_DIR` of a geometry-conditioned run computes each episode's `z` with
+/// the run's frozen encoder: it runs, is deterministic, records MCAP that replays bit-exactly, and
+/// it needs the encoder (a run folder without it is an error naming the file).
+#[test]
+fn a_geometry_run_rolls_out_with_its_encoders_z() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = std::fs::read_to_string(tiny_path()).unwrap();
+    text.push_str(
+        "\n[geometry]\nenabled = true\nsamples = 6\n\n[geometry.ae]\npoints = 32\nencoder = [16, 64]\ndecoder = [32]\nepochs = 3\nbatch = 4\n",
+    );
+    let cfg_path = dir.path().join("tiny-geometry.toml");
+    std::fs::write(&cfg_path, &text).unwrap();
+    let run = dir.path().join("run");
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(&cfg_path)
+            .arg("--out")
+            .arg(&run),
+    );
+    let roll = |record: &Path| {
+        run_ok(
+            unidex()
+                .args(["rollout", "--policy"])
+                .arg(&run)
+                .args([
+                    "--categories",
+                    "box",
+                    "--episodes",
+                    "2",
+                    "--seed",
+                    "5",
+                    "--record",
+                ])
+                .arg(record),
+        )
+    };
+    let a = roll(&dir.path().join("a.mcap"));
+    let b = roll(&dir.path().join("b.mcap"));
+    assert_eq!(
+        a.replace("/a-", "/x-"),
+        b.replace("/b-", "/x-"),
+        "deterministic"
+    );
+    for k in 0..2 {
+        let rec = dir.path().join(format!("a-{k:03}.mcap"));
+        run_ok(unidex().arg("replay").arg(&rec));
+        assert_eq!(
+            std::fs::read(&rec).unwrap(),
+            std::fs::read(dir.path().join(format!("b-{k:03}.mcap"))).unwrap()
+        );
+    }
+    // Without its encoder the policy would see zeros in the geometry slot: such a run is refused.
+    std::fs::rename(
+        run.join("geometry/encoder.safetensors"),
+        run.join("geometry/moved.safetensors"),
+    )
+    .unwrap();
+    let out = unidex()
+        .args(["rollout", "--policy"])
+        .arg(&run)
+        .args(["--categories", "box", "--episodes", "1"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("encoder.safetensors"),
+        "{err}"
+    );
+}

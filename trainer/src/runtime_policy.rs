@@ -144,3 +144,34 @@ impl Policy for CheckpointPolicy {
         "checkpoint-f32".into()
     }
 }
+
+/// Feeds a policy the geometry feature `z` of the current task: the env's own observation carries
+/// zeros in the geometry slot unless the caller sets it, so a rollout of a geometry-conditioned run
+/// writes the task's `z` (from the run's frozen encoder) into every observation the policy sees.
+pub struct WithGeometry {
+    /// The wrapped policy.
+    pub inner: Box<dyn Policy>,
+    /// `z` of the current episode's task; `None` passes observations through unchanged.
+    pub z: Option<[f32; unidex_sim::observation::GEOMETRY_DIM]>,
+}
+
+impl Policy for WithGeometry {
+    fn reset(&mut self, env: &GraspEnv) {
+        self.inner.reset(env)
+    }
+
+    fn act(&mut self, env: &GraspEnv, obs: &[f32; OBS_DIM], t: usize) -> [f32; ACTION_DIM] {
+        match &self.z {
+            Some(z) => {
+                let mut o = *obs;
+                o[unidex_sim::observation::layout::GEOMETRY].copy_from_slice(z);
+                self.inner.act(env, &o, t)
+            }
+            None => self.inner.act(env, obs, t),
+        }
+    }
+
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+}

@@ -6,28 +6,14 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::time::{Duration, Instant};
 
 use safetensors::SafeTensors;
 use unidex_runtime::PolicyBlob;
 use unidex_trainer::pipeline::{run_pipeline, Manifest, PipelineOptions};
 use unidex_trainer::train::{Quiet, RunDir, TrainConfig};
 
-fn unidex() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_unidex"))
-}
-
-fn run_ok(cmd: &mut Command) -> String {
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
+mod common;
+use common::{kill_when_exists, run_ok, unidex};
 
 /// The published policy: every tensor of its `model.safetensors` (networks and Adam) with the
 /// file's metadata (file bytes differ between processes only in the metadata's key order), and its
@@ -90,22 +76,13 @@ fn a_killed_pipeline_with_stages_run_apart_resumes_to_the_same_policy() {
         "{err}"
     );
 
-    let mut child = unidex()
+    let child = unidex()
         .args(["train", "--resume", "--out"])
         .arg(&run)
         .spawn()
         .unwrap();
     let specialist: PathBuf = run.join("stages/007-gigsl1-specialist-00/checkpoints");
-    let t0 = Instant::now();
-    while !specialist.exists() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(300),
-            "no specialist checkpoint appeared"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    child.kill().unwrap(); // SIGKILL
-    child.wait().unwrap();
+    kill_when_exists(child, &specialist, "no specialist checkpoint appeared");
     let m = Manifest::load(&run).unwrap().unwrap();
     assert!(!m.finished, "the run was not interrupted");
     assert!(m.get("006-eval-sg1").is_some());

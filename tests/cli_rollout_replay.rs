@@ -1,11 +1,8 @@
 //! The README's main job end to end: `unidex rollout --record` then `unidex replay`,
 //! and a damaged log makes `replay` fail with a message naming the file.
 
-use std::process::Command;
-
-fn unidex() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_unidex"))
-}
+mod common;
+use common::unidex;
 
 #[test]
 fn rollout_records_and_replay_verifies() {

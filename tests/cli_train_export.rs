@@ -3,31 +3,17 @@
 //! the runtime on every kernel), `unidex rollout --policy` through the runtime controller, and replay.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::time::{Duration, Instant};
 
 use unidex_runtime::{InferenceScratch, Kernel, PolicyBlob};
 use unidex_trainer::export::GoldenVectors;
 use unidex_trainer::nn::Parameters;
 use unidex_trainer::train::{RunDir, TrainConfig};
 
-fn unidex() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_unidex"))
-}
+mod common;
+use common::{kill_when_exists, run_ok, unidex};
 
 fn tiny_path() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/configs/tiny.toml")
-}
-
-fn run_ok(cmd: &mut Command) -> String {
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
 fn weight_bits(run: &Path) -> Vec<u32> {
@@ -50,24 +36,15 @@ fn train_killed_and_resumed_matches_an_uninterrupted_run() {
     std::fs::write(&cfg_path, cfg.to_toml()).unwrap();
     let (full, killed) = (dir.path().join("full"), dir.path().join("killed"));
 
-    let mut child = unidex()
+    let child = unidex()
         .args(["train", "--config"])
         .arg(&cfg_path)
         .arg("--out")
         .arg(&killed)
         .spawn()
         .unwrap();
-    let t0 = Instant::now();
     let first = RunDir::new(&killed).checkpoint_path(8);
-    while !first.exists() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(300),
-            "no checkpoint appeared"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    child.kill().unwrap(); // SIGKILL
-    child.wait().unwrap();
+    kill_when_exists(child, &first, "no checkpoint appeared");
     let done = RunDir::new(&killed).checkpoint_iterations().unwrap();
     assert!(
         done.last().is_some_and(|&i| i < cfg.train.iterations),

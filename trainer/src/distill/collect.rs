@@ -5,9 +5,9 @@
 use faer::Par;
 use rand_chacha::ChaCha8Rng;
 
-use super::{distill_step, DaggerBuffer, DistillLoss};
+use super::{distill_epochs, DaggerBuffer, DistillLoss};
 use crate::nn::Adam;
-use crate::ppo::{permutation, ActorCritic, PpoConfig, RolloutBuffer};
+use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer};
 use crate::runner::{EnvRunner, EpisodeStats};
 use crate::tasks::TaskSet;
 use crate::Result;
@@ -46,17 +46,6 @@ pub fn dagger_iteration(
         data.push(raw, &label, buf.returns[i]);
     }
     let mb = (data.len() / cfg.minibatches.max(1)).max(1);
-    let mut last = DistillLoss::default();
-    for _ in 0..epochs {
-        let (mut a, mut v, mut k) = (0.0, 0.0, 0);
-        for batch in permutation(data.len(), rng).chunks(mb) {
-            let l = distill_step(student, adam, data, batch, cfg.value_coef, par);
-            (a, v, k) = (a + l.action, v + l.value, k + 1);
-        }
-        last = DistillLoss {
-            action: a / k as f64,
-            value: v / k as f64,
-        };
-    }
+    let last = distill_epochs(student, adam, data, epochs, mb, cfg.value_coef, rng, par);
     Ok((stats, last))
 }

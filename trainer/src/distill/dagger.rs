@@ -120,6 +120,34 @@ pub fn distill_step(
     out
 }
 
+/// `epochs` passes of [`distill_step`] over all of `data`, in minibatches of `minibatch` samples
+/// shuffled by `rng` each pass. Returns the mean losses of the last pass.
+#[allow(clippy::too_many_arguments)]
+pub fn distill_epochs(
+    student: &mut ActorCritic,
+    adam: &mut Adam,
+    data: &DaggerBuffer,
+    epochs: usize,
+    minibatch: usize,
+    value_coef: f32,
+    rng: &mut rand_chacha::ChaCha8Rng,
+    par: Par,
+) -> DistillLoss {
+    let mut last = DistillLoss::default();
+    for _ in 0..epochs {
+        let (mut a, mut v, mut k) = (0.0, 0.0, 0usize);
+        for batch in crate::ppo::permutation(data.len(), rng).chunks(minibatch.max(1)) {
+            let l = distill_step(student, adam, data, batch, value_coef, par);
+            (a, v, k) = (a + l.action, v + l.value, k + 1);
+        }
+        last = DistillLoss {
+            action: a / k.max(1) as f64,
+            value: v / k.max(1) as f64,
+        };
+    }
+    last
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -8,5 +8,5 @@ mod scripted;
 
 pub use buffer_file::{DAGGER_BUFFER_FORMAT, DAGGER_BUFFER_VERSION};
 pub use collect::dagger_iteration;
-pub use dagger::{distill_step, DaggerBuffer, DistillLoss};
+pub use dagger::{distill_epochs, distill_step, DaggerBuffer, DistillLoss};
 pub use scripted::ScriptedGuide;

@@ -16,4 +16,6 @@ pub use ppo_run::{
     SplitResult, TrainSummary,
 };
 pub use run_dir::{RunDir, TrainState};
-pub use warm_start::{warm_start_round, WarmStartConfig, WarmTeacher};
+pub use warm_start::{
+    warm_start_round, RoundReport, WarmStart, WarmStartConfig, WarmTeacher, WARM_DATA_FILE,
+};

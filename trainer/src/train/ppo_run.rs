@@ -16,7 +16,6 @@ use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
 
 use super::run_dir::{RngState, RunDir, TrainState, STATE_FORMAT, STATE_VERSION};
 use super::TrainConfig;
-use crate::distill::DaggerBuffer;
 use crate::nn::Adam;
 use crate::ppo::{ppo_update, ActorCritic, PpoConfig, RolloutBuffer, UpdateStats};
 use crate::runner::{EnvRunner, EpisodeStats, MeanAction};
@@ -199,9 +198,6 @@ pub fn save_ppo_checkpoint(
     save_ppo_checkpoint_with(run, ac, adam, rng, clock, cfg, &|_| Ok(()))
 }
 
-/// The checkpoint file of the warm start's aggregated DAgger dataset, inside its checkpoint folder.
-pub const WARM_DATA_FILE: &str = "warm_start_dagger.safetensors";
-
 /// [`save_ppo_checkpoint`] with `extra` files written into the checkpoint folder before it is
 /// renamed into place ([`RunDir::save_with`]).
 fn save_ppo_checkpoint_with(
@@ -315,57 +311,21 @@ fn train_inner(
     } else {
         0
     };
-    let mut warm_buf = warm.enabled().then(|| {
-        RolloutBuffer::new(
-            cfg.env.episode_length,
-            cfg.ppo.num_envs,
-            OBS_DIM,
-            ACTION_DIM,
-        )
-    });
     if warm.enabled() && clock.iteration == 0 {
         adam.lr = warm.learning_rate;
     }
-    // The aggregated DAgger dataset of the warm start: saved in every warm-start checkpoint, so a
-    // run resumed inside the warm start continues with the same samples.
-    let mut warm_data = if warm.enabled() && clock.iteration < warm_iterations {
-        let capacity = warm.buffer_rounds.max(1) * cfg.ppo.num_envs * cfg.env.episode_length;
-        Some(match run.latest()? {
-            Some(dir) if clock.iteration > 0 => {
-                let path = dir.join(WARM_DATA_FILE);
-                let data = DaggerBuffer::load(&path)?;
-                if (data.capacity, data.obs_dim(), data.act_dim())
-                    != (capacity, OBS_DIM, ACTION_DIM)
-                {
-                    return Err(TrainError::CheckpointMismatch {
-                        path,
-                        what: format!(
-                            "the DAgger dataset holds {} samples of {} + {} values, expected {capacity} of {OBS_DIM} + {ACTION_DIM} (warm_start.buffer_rounds × ppo.num_envs × env.episode_length)",
-                            data.capacity,
-                            data.obs_dim(),
-                            data.act_dim()
-                        ),
-                    });
-                }
-                data
-            }
-            _ => DaggerBuffer::new(capacity, OBS_DIM, ACTION_DIM),
-        })
-    } else {
-        None
-    };
+    let mut warm_state = super::WarmStart::open(cfg, run.latest()?.as_deref(), clock.iteration)?;
     while clock.iteration < end {
         if clock.iteration < warm_iterations {
             let t0 = Instant::now();
             let round = clock.iteration / cfg.iterations_per_episode();
-            let wb = warm_buf.as_mut().expect("warm-start buffer");
-            let (st, loss) = super::warm_start_round(
+            let state = warm_state.as_mut().expect("warm-start state");
+            let report = super::warm_start_round(
                 &mut runner,
                 &mut ac,
                 &mut adam,
                 &train_set,
-                wb,
-                warm_data.as_mut().expect("warm-start dataset"),
+                state,
                 round,
                 warm,
                 &cfg.ppo,
@@ -373,41 +333,21 @@ fn train_inner(
                 par,
             )?;
             clock.iteration += cfg.iterations_per_episode();
-            clock.env_steps += st.env_steps as u64;
+            clock.env_steps += report.stats.env_steps as u64;
             let dt = t0.elapsed().as_secs_f64();
             clock.wall_s += dt;
-            let line = serde_json::json!({
-                "iteration": clock.iteration,
-                "env_steps": clock.env_steps,
-                "phase": "warm_start",
-                "round": round + 1,
-                "beta": warm.beta(round),
-                "success_rate": (st.episodes > 0).then(|| st.success_rate()),
-                "episode_reward": (st.episodes > 0).then(|| st.mean_reward()),
-                "action_loss": loss.action,
-                "value_loss": loss.value,
-                "steps_per_s": st.env_steps as f64 / dt.max(1e-9),
-                "wall_s": clock.wall_s,
-            });
-            run.append_metrics(&line)?;
-            progress.message(&format!(
-                "warm start round {}/{}: beta {:.2}, student success {}, action loss {:.4}, value loss {:.3}",
-                round + 1,
-                warm.rounds,
-                warm.beta(round),
-                if st.episodes > 0 {
-                    format!("{:.1}% of {}", 100.0 * st.success_rate(), st.episodes)
-                } else {
-                    "-".into()
-                },
-                loss.action,
-                loss.value
-            ));
+            run.append_metrics(&report.metrics(
+                clock.iteration,
+                clock.env_steps,
+                dt,
+                clock.wall_s,
+            ))?;
+            progress.message(&report.message(warm.rounds));
             let iteration = clock.iteration;
             if iteration.is_multiple_of(cfg.train.checkpoint_every) || iteration == total {
-                let data = warm_data.as_ref().expect("warm-start dataset");
+                let data = &state.data;
                 save_ppo_checkpoint_with(&run, &ac, &adam, &rng, clock, cfg, &|dir| {
-                    data.save(&dir.join(WARM_DATA_FILE))
+                    data.save(&dir.join(super::WARM_DATA_FILE))
                 })?;
             }
             continue;

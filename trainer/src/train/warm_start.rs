@@ -10,12 +10,17 @@ use faer::Par;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::distill::{distill_step, DaggerBuffer, DistillLoss, ScriptedGuide};
+use std::path::Path;
+
+use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
+
+use super::TrainConfig;
+use crate::distill::{distill_epochs, DaggerBuffer, DistillLoss, ScriptedGuide};
 use crate::nn::Adam;
-use crate::ppo::{permutation, ActorCritic, PpoConfig, RolloutBuffer};
+use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer};
 use crate::runner::{EnvRunner, EpisodeStats};
 use crate::tasks::TaskSet;
-use crate::Result;
+use crate::{Result, TrainError};
 
 /// Which teacher the warm start imitates.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -94,49 +99,160 @@ impl WarmStartConfig {
     }
 }
 
+/// The checkpoint file of the warm start's aggregated DAgger dataset, inside its checkpoint folder.
+pub const WARM_DATA_FILE: &str = "warm_start_dagger.safetensors";
+
+/// What one warm-start round did (for the metrics line and the progress message).
+#[derive(Clone, Copy, Debug)]
+pub struct RoundReport {
+    /// Round index (0-based).
+    pub round: usize,
+    /// β of the round.
+    pub beta: f64,
+    /// The student-executed episodes.
+    pub stats: EpisodeStats,
+    /// The last distillation pass's mean losses.
+    pub loss: DistillLoss,
+}
+
+impl RoundReport {
+    /// The `metrics.jsonl` line (`"phase": "warm_start"`).
+    pub fn metrics(
+        &self,
+        iteration: usize,
+        env_steps: u64,
+        dt: f64,
+        wall_s: f64,
+    ) -> serde_json::Value {
+        let st = &self.stats;
+        serde_json::json!({
+            "iteration": iteration,
+            "env_steps": env_steps,
+            "phase": "warm_start",
+            "round": self.round + 1,
+            "beta": self.beta,
+            "success_rate": (st.episodes > 0).then(|| st.success_rate()),
+            "episode_reward": (st.episodes > 0).then(|| st.mean_reward()),
+            "action_loss": self.loss.action,
+            "value_loss": self.loss.value,
+            "steps_per_s": st.env_steps as f64 / dt.max(1e-9),
+            "wall_s": wall_s,
+        })
+    }
+
+    /// One line for the progress display.
+    pub fn message(&self, rounds: usize) -> String {
+        let st = &self.stats;
+        format!(
+            "warm start round {}/{rounds}: beta {:.2}, student success {}, action loss {:.4}, value loss {:.3}",
+            self.round + 1,
+            self.beta,
+            if st.episodes > 0 {
+                format!("{:.1}% of {}", 100.0 * st.success_rate(), st.episodes)
+            } else {
+                "-".into()
+            },
+            self.loss.action,
+            self.loss.value
+        )
+    }
+}
+
+/// The warm start's state between rounds: the episode buffer and the aggregated dataset.
+pub struct WarmStart {
+    buf: RolloutBuffer,
+    /// The aggregated DAgger dataset (saved in every warm-start checkpoint).
+    pub data: DaggerBuffer,
+}
+
+impl WarmStart {
+    /// The state for a run at `iteration`: an empty dataset at the start, else the one saved in the
+    /// checkpoint folder `latest` (its size must match the config). `None` when the warm start is
+    /// off or over.
+    pub fn open(
+        cfg: &TrainConfig,
+        latest: Option<&Path>,
+        iteration: usize,
+    ) -> Result<Option<Self>> {
+        let w = &cfg.warm_start;
+        if !w.enabled() || iteration >= w.rounds * cfg.iterations_per_episode() {
+            return Ok(None);
+        }
+        let (envs, len) = (cfg.ppo.num_envs, cfg.env.episode_length);
+        let capacity = w.buffer_rounds.max(1) * envs * len;
+        let data = match latest {
+            Some(dir) if iteration > 0 => {
+                let path = dir.join(WARM_DATA_FILE);
+                let data = DaggerBuffer::load(&path)?;
+                if (data.capacity, data.obs_dim(), data.act_dim())
+                    != (capacity, OBS_DIM, ACTION_DIM)
+                {
+                    return Err(TrainError::CheckpointMismatch {
+                        path,
+                        what: format!(
+                            "the DAgger dataset holds {} samples of {} + {} values, expected {capacity} of {OBS_DIM} + {ACTION_DIM} (warm_start.buffer_rounds × ppo.num_envs × env.episode_length)",
+                            data.capacity,
+                            data.obs_dim(),
+                            data.act_dim()
+                        ),
+                    });
+                }
+                data
+            }
+            _ => DaggerBuffer::new(capacity, OBS_DIM, ACTION_DIM),
+        };
+        Ok(Some(WarmStart {
+            buf: RolloutBuffer::new(len, envs, OBS_DIM, ACTION_DIM),
+            data,
+        }))
+    }
+}
+
 /// One DAgger round: a whole episode of every env with the scripted teacher labelling (β of the
-/// envs execute it), its samples added to the aggregated dataset `data`, then `cfg.epochs` passes of
-/// eq. 1 steps over all of `data`.
+/// envs execute it), its samples added to the aggregated dataset, then `cfg.epochs` passes of eq. 1
+/// steps over all of it.
 #[allow(clippy::too_many_arguments)]
 pub fn warm_start_round(
     runner: &mut EnvRunner,
     student: &mut ActorCritic,
     adam: &mut Adam,
     set: &TaskSet,
-    buf: &mut RolloutBuffer,
-    data: &mut DaggerBuffer,
+    state: &mut WarmStart,
     round: usize,
     cfg: &WarmStartConfig,
     ppo: &PpoConfig,
     rng: &mut ChaCha8Rng,
     par: Par,
-) -> Result<(EpisodeStats, DistillLoss)> {
+) -> Result<RoundReport> {
     let mut script = unidex_sim::scripted::ScriptedGrasp::default();
     script.approach_tolerance = cfg.approach_tolerance;
     let mut guide = ScriptedGuide::new(script);
     let beta = cfg.beta(round);
+    let WarmStart { buf, data } = state;
     let stats = runner.collect_guided(student, &mut guide, beta, set, buf, rng, ppo.gamma, par)?;
     buf.compute_returns(ppo.gamma, ppo.gae_lambda)?;
-    let n = buf.len();
     let (od, ad) = (buf.obs_dim, buf.act_dim);
-    for i in 0..n {
+    for i in 0..buf.len() {
         data.push(
             &buf.raw_obs[i * od..(i + 1) * od],
             &buf.actions[i * ad..(i + 1) * ad],
             buf.returns[i],
         );
     }
-    let mut last = DistillLoss::default();
-    for _ in 0..cfg.epochs {
-        let (mut a, mut v, mut k) = (0.0, 0.0, 0usize);
-        for batch in permutation(data.len(), rng).chunks(cfg.minibatch.max(1)) {
-            let l = distill_step(student, adam, data, batch, cfg.value_coef, par);
-            (a, v, k) = (a + l.action, v + l.value, k + 1);
-        }
-        last = DistillLoss {
-            action: a / k.max(1) as f64,
-            value: v / k.max(1) as f64,
-        };
-    }
-    Ok((stats, last))
+    let loss = distill_epochs(
+        student,
+        adam,
+        data,
+        cfg.epochs,
+        cfg.minibatch,
+        cfg.value_coef,
+        rng,
+        par,
+    );
+    Ok(RoundReport {
+        round,
+        beta,
+        stats,
+        loss,
+    })
 }

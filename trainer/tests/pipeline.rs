@@ -14,9 +14,10 @@ use unidex_sim::objects::{LibraryConfig, ObjectLibrary, Split};
 use unidex_sim::observation::GEOMETRY_DIM;
 use unidex_trainer::cluster::Clustering;
 use unidex_trainer::pipeline::{
-    run_pipeline, LevelRule, Manifest, PipelineOptions, StageResult, StopAt,
+    pipeline_curve, plot_pipeline_curves, run_pipeline, Learner, LevelRule, Manifest,
+    PipelineOptions, StageResult, StopAt,
 };
-use unidex_trainer::train::{Quiet, RunDir, TrainConfig};
+use unidex_trainer::train::{Quiet, RunDir, TrainConfig, WarmTeacher};
 
 fn tiny() -> TrainConfig {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny-pipeline.toml");
@@ -74,7 +75,11 @@ fn tensors(path: &Path) -> BTreeMap<String, String> {
 /// Adds the tensors of every file of checkpoint folder `dir` (networks, Adam, DAgger buffer) and
 /// its counters, normaliser and RNG position (not its timing) to `out`.
 fn add_checkpoint(out: &mut BTreeMap<String, String>, key: &str, dir: &Path) {
-    for f in ["model.safetensors", "dagger.safetensors"] {
+    for f in [
+        "model.safetensors",
+        "dagger.safetensors",
+        "warm_start_dagger.safetensors",
+    ] {
         if dir.join(f).exists() {
             out.insert(format!("{key}/{f}"), format!("{:?}", tensors(&dir.join(f))));
         }
@@ -369,6 +374,117 @@ fn a_pipeline_stopped_inside_gigsl_resumes_to_the_same_tensors() {
 }
 
 #[test]
+fn the_learning_curves_follow_the_stages_env_steps() {
+    let root = reference();
+    let m = Manifest::load(root).unwrap().unwrap();
+    let c = pipeline_curve(root).unwrap();
+    // One generalist point per evaluation, at the env steps of every PPO and DAgger stage before it.
+    let mut steps = 0u64;
+    let mut expected = Vec::new();
+    for s in &m.stages {
+        match &s.result {
+            StageResult::Ppo(r) => steps += r.env_steps,
+            StageResult::Distill(r) => steps += r.env_steps,
+            StageResult::Eval { splits } => {
+                expected.push((steps as f64, 100.0 * splits[0].success_rate));
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(c.generalists, expected);
+    assert_eq!(c.generalists.len(), 3);
+    // Rollout points: the levels' and distillations' episode ends, in order, none past the end.
+    assert!(c.rollouts.windows(2).all(|w| w[0].0 <= w[1].0));
+    assert!(c
+        .rollouts
+        .iter()
+        .all(|p| p.0 <= steps as f64 && (0.0..=100.0).contains(&p.1)));
+    let png = scratch("curves").with_extension("png");
+    plot_pipeline_curves(&png, &[("tiny".into(), root.to_path_buf())]).unwrap();
+    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    // Not a pipeline run: the error names the manifest.
+    let e = pipeline_curve(&scratch("not-a-run"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("pipeline.json"), "{e}");
+}
+
+/// The tiny pipeline with `learner = "dagger"`: levels and specialists imitate the scripted grasp.
+fn tiny_dagger() -> TrainConfig {
+    let mut cfg = tiny();
+    let w = &mut cfg.warm_start;
+    w.teacher = WarmTeacher::Scripted;
+    w.beta_rounds = 2;
+    w.buffer_rounds = 2;
+    w.epochs = 1;
+    w.minibatch = 32;
+    w.ppo_std = 0.05;
+    cfg.pipeline.as_mut().unwrap().learner = Learner::Dagger;
+    cfg
+}
+
+#[test]
+fn a_dagger_learner_pipeline_trains_its_stages_by_dagger_and_resumes_to_the_same_tensors() {
+    let cfg = tiny_dagger();
+    let whole = scratch("dagger-whole");
+    assert!(
+        run_pipeline(&cfg, &whole, &opts(false, None), &mut Quiet)
+            .unwrap()
+            .finished
+    );
+    // Levels and specialists ran DAgger rounds (one metrics line per 2-iteration episode), their
+    // checkpoints hold the aggregated dataset, and σ is the warm start's ppo_std.
+    let m = Manifest::load(&whole).unwrap().unwrap();
+    for name in ["004-level-0", "005-level-1", "008-gigsl1-specialist-01"] {
+        let r = ppo(&m, name);
+        let run = RunDir::new(&stage_dir(&whole, name));
+        let lines = run.read_metrics().unwrap();
+        assert_eq!(lines.len(), r.iterations / 2, "{name}");
+        assert!(lines.iter().all(|l| l["phase"] == "warm_start"), "{name}");
+        let last = run.checkpoint_path(r.iterations);
+        assert!(
+            last.join("warm_start_dagger.safetensors").exists(),
+            "{name}"
+        );
+        let (_, ac, _) = run.load_policy().unwrap();
+        let ls = 0.05f32.ln();
+        assert!(
+            ac.log_std.value.as_slice().iter().all(|&v| v == ls),
+            "{name}"
+        );
+    }
+    // Every level starts with the teacher executing every episode (β = 1), so the first line of a
+    // level counts no student episode.
+    let first = RunDir::new(&stage_dir(&whole, "005-level-1"))
+        .read_metrics()
+        .unwrap();
+    assert!(first[0]["success_rate"].is_null() && first[0]["beta"] == 1.0);
+
+    // Stopped inside level 1 after its first round, then inside a second-cycle specialist, and
+    // resumed: every tensor (datasets included) equals the uninterrupted run's.
+    let root = scratch("dagger-stopped");
+    let s = run_pipeline(&cfg, &root, &opts(false, Some(("level-1", 2))), &mut Quiet).unwrap();
+    assert!(!s.finished);
+    let level = RunDir::new(&stage_dir(&root, "005-level-1"));
+    assert_eq!(level.checkpoint_iterations().unwrap(), vec![2]);
+    let s = run_pipeline(
+        &cfg,
+        &root,
+        &opts(true, Some(("gigsl2-specialist-00", 2))),
+        &mut Quiet,
+    )
+    .unwrap();
+    assert!(!s.finished);
+    let s = run_pipeline(&cfg, &root, &opts(true, None), &mut Quiet).unwrap();
+    assert!(s.finished);
+    let (a, b) = (fingerprint(&whole), fingerprint(&root));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (k, v) in &a {
+        assert_eq!(v, &b[k], "{k} differs");
+    }
+}
+
+#[test]
 fn a_resumed_pipeline_refuses_another_config() {
     let root = scratch("refuse");
     let cfg = tiny();
@@ -433,4 +549,31 @@ fn the_full_size_config_is_valid_and_has_the_paper_task_counts() {
     .unwrap();
     let train = lib.split(Split::Train).count();
     assert!(train >= cfg.tasks.max_objects, "{train} training objects");
+}
+
+#[test]
+fn the_ablation_config_is_valid_and_its_variants_differ_only_in_the_curriculum() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/ablation-mid.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let cfg = TrainConfig::from_toml_str(&text, "ablation-mid.toml").unwrap();
+    let p = cfg.pipeline.as_ref().unwrap();
+    assert_eq!(p.learner, Learner::Dagger);
+    assert_eq!(cfg.warm_start.teacher, WarmTeacher::Scripted);
+    // 12 categories × 10 objects × 4 poses; the levels fit below the 480 tasks.
+    assert_eq!(cfg.tasks.categories.len(), 12);
+    assert_eq!(cfg.tasks.max_objects * cfg.tasks.rotations, 480);
+    assert!(p.curriculum_sizes.last().unwrap() < &480);
+    // A level may saturate only after its β ramp and a whole window of the student alone.
+    let e = cfg.iterations_per_episode();
+    assert!(p.level_min_iterations >= cfg.warm_start.beta_rounds * e + p.level_window);
+    // scripts/ablation.sh makes the OCL and no-curriculum variants by these two replacements.
+    for variant in ["ocl", "none"] {
+        let v = text
+            .replace("curriculum = \"geo\"", &format!("curriculum = \"{variant}\""))
+            .replace("gigsl_iterations = 2", "gigsl_iterations = 0");
+        let c = TrainConfig::from_toml_str(&v, "variant.toml").unwrap();
+        let q = c.pipeline.as_ref().unwrap();
+        assert_eq!(format!("{:?}", q.curriculum).to_lowercase(), variant);
+        assert_eq!(q.gigsl_iterations, 0);
+    }
 }

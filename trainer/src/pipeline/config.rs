@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::train::TrainConfig;
+use crate::train::{TrainConfig, WarmTeacher};
 use crate::{Result, TrainError};
 
 /// How the task space is split among the specialists.
@@ -29,6 +29,19 @@ pub enum CurriculumChoice {
     Ocl,
     /// GeoCurriculum (sec. 4.4, Algorithm 2).
     Geo,
+}
+
+/// What trains the curriculum levels and the specialists.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Learner {
+    /// PPO (Table 5), as in the paper.
+    Ppo,
+    /// DAgger from the privileged scripted grasp with the critic term of eq. 1, with the
+    /// hyper-parameters of the `[warm_start]` section (whose `teacher` must be `"scripted"`; its
+    /// `rounds` is not used: a stage runs `iterations / iterations-per-episode` rounds). Not in the
+    /// paper: PPO from scratch did not grasp on this CPU (docs/results.md).
+    Dagger,
 }
 
 /// The state-based pipeline: geometry → clustering → curriculum (→ `SG_1`) → GiGSL cycles of
@@ -59,6 +72,10 @@ pub struct PipelineConfig {
     /// by less than this (success as a fraction). Default 0.005 (Table 5's saturation threshold);
     /// a negative value never stops a level early.
     pub level_saturation: f64,
+    /// What trains the curriculum levels and the specialists: `"ppo"` (the paper) or `"dagger"`
+    /// (from the scripted grasp, with `[warm_start]`'s settings). The distillations into the
+    /// generalist are eq. 1 DAgger from the specialists either way. Default `"ppo"`.
+    pub learner: Learner,
     /// GiGSL iterations at most: each clones the generalist into specialists, fine-tunes them and
     /// distils them into the next generalist. 0 disables GiGSL (`SG_1` is the policy); 1 is the
     /// one-cycle GSL baseline. Default 5.
@@ -98,6 +115,7 @@ impl Default for PipelineConfig {
             level_min_iterations: 500,
             level_window: 50,
             level_saturation: crate::curriculum::SATURATION_THRESHOLD,
+            learner: Learner::Ppo,
             gigsl_iterations: 5,
             gigsl_saturation: crate::curriculum::SATURATION_THRESHOLD,
             specialist_iterations: 1000,
@@ -130,13 +148,25 @@ impl PipelineConfig {
                     .into(),
             });
         }
-        if cfg.warm_start.enabled() {
-            return Err(TrainError::Config {
-                source_name: source.into(),
-                field: "warm_start".into(),
-                message: "the warm start belongs to a single PPO run; a [pipeline] does not use it"
-                    .into(),
-            });
+        match self.learner {
+            Learner::Ppo if cfg.warm_start.enabled() => {
+                return Err(TrainError::Config {
+                    source_name: source.into(),
+                    field: "warm_start".into(),
+                    message: "the warm start belongs to a single PPO run; a [pipeline] with \
+                              learner = \"ppo\" does not use it"
+                        .into(),
+                });
+            }
+            Learner::Dagger if cfg.warm_start.teacher != WarmTeacher::Scripted => {
+                return bad(
+                    "learner",
+                    "\"dagger\" needs the teacher and settings of [warm_start] \
+                     (teacher = \"scripted\")"
+                        .into(),
+                );
+            }
+            _ => {}
         }
         if self.n_clusters == 0 {
             return bad("n_clusters", "expected at least 1 cluster".into());
@@ -219,6 +249,10 @@ mod tests {
     const BASE: &str = "[env]\nepisode_length = 16\n[ppo]\nrollout_steps = 8\nnum_envs = 4\nminibatches = 2\n\
                         [train]\ncheckpoint_every = 2\niterations = 2\n[geometry]\nenabled = true\n";
 
+    /// Stage budgets that fit BASE's 16-step episodes.
+    const SIZES: &str = "level_iterations = 100\nlevel_window = 10\nspecialist_iterations = 10\n\
+                         distill_iterations = 32\ndistill_checkpoint_every = 16\n";
+
     fn parse(pipeline: &str) -> Result<TrainConfig> {
         TrainConfig::from_toml_str(&format!("{BASE}[pipeline]\n{pipeline}"), "p.toml")
     }
@@ -263,6 +297,17 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("field `warm_start`"), "{e}");
+        // The DAgger learner takes the warm start's teacher and settings, so it needs them.
+        let e = err("learner = \"dagger\"\n");
+        assert!(
+            e.contains("pipeline.learner") && e.contains("teacher = \"scripted\""),
+            "{e}"
+        );
+        let ok = TrainConfig::from_toml_str(
+            &format!("{BASE}[warm_start]\nteacher = \"scripted\"\n[pipeline]\nlearner = \"dagger\"\n{SIZES}"),
+            "p.toml",
+        );
+        assert!(ok.is_ok(), "{:?}", ok.err());
     }
 
     #[test]

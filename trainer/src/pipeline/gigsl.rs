@@ -21,10 +21,13 @@ use crate::TrainError;
 
 /// Where a complete walk ended.
 pub(crate) struct Walked {
-    /// The last generalist's checkpoint folder: the run's policy.
+    /// The chosen generalist's checkpoint folder: the run's policy.
     pub policy: PathBuf,
     /// Every generalist's evaluation, `SG_1` first.
     pub generalists: Vec<GeneralistEval>,
+    /// The index in `generalists` of the run's policy: the last generalist, or the one before it
+    /// when the last GiGSL cycle lowered the train success.
+    pub chosen: usize,
     /// Why GiGSL stopped.
     pub stop_reason: String,
 }
@@ -66,6 +69,14 @@ fn evaluate(
         stage: from.into(),
         splits,
     })
+}
+
+/// The index of the run's policy among the generalists' train successes: the best, the later one
+/// on ties (so a last cycle that made the generalist worse does not replace the one before).
+fn best(success: &[f64]) -> usize {
+    (0..success.len())
+        .max_by(|&a, &b| success[a].total_cmp(&success[b]).then(a.cmp(&b)))
+        .expect("SG_1 at least")
 }
 
 /// Runs (or skips, where done) every stage in order.
@@ -125,6 +136,7 @@ pub(crate) fn walk(d: &mut Driver, base: &Shared) -> Flow<Walked> {
     }
     let (mut sg, sg_stage) = policy.expect("at least one level");
     let mut generalists = vec![evaluate(d, shared, 1, &sg, &sg_stage)?];
+    let mut policies = vec![sg.clone()];
 
     // Lines 3–11: GiGSL.
     let mut stop_reason = match p.gigsl_iterations {
@@ -185,7 +197,9 @@ pub(crate) fn walk(d: &mut Driver, base: &Shared) -> Flow<Walked> {
         let g = evaluate(d, shared, i + 1, &sg, &rec.name)?;
         let (before, after) = (train_success(&generalists[i - 1]), train_success(&g));
         generalists.push(g);
-        // Stop when the generalist's success saturates (appendix A.1; Table 5's threshold).
+        // Stop when the generalist's success saturates (appendix A.1; Table 5's threshold); a
+        // cycle that lowered it does not replace the generalist before it.
+        policies.push(sg.clone());
         if saturated(&[before, after], p.gigsl_saturation) {
             stop_reason = format!(
                 "saturated after {i} cycles: train success SG_{i} {:.1}% → SG_{} {:.1}%",
@@ -196,10 +210,35 @@ pub(crate) fn walk(d: &mut Driver, base: &Shared) -> Flow<Walked> {
             break;
         }
     }
+    let success: Vec<f64> = generalists.iter().map(train_success).collect();
+    let chosen = best(&success);
+    if chosen + 1 < generalists.len() {
+        stop_reason.push_str(&format!(
+            "; {} has the best train success and is the policy",
+            generalists[chosen].name
+        ));
+    }
     d.message(&format!("pipeline: {stop_reason}"));
     Ok(Walked {
-        policy: sg,
+        policy: policies.swap_remove(chosen),
         generalists,
+        chosen,
         stop_reason,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::best;
+
+    #[test]
+    fn the_policy_is_the_generalist_with_the_best_train_success_the_later_on_ties() {
+        assert_eq!(best(&[0.46]), 0);
+        assert_eq!(best(&[0.46, 0.52]), 1);
+        // The last cycle made it worse: SG_2 stays the policy.
+        assert_eq!(best(&[0.46, 0.52, 0.42]), 1);
+        // Ties go to the later generalist (the tiny runs' 0% everywhere publish the last).
+        assert_eq!(best(&[0.0, 0.0, 0.0]), 2);
+        assert_eq!(best(&[0.5, 0.4, 0.5]), 2);
+    }
 }

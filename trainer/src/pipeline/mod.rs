@@ -28,6 +28,7 @@ mod clustering_stage;
 mod config;
 mod control;
 mod curriculum_stage;
+mod curves;
 mod distill_stage;
 mod driver;
 mod eval_stage;
@@ -41,8 +42,9 @@ mod run;
 mod stage_env;
 mod stage_seed;
 
-pub use config::{ClusterChoice, CurriculumChoice, PipelineConfig};
+pub use config::{ClusterChoice, CurriculumChoice, Learner, PipelineConfig};
 pub use control::StopAt;
+pub use curves::{pipeline_curve, plot_pipeline_curves, PipelineCurve};
 pub use geometry_stage::encoder_path;
 pub use level_rule::LevelRule;
 pub use manifest::{

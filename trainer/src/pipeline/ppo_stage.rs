@@ -1,9 +1,12 @@
-//! A PPO stage: one curriculum level or one specialist. Its folder is a run folder of its own
+//! A learner stage: one curriculum level or one specialist. Its folder is a run folder of its own
 //! (`config.toml`, `metrics.jsonl`, `checkpoints/`, `learning_curve.png`), trained by the PPO loop of
-//! `unidex train` with its checkpoints between episodes, so a killed stage resumes bit-exactly, plus
+//! `unidex train` — or, with `pipeline.learner = "dagger"`, by its warm-start DAgger rounds from the
+//! scripted grasp, one whole episode of every env per round, with the aggregated dataset in every
+//! checkpoint — with its checkpoints between episodes, so a killed stage resumes bit-exactly, plus
 //! `tasks.json` (the training-task indices it trains on).
 
 use std::path::Path;
+use std::time::Instant;
 
 use faer::Par;
 use rand::SeedableRng;
@@ -12,12 +15,13 @@ use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
 
 use super::level_rule::{window_success, LevelRule};
 use super::stage_env::{subset, Ran, StageEnv};
-use super::{PpoResult, StageResult};
+use super::{Learner, PpoResult, StageResult};
 use crate::ppo::RolloutBuffer;
 use crate::runner::EnvRunner;
 use crate::train::run_dir::write_atomic;
 use crate::train::{
-    fresh_model, log_iteration, ppo_iteration, save_ppo_checkpoint, PpoClock, Progress, RunDir,
+    fresh_model, log_iteration, ppo_iteration, save_ppo_checkpoint, save_ppo_checkpoint_with,
+    warm_start_round, PpoClock, Progress, RunDir, WarmStart, WARM_DATA_FILE,
 };
 use crate::{Result, TrainError};
 
@@ -36,7 +40,12 @@ pub(crate) struct PpoStage<'a> {
 
 /// Trains the stage to its end (or to the stop signal), continuing from its newest checkpoint.
 pub(crate) fn run(env: &mut StageEnv, spec: &PpoStage, par: Par) -> Result<Ran> {
-    let cfg = env.stage_config(spec.iterations);
+    let dagger = env.pipeline().learner == Learner::Dagger;
+    let mut cfg = env.stage_config(spec.iterations);
+    let per_episode = cfg.iterations_per_episode();
+    if dagger {
+        cfg.warm_start.rounds = spec.iterations / per_episode;
+    }
     let run = RunDir::new(&env.dir);
     run.init(&cfg)?;
     let set = subset(&env.shared.train, spec.tasks);
@@ -57,8 +66,16 @@ pub(crate) fn run(env: &mut StageEnv, spec: &PpoStage, par: Par) -> Result<Ran> 
             if let Some(init) = spec.init {
                 RunDir::load_from(init, &mut ac, None)?;
             }
+            if dagger {
+                // DAgger trains the mean and the critic only; σ is set to the warm start's
+                // `ppo_std`, the noise of this policy's rollouts when it is distilled (eq. 1).
+                adam.lr = cfg.warm_start.learning_rate;
+                let ls = cfg.warm_start.ppo_std.ln();
+                ac.log_std.value.as_mut_slice().fill(ls);
+            }
             env.progress.message(&format!(
-                "PPO on {} tasks, at most {} iterations, from {}",
+                "{} on {} tasks, at most {} iterations, from {}",
+                if dagger { "DAgger" } else { "PPO" },
                 set.tasks.len(),
                 spec.iterations,
                 spec.init
@@ -67,11 +84,7 @@ pub(crate) fn run(env: &mut StageEnv, spec: &PpoStage, par: Par) -> Result<Ran> 
         }
     }
     run.truncate_metrics(clock.iteration)?;
-    let mut success: Vec<Option<f64>> = run
-        .read_metrics()?
-        .iter()
-        .map(|v| v["success_rate"].as_f64())
-        .collect();
+    let mut success = per_iteration_success(&run.read_metrics()?);
     if success.len() != clock.iteration {
         return Err(TrainError::RunDir {
             path: run.metrics_path(),
@@ -86,8 +99,50 @@ pub(crate) fn run(env: &mut StageEnv, spec: &PpoStage, par: Par) -> Result<Ran> 
     let mut done = saturated(&success);
     let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, env.shared.model.clone());
     let mut buf = RolloutBuffer::new(cfg.ppo.rollout_steps, cfg.ppo.num_envs, OBS_DIM, ACTION_DIM);
+    let mut warm = if dagger {
+        WarmStart::open(&cfg, run.latest()?.as_deref(), clock.iteration)?
+    } else {
+        None
+    };
     env.progress.start(clock.iteration, spec.iterations);
     while clock.iteration < spec.iterations && !done {
+        if let Some(state) = warm.as_mut() {
+            let t0 = Instant::now();
+            let report = warm_start_round(
+                &mut runner,
+                &mut ac,
+                &mut adam,
+                &set,
+                state,
+                clock.iteration / per_episode,
+                &cfg.warm_start,
+                &cfg.ppo,
+                &mut rng,
+                par,
+            )?;
+            clock.iteration += per_episode;
+            clock.env_steps += report.stats.env_steps as u64;
+            let dt = t0.elapsed().as_secs_f64();
+            clock.wall_s += dt;
+            let line = report.metrics(clock.iteration, clock.env_steps, dt, clock.wall_s);
+            run.append_metrics(&line)?;
+            env.progress.message(&report.message(cfg.warm_start.rounds));
+            success.extend(std::iter::repeat_n(None, per_episode - 1));
+            success.push(line["success_rate"].as_f64());
+            done = saturated(&success);
+            let i = clock.iteration;
+            let end = done || i == spec.iterations;
+            if end || i.is_multiple_of(cfg.train.checkpoint_every) {
+                let data = &state.data;
+                save_ppo_checkpoint_with(&run, &ac, &adam, &rng, clock, &cfg, &|dir| {
+                    data.save(&dir.join(WARM_DATA_FILE))
+                })?;
+            }
+            if env.should_stop(i) && !end {
+                return Ok(Ran::Stopped);
+            }
+            continue;
+        }
         let m = ppo_iteration(
             &mut runner,
             &mut ac,
@@ -123,4 +178,18 @@ pub(crate) fn run(env: &mut StageEnv, spec: &PpoStage, par: Par) -> Result<Ran> 
         saturated: done,
         last_success: window_success(&success[success.len() - window..]),
     })))
+}
+
+/// One entry per iteration from a stage's metrics lines: a PPO line per iteration, a DAgger line
+/// per round at the round's last iteration (`None` where no line, or no episode, ended).
+fn per_iteration_success(lines: &[serde_json::Value]) -> Vec<Option<f64>> {
+    let mut s = Vec::new();
+    for v in lines {
+        let Some(i) = v["iteration"].as_u64() else {
+            continue;
+        };
+        s.resize((i as usize).saturating_sub(1).max(s.len()), None);
+        s.push(v["success_rate"].as_f64());
+    }
+    s
 }

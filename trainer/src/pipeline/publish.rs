@@ -1,4 +1,5 @@
-//! The end of a pipeline run: the last generalist becomes the run's policy in
+//! The end of a pipeline run: the chosen generalist (the last one, unless the last GiGSL cycle made
+//! it worse) becomes the run's policy in
 //! `RUN_DIR/checkpoints/` (where `unidex eval`, `export` and `rollout` look), and `RUN_DIR/eval.md`
 //! shows every generalist on the three splits in the layout of Table 1.
 
@@ -24,16 +25,16 @@ pub struct GeneralistEval {
 }
 
 /// The generalists' success in the layout of Table 1: one row per generalist, one column per
-/// split (train; unseen objects of seen categories; unseen categories); the last row is the
-/// run's policy.
-pub fn table1_markdown(rows: &[GeneralistEval]) -> String {
+/// split (train; unseen objects of seen categories; unseen categories); row `chosen` is the run's
+/// policy.
+pub fn table1_markdown(rows: &[GeneralistEval], chosen: usize) -> String {
     let mut s = String::from("| policy | made by |");
     for split in EVAL_SPLITS {
         s.push_str(&format!(" {} |", split_name(split)));
     }
     s.push_str("\n|---|---|---:|---:|---:|\n");
     for (k, g) in rows.iter().enumerate() {
-        let name = if k + 1 == rows.len() {
+        let name = if k == chosen {
             format!("**{} (final)**", g.name)
         } else {
             g.name.clone()
@@ -55,7 +56,7 @@ pub fn table1_markdown(rows: &[GeneralistEval]) -> String {
     s
 }
 
-/// Writes the final generalist to `RUN_DIR/checkpoints/iter-N/` (N: the iterations of every PPO and
+/// Writes the chosen generalist to `RUN_DIR/checkpoints/iter-N/` (N: the iterations of every PPO and
 /// DAgger stage together), `eval.md`, `eval.json` and `gigsl.json`, and marks the manifest finished.
 /// Returns `eval.md`.
 pub(crate) fn publish(d: &Driver, walked: &Walked) -> Result<String> {
@@ -77,10 +78,10 @@ pub(crate) fn publish(d: &Driver, walked: &Walked) -> Result<String> {
     (state.iteration, state.env_steps, state.wall_s) = (iterations, env_steps, wall_s);
     let run = RunDir::new(&d.root);
     run.save(&ac, &adam, &state, &d.cfg, 1)?;
-    let last = walked.generalists.last().expect("SG_1 at least");
+    let last = &walked.generalists[walked.chosen];
     let md = format!(
         "# Success rates of the generalists (layout of Table 1)\n\n{}\nGiGSL: {}. The final policy is {} (`{}`), copied to `checkpoints/iter-{iterations:06}/`.\n",
-        table1_markdown(&walked.generalists),
+        table1_markdown(&walked.generalists, walked.chosen),
         walked.stop_reason,
         last.name,
         walked

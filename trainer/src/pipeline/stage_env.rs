@@ -67,13 +67,15 @@ impl<'a> StageEnv<'a, '_> {
     }
 
     /// The stage's own training config, written as its `config.toml` and into its checkpoints:
-    /// the run's, with the stage's seed, `iterations` as `train.iterations` and no `[pipeline]`.
+    /// the run's, with the stage's seed, `iterations` as `train.iterations`, no `[pipeline]`, and
+    /// `warm_start.rounds` = 0 (a DAgger-learner stage sets its own rounds).
     pub fn stage_config(&self, iterations: usize) -> TrainConfig {
         let mut c = self.shared.cfg.clone();
         c.seed = self.seed;
         c.train.iterations = iterations;
         c.train.evaluate = false;
         c.pipeline = None;
+        c.warm_start.rounds = 0;
         c
     }
 }

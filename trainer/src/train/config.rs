@@ -157,8 +157,9 @@ impl TrainConfig {
             );
         }
         let w = &self.warm_start;
-        if w.enabled() {
-            if w.rounds * e > l.iterations {
+        if w.teacher != super::WarmTeacher::None {
+            // A pipeline's DAgger-learner stages set their own rounds.
+            if w.rounds * e > l.iterations && self.pipeline.is_none() {
                 return bad(
                     "warm_start.rounds",
                     format!(

@@ -200,7 +200,7 @@ pub fn save_ppo_checkpoint(
 
 /// [`save_ppo_checkpoint`] with `extra` files written into the checkpoint folder before it is
 /// renamed into place ([`RunDir::save_with`]).
-fn save_ppo_checkpoint_with(
+pub fn save_ppo_checkpoint_with(
     run: &RunDir,
     ac: &ActorCritic,
     adam: &Adam,

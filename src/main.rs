@@ -99,6 +99,14 @@ enum Command {
         /// Run folder of `unidex train`.
         #[arg(long)]
         run: PathBuf,
+        /// Evaluate this checkpoint folder instead (e.g. a pipeline stage's
+        /// `RUN/stages/007-level-3/checkpoints/iter-001200`, the generalist SG_1), with the run's
+        /// config and encoder.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Drop poses per evaluated object (default: the config's `tasks.eval_rotations`).
+        #[arg(long)]
+        rotations: Option<usize>,
     },
     /// Redraw a run's learning curve (RUN/learning_curve.png) from its metrics, also while it trains.
     Plot {
@@ -334,7 +342,11 @@ fn main() -> Result<()> {
         Command::Stage { run, config, stage } => {
             train_cmd::stage(&run, config.as_deref(), stage.as_deref())
         }
-        Command::Eval { run } => train_cmd::eval(&run),
+        Command::Eval {
+            run,
+            checkpoint,
+            rotations,
+        } => train_cmd::eval(&run, checkpoint.as_deref(), rotations),
         Command::Plot { run } => train_cmd::plot(&run),
         Command::Export {
             run,

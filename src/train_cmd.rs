@@ -145,14 +145,33 @@ pub fn train(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
     Ok(())
 }
 
-/// Runs `unidex eval`: the newest checkpoint of a run on the three splits.
-pub fn eval(run: &Path) -> Result<()> {
+/// Runs `unidex eval`: the newest checkpoint of a run (or the folder `checkpoint`, with the run's config
+/// and encoder) on the three splits, with `rotations` drop poses per object if given.
+pub fn eval(run: &Path, checkpoint: Option<&Path>, rotations: Option<usize>) -> Result<()> {
     use unidex_sim::objects::Split;
-    use unidex_trainer::train::{evaluate_splits, load_hand, with_threads};
+    use unidex_trainer::train::{evaluate_splits, fresh_model, load_hand, with_threads};
     let dir = RunDir::new(run);
-    let (cfg, mut ac, state) = dir
-        .load_policy()
-        .with_context(|| format!("--run {}", run.display()))?;
+    let (mut cfg, mut ac, state) = match checkpoint {
+        None => dir
+            .load_policy()
+            .with_context(|| format!("--run {}", run.display()))?,
+        Some(ck) => {
+            let cfg = dir
+                .load_config()
+                .with_context(|| format!("--run {}", run.display()))?;
+            let (mut ac, _) = fresh_model(&cfg);
+            let state = RunDir::load_from(ck, &mut ac, None)
+                .with_context(|| format!("--checkpoint {}", ck.display()))?;
+            (cfg, ac, state)
+        }
+    };
+    if let Some(r) = rotations {
+        anyhow::ensure!(
+            r > 0,
+            "--rotations: expected at least 1 drop pose per object"
+        );
+        cfg.tasks.eval_rotations = r;
+    }
     let source = dir.config_path().display().to_string();
     let model = load_hand(&cfg)?;
     let train = cfg.tasks.build(Split::Train, &source)?;
@@ -161,7 +180,10 @@ pub fn eval(run: &Path) -> Result<()> {
     let eval = with_threads(threads, move |par| {
         evaluate_splits(&cfg, &mut ac, encoder.as_mut(), &train, model, &source, par)
     })??;
-    println!("{} at iteration {}:", run.display(), state.iteration);
+    match checkpoint {
+        Some(ck) => println!("{} ({}):", ck.display(), run.display()),
+        None => println!("{} at iteration {}:", run.display(), state.iteration),
+    }
     print!("{}", eval_markdown(&eval));
     Ok(())
 }

@@ -124,6 +124,49 @@ fn a_killed_pipeline_with_stages_run_apart_resumes_to_the_same_policy() {
 
     let out = run_ok(unidex().args(["eval", "--run"]).arg(&run));
     assert!(out.contains("| unseen categories |"), "{out}");
+    // SG_1 by its checkpoint folder gives the table of its eval stage; --rotations multiplies the
+    // episodes (2 objects per split × 3 poses).
+    let level = run.join("stages/005-level-1/checkpoints");
+    let sg1 = std::fs::read_dir(&level)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .max()
+        .unwrap();
+    let table = |text: &str| -> Vec<String> {
+        text.lines()
+            .filter(|l| l.starts_with('|'))
+            .map(String::from)
+            .collect()
+    };
+    let out = run_ok(
+        unidex()
+            .args(["eval", "--run"])
+            .arg(&run)
+            .arg("--checkpoint")
+            .arg(&sg1),
+    );
+    let stage = std::fs::read_to_string(run.join("stages/006-eval-sg1/eval.md")).unwrap();
+    assert_eq!(table(&out), table(&stage), "{out}");
+    let out = run_ok(
+        unidex()
+            .args(["eval", "--rotations", "3", "--run"])
+            .arg(&run)
+            .arg("--checkpoint")
+            .arg(&sg1),
+    );
+    assert!(out.contains("| train | 6 |"), "{out}");
+    let missing = unidex()
+        .args(["eval", "--run"])
+        .arg(&run)
+        .arg("--checkpoint")
+        .arg(level.join("iter-999999"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&missing.stderr);
+    assert!(
+        !missing.status.success() && err.contains("--checkpoint"),
+        "{err}"
+    );
     let blob = dir.path().join("policy.udx");
     run_ok(
         unidex()

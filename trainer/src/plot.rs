@@ -12,6 +12,8 @@ pub struct Series {
     pub name: String,
     /// Points, x ascending.
     pub points: Vec<(f64, f64)>,
+    /// Also draw a dot at every point (for sparse series such as evaluations).
+    pub markers: bool,
 }
 
 /// One panel of [`plot_panels`]: title, y-axis label, y range, curves.
@@ -101,6 +103,11 @@ pub fn plot_panels(path: &Path, x_label: &str, panels: &[Panel<'_>]) -> Result<(
                 line.label(s.name.clone())
                     .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c));
             }
+            if s.markers {
+                chart
+                    .draw_series(s.points.iter().map(|&p| Circle::new(p, 5, c.filled())))
+                    .map_err(|e| plot_err(path, e))?;
+            }
         }
         if text && series.len() > 1 {
             chart
@@ -167,6 +174,7 @@ pub fn learning_curve(
                 vec![Series {
                     name: name.into(),
                     points: smooth(1),
+                    markers: false,
                 }],
             ),
             (
@@ -176,6 +184,7 @@ pub fn learning_curve(
                 vec![Series {
                     name: name.into(),
                     points: rewards,
+                    markers: false,
                 }],
             ),
         ],

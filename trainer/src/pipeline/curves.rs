@@ -1,7 +1,8 @@
 //! The learning curves of pipeline runs against each run's cumulative env steps, in the layout of
 //! UniDexGrasp++ Fig. 4 (one curve per variant): the training success of the stages' own rollouts
-//! (curriculum levels and distillations; the specialists' steps are counted, their rollouts on
-//! their clusters are not drawn), and every generalist's train-split evaluation.
+//! (curriculum levels, distillations, and for a cycle's specialists, which train side by side, the
+//! mean over the specialists of each logged episode end on their own clusters, at the steps of all
+//! of them together), and every generalist's train-split evaluation.
 
 use std::path::{Path, PathBuf};
 
@@ -16,7 +17,8 @@ use unidex_sim::objects::Split;
 /// One run's curves; x is the run's env steps so far, y a success rate in percent.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PipelineCurve {
-    /// Each level's and each distillation's episode-end success, in stage order.
+    /// Each level's, each specialist batch's and each distillation's episode-end success, in stage
+    /// order.
     pub rollouts: Vec<(f64, f64)>,
     /// Each generalist's train-split success (mean action, fresh drop poses), `SG_1` first.
     pub generalists: Vec<(f64, f64)>,
@@ -30,11 +32,14 @@ pub fn pipeline_curve(root: &Path) -> Result<PipelineCurve> {
     })?;
     let mut curve = PipelineCurve::default();
     let mut offset = 0.0f64;
+    // The specialists of the current cycle (their episode ends and total steps), drawn as one.
+    let mut batch = SpecialistBatch::default();
     for stage in &manifest.stages {
         let steps = match &stage.result {
             StageResult::Ppo(r) => r.env_steps,
             StageResult::Distill(r) => r.env_steps,
             StageResult::Eval { splits } => {
+                batch.flush(&mut curve, &mut offset);
                 let train = split_name(Split::Train);
                 if let Some(s) = splits.iter().find(|s| s.split == train) {
                     curve.generalists.push((offset, 100.0 * s.success_rate));
@@ -43,17 +48,54 @@ pub fn pipeline_curve(root: &Path) -> Result<PipelineCurve> {
             }
             _ => continue,
         };
-        if !stage.name.contains("-specialist-") {
-            let metrics = RunDir::new(&stages_dir(root).join(&stage.name)).read_metrics()?;
-            for m in &metrics {
-                if let (Some(x), Some(s)) = (m["env_steps"].as_f64(), m["success_rate"].as_f64()) {
-                    curve.rollouts.push((offset + x, 100.0 * s));
-                }
-            }
+        let metrics = RunDir::new(&stages_dir(root).join(&stage.name)).read_metrics()?;
+        // Episode ends: (env steps within the stage, success %).
+        let ends: Vec<(f64, f64)> = metrics
+            .iter()
+            .filter_map(|m| {
+                Some((
+                    m["env_steps"].as_f64()?,
+                    100.0 * m["success_rate"].as_f64()?,
+                ))
+            })
+            .collect();
+        if stage.name.contains("-specialist-") {
+            batch.ends.push(ends);
+            batch.steps += steps as f64;
+            continue;
         }
+        batch.flush(&mut curve, &mut offset);
+        curve
+            .rollouts
+            .extend(ends.iter().map(|&(x, y)| (offset + x, y)));
         offset += steps as f64;
     }
+    batch.flush(&mut curve, &mut offset);
     Ok(curve)
+}
+
+/// The specialists of one GiGSL cycle, which train side by side.
+#[derive(Default)]
+struct SpecialistBatch {
+    /// Each specialist's episode ends: (env steps within its stage, success %).
+    ends: Vec<Vec<(f64, f64)>>,
+    /// Their env steps together.
+    steps: f64,
+}
+
+impl SpecialistBatch {
+    /// Appends the batch to `curve` after `offset` — the k-th episode end at the k-th ends' steps
+    /// of all specialists together, with their mean success — and moves `offset` past it.
+    fn flush(&mut self, curve: &mut PipelineCurve, offset: &mut f64) {
+        let rounds = self.ends.iter().map(Vec::len).min().unwrap_or(0);
+        for r in 0..rounds {
+            let x: f64 = self.ends.iter().map(|m| m[r].0).sum();
+            let y = self.ends.iter().map(|m| m[r].1).sum::<f64>() / self.ends.len() as f64;
+            curve.rollouts.push((*offset + x, y));
+        }
+        *offset += self.steps;
+        *self = SpecialistBatch::default();
+    }
 }
 
 /// Mean of each point with up to `window − 1` points before it (same x).
@@ -79,10 +121,12 @@ pub fn plot_pipeline_curves(path: &Path, runs: &[(String, PathBuf)]) -> Result<(
         rollouts.push(Series {
             name: name.clone(),
             points: smooth(&c.rollouts, 4),
+            markers: false,
         });
         generalists.push(Series {
             name: name.clone(),
             points: c.generalists,
+            markers: true,
         });
     }
     plot_panels(
@@ -90,7 +134,7 @@ pub fn plot_pipeline_curves(path: &Path, runs: &[(String, PathBuf)]) -> Result<(
         "env steps of the run",
         &[
             (
-                "Training success of the levels' and distillations' own rollouts",
+                "Training success of each stage's own rollouts (specialists: their mean)",
                 "success (%)",
                 (0.0, 100.0),
                 rollouts,

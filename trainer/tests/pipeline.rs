@@ -569,7 +569,10 @@ fn the_ablation_config_is_valid_and_its_variants_differ_only_in_the_curriculum()
     // scripts/ablation.sh makes the OCL and no-curriculum variants by these two replacements.
     for variant in ["ocl", "none"] {
         let v = text
-            .replace("curriculum = \"geo\"", &format!("curriculum = \"{variant}\""))
+            .replace(
+                "curriculum = \"geo\"",
+                &format!("curriculum = \"{variant}\""),
+            )
             .replace("gigsl_iterations = 2", "gigsl_iterations = 0");
         let c = TrainConfig::from_toml_str(&v, "variant.toml").unwrap();
         let q = c.pipeline.as_ref().unwrap();

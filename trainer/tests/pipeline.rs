@@ -120,6 +120,15 @@ fn fingerprint(root: &Path) -> BTreeMap<String, String> {
     out
 }
 
+/// Every tensor, result and state of run `b` equals run `a`'s ([`fingerprint`]).
+fn assert_same_tensors(a: &Path, b: &Path) {
+    let (a, b) = (fingerprint(a), fingerprint(b));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (k, v) in &a {
+        assert_eq!(v, &b[k], "{k} differs");
+    }
+}
+
 fn stage_dir(root: &Path, name: &str) -> PathBuf {
     root.join("stages").join(name)
 }
@@ -366,11 +375,7 @@ fn a_pipeline_stopped_inside_gigsl_resumes_to_the_same_tensors() {
     // Resumed to the end: every tensor of every stage equals the uninterrupted run's.
     let s = run_pipeline(&cfg, &root, &opts(true, None), &mut Quiet).unwrap();
     assert!(s.finished);
-    let (a, b) = (fingerprint(reference()), fingerprint(&root));
-    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
-    for (k, v) in &a {
-        assert_eq!(v, &b[k], "{k} differs");
-    }
+    assert_same_tensors(reference(), &root);
 }
 
 #[test]
@@ -477,11 +482,7 @@ fn a_dagger_learner_pipeline_trains_its_stages_by_dagger_and_resumes_to_the_same
     assert!(!s.finished);
     let s = run_pipeline(&cfg, &root, &opts(true, None), &mut Quiet).unwrap();
     assert!(s.finished);
-    let (a, b) = (fingerprint(&whole), fingerprint(&root));
-    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
-    for (k, v) in &a {
-        assert_eq!(v, &b[k], "{k} differs");
-    }
+    assert_same_tensors(&whole, &root);
 }
 
 #[test]

@@ -6,7 +6,6 @@
 //! `tasks.json` (the training-task indices it trains on).
 
 use std::path::Path;
-use std::time::Instant;
 
 use faer::Par;
 use rand::SeedableRng;
@@ -20,8 +19,8 @@ use crate::ppo::RolloutBuffer;
 use crate::runner::EnvRunner;
 use crate::train::run_dir::write_atomic;
 use crate::train::{
-    fresh_model, log_iteration, ppo_iteration, save_ppo_checkpoint, save_ppo_checkpoint_with,
-    warm_start_round, PpoClock, Progress, RunDir, WarmStart, WARM_DATA_FILE,
+    fresh_model, log_iteration, ppo_iteration, save_ppo_checkpoint, save_warm_checkpoint,
+    warm_start_step, PpoClock, Progress, RunDir, WarmStart,
 };
 use crate::{Result, TrainError};
 
@@ -70,8 +69,7 @@ pub(crate) fn run(env: &mut StageEnv, spec: &PpoStage, par: Par) -> Result<Ran> 
                 // DAgger trains the mean and the critic only; σ is set to the warm start's
                 // `ppo_std`, the noise of this policy's rollouts when it is distilled (eq. 1).
                 adam.lr = cfg.warm_start.learning_rate;
-                let ls = cfg.warm_start.ppo_std.ln();
-                ac.log_std.value.as_mut_slice().fill(ls);
+                ac.set_std(cfg.warm_start.ppo_std);
             }
             env.progress.message(&format!(
                 "{} on {} tasks, at most {} iterations, from {}",
@@ -107,36 +105,26 @@ pub(crate) fn run(env: &mut StageEnv, spec: &PpoStage, par: Par) -> Result<Ran> 
     env.progress.start(clock.iteration, spec.iterations);
     while clock.iteration < spec.iterations && !done {
         if let Some(state) = warm.as_mut() {
-            let t0 = Instant::now();
-            let report = warm_start_round(
+            let line = warm_start_step(
+                &run,
                 &mut runner,
                 &mut ac,
                 &mut adam,
                 &set,
                 state,
-                clock.iteration / per_episode,
-                &cfg.warm_start,
-                &cfg.ppo,
+                &cfg,
+                &mut clock,
                 &mut rng,
+                &mut env.progress,
                 par,
             )?;
-            clock.iteration += per_episode;
-            clock.env_steps += report.stats.env_steps as u64;
-            let dt = t0.elapsed().as_secs_f64();
-            clock.wall_s += dt;
-            let line = report.metrics(clock.iteration, clock.env_steps, dt, clock.wall_s);
-            run.append_metrics(&line)?;
-            env.progress.message(&report.message(cfg.warm_start.rounds));
             success.extend(std::iter::repeat_n(None, per_episode - 1));
             success.push(line["success_rate"].as_f64());
             done = saturated(&success);
             let i = clock.iteration;
             let end = done || i == spec.iterations;
             if end || i.is_multiple_of(cfg.train.checkpoint_every) {
-                let data = &state.data;
-                save_ppo_checkpoint_with(&run, &ac, &adam, &rng, clock, &cfg, &|dir| {
-                    data.save(&dir.join(WARM_DATA_FILE))
-                })?;
+                save_warm_checkpoint(&run, &ac, &adam, &rng, clock, &cfg, state)?;
             }
             if env.should_stop(i) && !end {
                 return Ok(Ran::Stopped);

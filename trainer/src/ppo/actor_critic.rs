@@ -86,6 +86,11 @@ impl ActorCritic {
         self.critic.forward(x, par).as_slice().to_vec()
     }
 
+    /// Sets `σ` of every action dimension to `std` (log σ = ln std).
+    pub fn set_std(&mut self, std: f32) {
+        self.log_std.value.as_mut_slice().fill(std.ln());
+    }
+
     /// `σ` per action dimension.
     pub fn std(&self) -> Vec<f32> {
         self.log_std

@@ -12,10 +12,11 @@ pub use geometry_stage::{
 };
 pub use ppo_run::{
     eval_markdown, evaluate_splits, fresh_model, load_hand, log_iteration, par_for, ppo_iteration,
-    save_ppo_checkpoint, save_ppo_checkpoint_with, train_ppo, with_threads, IterationMetrics,
-    PpoClock, Progress, Quiet, SplitResult, TrainSummary,
+    save_ppo_checkpoint, train_ppo, with_threads, IterationMetrics, PpoClock, Progress, Quiet,
+    SplitResult, TrainSummary,
 };
 pub use run_dir::{RunDir, TrainState};
 pub use warm_start::{
-    warm_start_round, RoundReport, WarmStart, WarmStartConfig, WarmTeacher, WARM_DATA_FILE,
+    save_warm_checkpoint, warm_start_round, warm_start_step, RoundReport, WarmStart,
+    WarmStartConfig, WarmTeacher, WARM_DATA_FILE,
 };

@@ -200,7 +200,7 @@ pub fn save_ppo_checkpoint(
 
 /// [`save_ppo_checkpoint`] with `extra` files written into the checkpoint folder before it is
 /// renamed into place ([`RunDir::save_with`]).
-pub fn save_ppo_checkpoint_with(
+pub(super) fn save_ppo_checkpoint_with(
     run: &RunDir,
     ac: &ActorCritic,
     adam: &Adam,
@@ -317,38 +317,23 @@ fn train_inner(
     let mut warm_state = super::WarmStart::open(cfg, run.latest()?.as_deref(), clock.iteration)?;
     while clock.iteration < end {
         if clock.iteration < warm_iterations {
-            let t0 = Instant::now();
-            let round = clock.iteration / cfg.iterations_per_episode();
             let state = warm_state.as_mut().expect("warm-start state");
-            let report = super::warm_start_round(
+            super::warm_start_step(
+                &run,
                 &mut runner,
                 &mut ac,
                 &mut adam,
                 &train_set,
                 state,
-                round,
-                warm,
-                &cfg.ppo,
+                cfg,
+                &mut clock,
                 &mut rng,
+                progress,
                 par,
             )?;
-            clock.iteration += cfg.iterations_per_episode();
-            clock.env_steps += report.stats.env_steps as u64;
-            let dt = t0.elapsed().as_secs_f64();
-            clock.wall_s += dt;
-            run.append_metrics(&report.metrics(
-                clock.iteration,
-                clock.env_steps,
-                dt,
-                clock.wall_s,
-            ))?;
-            progress.message(&report.message(warm.rounds));
             let iteration = clock.iteration;
             if iteration.is_multiple_of(cfg.train.checkpoint_every) || iteration == total {
-                let data = &state.data;
-                save_ppo_checkpoint_with(&run, &ac, &adam, &rng, clock, cfg, &|dir| {
-                    data.save(&dir.join(super::WARM_DATA_FILE))
-                })?;
+                super::save_warm_checkpoint(&run, &ac, &adam, &rng, clock, cfg, state)?;
             }
             continue;
         }
@@ -357,12 +342,7 @@ fn train_inner(
             // and the exploration σ of the warm-start config.
             let (_, fresh) = fresh_model(cfg);
             adam = fresh;
-            let ls = warm.ppo_std.ln();
-            ac.log_std
-                .value
-                .as_mut_slice()
-                .iter_mut()
-                .for_each(|v| *v = ls);
+            ac.set_std(warm.ppo_std);
             progress.message("warm start done: PPO takes over");
         }
         let m = ppo_iteration(

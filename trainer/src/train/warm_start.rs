@@ -10,11 +10,13 @@ use faer::Par;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
 
-use super::TrainConfig;
+use super::ppo_run::save_ppo_checkpoint_with;
+use super::{PpoClock, Progress, RunDir, TrainConfig};
 use crate::distill::{distill_epochs, DaggerBuffer, DistillLoss, ScriptedGuide};
 use crate::nn::Adam;
 use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer};
@@ -254,5 +256,63 @@ pub fn warm_start_round(
         beta,
         stats,
         loss,
+    })
+}
+
+/// One warm-start round as a step of a training loop in `run` (a single run or a pipeline stage):
+/// [`warm_start_round`] with `cfg.warm_start` (round `clock.iteration / iterations-per-episode`),
+/// the clock moved on by one episode, the metrics line appended (and returned) and the progress
+/// message sent.
+#[allow(clippy::too_many_arguments)]
+pub fn warm_start_step(
+    run: &RunDir,
+    runner: &mut EnvRunner,
+    student: &mut ActorCritic,
+    adam: &mut Adam,
+    set: &TaskSet,
+    state: &mut WarmStart,
+    cfg: &TrainConfig,
+    clock: &mut PpoClock,
+    rng: &mut ChaCha8Rng,
+    progress: &mut dyn Progress,
+    par: Par,
+) -> Result<serde_json::Value> {
+    let t0 = Instant::now();
+    let per_episode = cfg.iterations_per_episode();
+    let report = warm_start_round(
+        runner,
+        student,
+        adam,
+        set,
+        state,
+        clock.iteration / per_episode,
+        &cfg.warm_start,
+        &cfg.ppo,
+        rng,
+        par,
+    )?;
+    clock.iteration += per_episode;
+    clock.env_steps += report.stats.env_steps as u64;
+    let dt = t0.elapsed().as_secs_f64();
+    clock.wall_s += dt;
+    let line = report.metrics(clock.iteration, clock.env_steps, dt, clock.wall_s);
+    run.append_metrics(&line)?;
+    progress.message(&report.message(cfg.warm_start.rounds));
+    Ok(line)
+}
+
+/// A checkpoint inside the warm start: the PPO loop's checkpoint plus the aggregated dataset
+/// ([`WARM_DATA_FILE`]).
+pub fn save_warm_checkpoint(
+    run: &RunDir,
+    student: &ActorCritic,
+    adam: &Adam,
+    rng: &ChaCha8Rng,
+    clock: PpoClock,
+    cfg: &TrainConfig,
+    state: &WarmStart,
+) -> Result<PathBuf> {
+    save_ppo_checkpoint_with(run, student, adam, rng, clock, cfg, &|dir| {
+        state.data.save(&dir.join(WARM_DATA_FILE))
     })
 }

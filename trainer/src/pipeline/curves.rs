@@ -6,6 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
+use super::gigsl::is_specialist;
 use super::manifest::{Manifest, StageResult};
 use super::stage_env::stages_dir;
 use crate::plot::{plot_panels, Series};
@@ -59,7 +60,7 @@ pub fn pipeline_curve(root: &Path) -> Result<PipelineCurve> {
                 ))
             })
             .collect();
-        if stage.name.contains("-specialist-") {
+        if is_specialist(&stage.name) {
             batch.ends.push(ends);
             batch.steps += steps as f64;
             continue;

@@ -71,6 +71,16 @@ fn evaluate(
     })
 }
 
+/// The label of cycle `i`'s specialist for cluster `j`.
+fn specialist_label(i: usize, j: usize) -> String {
+    format!("gigsl{i}-specialist-{j:02}")
+}
+
+/// True for the folder name (or label) of a specialist stage ([`specialist_label`]).
+pub(crate) fn is_specialist(name: &str) -> bool {
+    name.contains("-specialist-")
+}
+
 /// The index of the run's policy among the generalists' train successes: the best, the later one
 /// on ties (so a last cycle that made the generalist worse does not replace the one before).
 fn best(success: &[f64]) -> usize {
@@ -169,7 +179,7 @@ pub(crate) fn walk(d: &mut Driver, base: &Shared) -> Flow<Walked> {
                     };
                     ppo_stage::run(env, &spec, par)
                 });
-                (format!("gigsl{i}-specialist-{j:02}"), work)
+                (specialist_label(i, *j), work)
             })
             .collect();
         let specialists = d.batch(shared, jobs)?;

@@ -15,17 +15,42 @@ fn available() -> Vec<VerifiedKernel> {
 
 #[test]
 fn detection_agrees_with_std() {
+    let hw = unidex_runtime::CpuFeatures::detect_hardware();
     #[cfg(target_arch = "x86_64")]
     {
-        let f = unidex_runtime::CpuFeatures::detect();
-        assert_eq!(f.avx2, std::is_x86_feature_detected!("avx2"));
+        assert_eq!(hw.avx2, std::is_x86_feature_detected!("avx2"));
         let vnni = std::is_x86_feature_detected!("avx512f")
             && std::is_x86_feature_detected!("avx512bw")
             && std::is_x86_feature_detected!("avx512vnni");
-        assert_eq!(f.avx512vnni, vnni);
+        assert_eq!(hw.avx512vnni, vnni);
     }
     assert!(Kernel::Portable.verify().is_ok());
     println!("kernels available here: {:?}", available());
+}
+
+#[test]
+fn kernel_caps_hide_exactly_what_they_name() {
+    let hw = unidex_runtime::CpuFeatures::detect_hardware();
+    let seen = unidex_runtime::CpuFeatures::detect();
+    let (avx2, vnni) = if cfg!(feature = "kernel-cap-portable") {
+        (false, false)
+    } else if cfg!(feature = "kernel-cap-avx2") {
+        (hw.avx2, false)
+    } else {
+        (hw.avx2, hw.avx512vnni)
+    };
+    assert_eq!((seen.avx2, seen.avx512vnni), (avx2, vnni));
+    assert_eq!(Kernel::Avx2.verify().is_ok(), avx2);
+    assert_eq!(Kernel::Avx512Vnni.verify().is_ok(), vnni);
+    let best = VerifiedKernel::best().kernel();
+    let expected = if vnni {
+        Kernel::Avx512Vnni
+    } else if avx2 {
+        Kernel::Avx2
+    } else {
+        Kernel::Portable
+    };
+    assert_eq!(best, expected);
 }
 
 /// Scalar dot products over the blob's row-group layout (`weight_index`), inputs `i < n_in`.

@@ -92,6 +92,9 @@ fn run<const W: usize>(bytes: &[u8], policy: &Policy, kernel: Kernel, ticks: usi
     n
 }
 
+/// Small-policy ticks in all, shared out over the kernels this CPU has.
+const SMALL_TICKS: usize = 100_000;
+
 #[test]
 fn ticking_never_allocates() {
     let small = Policy::random(&SMALL_DIMS, 5);
@@ -101,18 +104,19 @@ fn ticking_never_allocates() {
     // Sanity: the counter does count on this thread.
     let (_, n) = count(|| std::hint::black_box(vec![1u8; 16]));
     assert_eq!(n, 1);
+    // Every kernel this CPU has gets an equal share of 10^5 small-policy ticks, so the total is
+    // the same on portable-only, AVX2 and AVX-512 machines.
+    let kernels: Vec<Kernel> = Kernel::ALL
+        .into_iter()
+        .filter(|k| k.verify().is_ok())
+        .collect();
+    assert!(kernels.contains(&Kernel::Portable));
+    let small_ticks = SMALL_TICKS.div_ceil(kernels.len());
     let mut total_ticks = 0;
-    for k in Kernel::ALL {
-        if k.verify().is_err() {
-            continue;
-        }
-        assert_eq!(
-            run::<64>(&small_bytes, &small, k, 100_000 / 3 + 1),
-            0,
-            "{k:?}"
-        );
+    for &k in &kernels {
+        assert_eq!(run::<64>(&small_bytes, &small, k, small_ticks), 0, "{k:?}");
         assert_eq!(run::<1024>(&paper_bytes, &paper, k, 700), 0, "{k:?} paper");
-        total_ticks += 100_000 / 3 + 1 + 700;
+        total_ticks += small_ticks;
     }
-    assert!(total_ticks >= 100_000 || Kernel::Avx2.verify().is_err());
+    assert!(total_ticks >= SMALL_TICKS, "{total_ticks} small ticks");
 }

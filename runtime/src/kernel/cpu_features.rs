@@ -11,8 +11,19 @@ pub struct CpuFeatures {
 
 impl CpuFeatures {
     /// Query the CPU. On non-x86_64 targets every flag is false.
+    ///
+    /// The cargo features `kernel-cap-portable` and `kernel-cap-avx2` hide what the CPU has
+    /// beyond that level, so a test run (or a deployment) on any machine can pin the kernels
+    /// that [`Kernel::verify`](crate::Kernel::verify) and
+    /// [`VerifiedKernel::best`](crate::VerifiedKernel::best) accept.
     #[must_use]
     pub fn detect() -> CpuFeatures {
+        CpuFeatures::detect_hardware().capped()
+    }
+
+    /// What the CPU and OS support, ignoring the `kernel-cap-*` features.
+    #[must_use]
+    pub fn detect_hardware() -> CpuFeatures {
         #[cfg(target_arch = "x86_64")]
         {
             detect_x86_64()
@@ -20,6 +31,24 @@ impl CpuFeatures {
         #[cfg(not(target_arch = "x86_64"))]
         {
             CpuFeatures::default()
+        }
+    }
+
+    /// `self` limited by the `kernel-cap-*` cargo features (unchanged without them).
+    #[must_use]
+    const fn capped(self) -> CpuFeatures {
+        if cfg!(feature = "kernel-cap-portable") {
+            CpuFeatures {
+                avx2: false,
+                avx512vnni: false,
+            }
+        } else if cfg!(feature = "kernel-cap-avx2") {
+            CpuFeatures {
+                avx2: self.avx2,
+                avx512vnni: false,
+            }
+        } else {
+            self
         }
     }
 }

@@ -23,6 +23,7 @@ pub mod plot;
 pub mod ppo;
 pub mod runner;
 pub mod runtime_policy;
+mod safetensors_bytes;
 pub mod tasks;
 pub mod train;
 

@@ -4,10 +4,11 @@
 
 use super::geo_clustering::{ClusterMethod, Clustering, FitSummary, GeoClusteringConfig};
 use crate::nn::Tensor;
+use crate::safetensors_bytes::serialize_sorted;
 use crate::train::run_dir::write_atomic;
 use crate::{Result, TrainError};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// The `format` field of every clustering file.
@@ -88,11 +89,11 @@ impl Clustering {
                     .collect();
                 let view = TensorView::new(Dtype::F32, self.centres.shape().to_vec(), &data)
                     .expect("byte length matches the shape");
-                let meta = HashMap::from([
+                let meta = BTreeMap::from([
                     ("format".to_string(), CLUSTERING_FORMAT.to_string()),
                     ("clustering".to_string(), meta),
                 ]);
-                safetensors::tensor::serialize([("centres", view)], Some(meta))
+                serialize_sorted([("centres", view)], &meta)
                     .map_err(|e| bad(path, e.to_string()))?
             }
         };

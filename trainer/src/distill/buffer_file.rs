@@ -3,7 +3,8 @@
 //! samples as F32 tensors `obs [capacity, obs_dim]`, `actions [capacity, act_dim]`, `returns
 //! [capacity, 1]`, the FIFO position in the metadata; every bit round-trips.
 
-use std::collections::HashMap;
+use crate::safetensors_bytes::serialize_sorted;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
@@ -41,7 +42,7 @@ impl DaggerBuffer {
             ("actions", view(vec![c, self.act_dim], &act)),
             ("returns", view(vec![c, 1], &ret)),
         ];
-        let meta = HashMap::from([
+        let meta = BTreeMap::from([
             ("format".to_string(), DAGGER_BUFFER_FORMAT.to_string()),
             (
                 "format_version".to_string(),
@@ -50,11 +51,9 @@ impl DaggerBuffer {
             ("next".to_string(), self.next.to_string()),
             ("len".to_string(), self.len.to_string()),
         ]);
-        let data = safetensors::tensor::serialize(tensors, Some(meta)).map_err(|e| {
-            TrainError::CorruptCheckpoint {
-                path: path.to_path_buf(),
-                reason: e.to_string(),
-            }
+        let data = serialize_sorted(tensors, &meta).map_err(|e| TrainError::CorruptCheckpoint {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
         })?;
         write_atomic(path, &data)
     }

@@ -1,9 +1,10 @@
 //! Saving and loading network parameters and Adam state as safetensors.
 
 use super::{Adam, Parameters, Tensor};
+use crate::safetensors_bytes::serialize_sorted;
 use crate::{Result, TrainError};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 /// The `format` metadata value of every file this module writes.
@@ -69,7 +70,7 @@ pub fn save_checkpoint(
     model.visit_params("model", &mut |name, p| {
         owned.push((name.to_string(), p.value.shape(), to_bytes(&p.value)))
     });
-    let mut meta = HashMap::new();
+    let mut meta = BTreeMap::new();
     meta.insert("format".to_string(), CHECKPOINT_FORMAT.to_string());
     meta.insert("format_version".to_string(), CHECKPOINT_VERSION.to_string());
     let config = serde_json::to_string(config).map_err(|e| TrainError::CheckpointMismatch {
@@ -98,11 +99,9 @@ pub fn save_checkpoint(
             (name.clone(), view)
         })
         .collect::<Vec<_>>();
-    let bytes = safetensors::tensor::serialize(views, Some(meta)).map_err(|e| {
-        TrainError::CorruptCheckpoint {
-            path: path.to_path_buf(),
-            reason: e.to_string(),
-        }
+    let bytes = serialize_sorted(views, &meta).map_err(|e| TrainError::CorruptCheckpoint {
+        path: path.to_path_buf(),
+        reason: e.to_string(),
     })?;
     let file_name = path
         .file_name()

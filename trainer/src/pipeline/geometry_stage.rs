@@ -7,7 +7,8 @@
 //! Chamfer distance of each epoch), `encoder.safetensors` (the frozen encoder) and `z.safetensors`
 //! (`z`, F32 `[tasks, 64]`).
 
-use std::collections::HashMap;
+use crate::safetensors_bytes::serialize_sorted;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use faer::Par;
@@ -184,13 +185,12 @@ fn save_features(path: &Path, z: &[f32]) -> Result<()> {
     let n = z.len() / GEOMETRY_DIM;
     let view = TensorView::new(Dtype::F32, vec![n, GEOMETRY_DIM], &bytes)
         .expect("byte length matches the shape");
-    let meta = HashMap::from([("format".to_string(), "unidex-task-features".to_string())]);
-    let data = safetensors::tensor::serialize([("z", view)], Some(meta)).map_err(|e| {
-        TrainError::CorruptCheckpoint {
+    let meta = BTreeMap::from([("format".to_string(), "unidex-task-features".to_string())]);
+    let data =
+        serialize_sorted([("z", view)], &meta).map_err(|e| TrainError::CorruptCheckpoint {
             path: path.to_path_buf(),
             reason: e.to_string(),
-        }
-    })?;
+        })?;
     write_atomic(path, &data)
 }
 

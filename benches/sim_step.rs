@@ -42,10 +42,7 @@ fn setup() -> (EnvConfig, Arc<HandModel>, TaskObject) {
 
 fn bench(c: &mut Criterion) {
     let (cfg, model, obj) = setup();
-    let task = Task {
-        object: 0,
-        rotation: [0.0, 0.0, 0.0, 1.0],
-    };
+    let task = Task::new(0, [0.0, 0.0, 0.0, 1.0]);
     let mut g = c.benchmark_group("sim");
     g.throughput(Throughput::Elements(1));
     let mut env = GraspEnv::new(cfg.clone(), model.clone());

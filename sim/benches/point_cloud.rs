@@ -31,10 +31,7 @@ fn grasped_env() -> GraspEnv {
     )
     .unwrap();
     let mut env = GraspEnv::new(cfg, model);
-    let task = Task {
-        object: 0,
-        rotation: [0.0, 0.0, 0.0, 1.0],
-    };
+    let task = Task::new(0, [0.0, 0.0, 0.0, 1.0]);
     let mut obs = env.reset(task, &cube);
     let mut policy = ScriptedGrasp::default();
     policy.reset(&env);

@@ -8,32 +8,51 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, SimError};
 use crate::world::PhysicsConfig;
 
-/// Reward weights and thresholds of UniDexGrasp++ eqs. 6-9 (Table 5 weights).
+/// Which reward the env pays.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardKind {
+    /// The terms of the released UniDexGrasp(++) code (palm and fingertip distances, two proximity
+    /// flags, flag-gated goal, lift and bonus terms; see [`ReleasedRewardConfig`]). Default: with
+    /// it one-task PPO learns to lift (docs/results.md), with `paper` it did not.
+    #[default]
+    Released,
+    /// UniDexGrasp++ eqs. 6-9 as printed (reach, lift, move), with the weights of Table 5.
+    Paper,
+}
+
+/// Reward weights and thresholds: eqs. 6-9 of UniDexGrasp++ (Table 5 weights) for
+/// `kind = "paper"`, and [`ReleasedRewardConfig`] for `kind = "released"`.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct RewardConfig {
+    /// Which reward is paid. Default `released`.
+    pub kind: RewardKind,
     /// ω_r, weight of the reaching term (eq. 6). Default 0.5.
     pub w_reach: f32,
     /// ω_l, weight of the lifting term (eq. 7). Default 0.1.
     pub w_lift: f32,
     /// ω_m, weight of the moving term (eq. 8). Default 2.
     pub w_move: f32,
-    /// ω_b, bonus sharpness of the moving term (eq. 8). Default 10.
+    /// ω_b, bonus sharpness of the moving term (eq. 8 and the released bonus). Default 10.
     pub w_bonus: f32,
     /// λ_f1: the lifting flag needs Σ fingertip-object distance below this (m). Default 0.3.
     pub lambda_f1: f32,
-    /// λ_0: object-target distance for the bonus and for success (m). Default 0.05.
+    /// λ_0: object-target distance for the bonus and for success (m), both kinds. Default 0.05.
     pub lambda_0: f32,
     /// Smallest rise of the object above its settled height (m) for the lifting term to be paid.
     /// Default 0: eq. 7 as written. A positive value (e.g. 0.01) stops paying `ω_l (1 + a_z)` to a
     /// hand that commands a lift while wedged against an object that does not move (the exploit
     /// found in docs/results.md); our addition, not the paper's.
     pub lift_min_rise: f32,
+    /// The released reward's terms.
+    pub released: ReleasedRewardConfig,
 }
 
 impl Default for RewardConfig {
     fn default() -> Self {
         RewardConfig {
+            kind: RewardKind::default(),
             w_reach: 0.5,
             w_lift: 0.1,
             w_move: 2.0,
@@ -41,6 +60,61 @@ impl Default for RewardConfig {
             lambda_f1: 0.3,
             lambda_0: 0.05,
             lift_min_rise: 0.0,
+            released: ReleasedRewardConfig::default(),
+        }
+    }
+}
+
+/// The reward of the released UniDexGrasp(++) code (non-goal-conditioned branch), in our frames:
+/// `r = −w_tips·min(Σ‖tip − x_obj‖, tips_clip) − w_palm·min(‖palm − x_obj‖, palm_clip)
+///      + [f = 2]·(goal_base − goal_slope·d_goal) + hand_up + bonus`, with the flag
+/// `f = [Σ tips ≤ tips_flag] + [d_palm ≤ palm_flag]`, `hand_up = 0.1 + 0.1·a_z` once the object
+/// has risen `rise_low` above its settled height and `0.2` once `rise_high`, both only at `f = 2`,
+/// and `bonus = 1/(1 + w_bonus·d_goal)` at `f = 2` and `d_goal ≤ λ_0`. The release gates the lift
+/// term on absolute heights above the table (3 cm / 20 cm); here it is the rise above the settled
+/// height, so it means the same for every object size.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReleasedRewardConfig {
+    /// Palm point in the palm (wrist body) frame (m): +z is the finger direction, −y the palm's
+    /// grasping side. Default (0, −0.02, 0.08), the release's offsets.
+    pub palm_offset: [f32; 3],
+    /// Weight of the clipped fingertip-distance sum. Default 0.5.
+    pub w_tips: f32,
+    /// Weight of the clipped palm distance. Default 1.
+    pub w_palm: f32,
+    /// Clip of the fingertip-distance sum (m). Default 3.
+    pub tips_clip: f32,
+    /// Clip of the palm distance (m). Default 0.5.
+    pub palm_clip: f32,
+    /// First flag: Σ fingertip distances at most this (m). Default 0.6.
+    pub tips_flag: f32,
+    /// Second flag: palm distance at most this (m). Default 0.12.
+    pub palm_flag: f32,
+    /// Constant of the flag-gated goal term. Default 0.9.
+    pub goal_base: f32,
+    /// Slope of the flag-gated goal term (1/m). Default 2.
+    pub goal_slope: f32,
+    /// Rise above the settled height (m) from which `0.1 + 0.1·a_z` is paid. Default 0.03.
+    pub rise_low: f32,
+    /// Rise above the settled height (m) from which `0.2` is paid. Default 0.18.
+    pub rise_high: f32,
+}
+
+impl Default for ReleasedRewardConfig {
+    fn default() -> Self {
+        ReleasedRewardConfig {
+            palm_offset: [0.0, -0.02, 0.08],
+            w_tips: 0.5,
+            w_palm: 1.0,
+            tips_clip: 3.0,
+            palm_clip: 0.5,
+            tips_flag: 0.6,
+            palm_flag: 0.12,
+            goal_base: 0.9,
+            goal_slope: 2.0,
+            rise_low: 0.03,
+            rise_high: 0.18,
         }
     }
 }
@@ -114,6 +188,19 @@ impl EnvConfig {
         }
         if !(self.reward.lift_min_rise >= 0.0 && self.reward.lift_min_rise.is_finite()) {
             return bad("reward.lift_min_rise", "expected a rise >= 0 in metres");
+        }
+        let r = &self.reward.released;
+        if !(r.rise_low >= 0.0 && r.rise_high >= r.rise_low && r.rise_high.is_finite()) {
+            return bad(
+                "reward.released.rise_high",
+                "expected 0 <= rise_low <= rise_high, finite metres",
+            );
+        }
+        if !(r.tips_clip > 0.0 && r.palm_clip > 0.0 && r.tips_flag > 0.0 && r.palm_flag > 0.0) {
+            return bad(
+                "reward.released",
+                "expected positive clips and flag distances in metres",
+            );
         }
         if !(self.reward.lambda_0 > 0.0) {
             return bad("reward.lambda_0", "expected a positive distance in metres");

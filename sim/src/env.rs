@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use rapier3d::math::{Pose, Vector};
+use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::prelude::*;
 use sha2::{Digest, Sha256};
 
@@ -11,7 +11,7 @@ use crate::config::EnvConfig;
 use crate::error::{Result, SimError};
 use crate::hand::HandModel;
 use crate::observation::{layout, ACTION_DIM, GEOMETRY_DIM, NUM_FINGER_JOINTS, OBS_DIM};
-use crate::reward::{grasp_reward, RewardTerms};
+use crate::reward::{grasp_reward, RewardInput, RewardTerms};
 use crate::task::{lowest_z, Task, TaskObject};
 use crate::world::{insert_table, palm_down_pose, GraspWorld};
 
@@ -22,8 +22,12 @@ pub struct StepResult {
     pub reward: RewardTerms,
     /// The episode ended (length reached).
     pub done: bool,
-    /// The object is within λ_0 of the lift target now.
+    /// The object is within λ_0 of the lift target now (the success of sec. 5.1 when read at
+    /// the last step).
     pub success: bool,
+    /// The object has been within λ_0 of the lift target at some step of this episode (the
+    /// released code's sticky success).
+    pub succeeded: bool,
 }
 
 /// One environment: its own rapier world, hand and object.
@@ -34,6 +38,7 @@ pub struct GraspEnv {
     task: Option<Task>,
     target: Vector,
     step: usize,
+    succeeded: bool,
     last_action: [f32; ACTION_DIM],
     root_wrench: [f32; 6],
     geometry: [f32; GEOMETRY_DIM],
@@ -60,6 +65,7 @@ impl GraspEnv {
             task: None,
             target: Vector::ZERO,
             step: 0,
+            succeeded: false,
             last_action: [0.0; ACTION_DIM],
             root_wrench: [0.0; 6],
             geometry: [0.0; GEOMETRY_DIM],
@@ -115,7 +121,16 @@ impl GraspEnv {
     pub fn reset(&mut self, task: Task, object: &TaskObject) -> [f32; OBS_DIM] {
         let pose = self.settle(&task, object);
         let [x, y, z] = self.cfg.hand_start;
-        let palm = palm_down_pose(Vector::new(x, y, z));
+        let [dx, dy, dz, rx, ry, rz] = task.start_offset;
+        let nominal = palm_down_pose(Vector::new(x + dx, y + dy, z + dz));
+        let palm = if [rx, ry, rz] == [0.0; 3] {
+            nominal
+        } else {
+            Pose::from_parts(
+                nominal.translation,
+                Rotation::from_scaled_axis(Vector::new(rx, ry, rz)) * nominal.rotation,
+            )
+        };
         let q0: Vec<f32> = self
             .model
             .joints
@@ -134,6 +149,7 @@ impl GraspEnv {
         self.world = Some(world);
         self.task = Some(task);
         self.step = 0;
+        self.succeeded = false;
         self.root_wrench = [0.0; 6];
         self.last_action = [0.0; ACTION_DIM];
         for (j, joint) in self.model.joints.iter().enumerate() {
@@ -224,15 +240,27 @@ impl GraspEnv {
         let tips: [Vector; 5] = std::array::from_fn(|k| {
             Vector::new(obs[t + 3 * k], obs[t + 3 * k + 1], obs[t + 3 * k + 2])
         });
-        let obj = world_ref(&self.world).object_pose().translation;
+        let w = world_ref(&self.world);
+        let obj = w.object_pose().translation;
+        let palm = *w.physics.bodies[w.hand.bodies[0]].position();
         let rise = obj.z - (self.target.z - self.cfg.lift_height);
-        let reward = grasp_reward(&self.cfg.reward, &tips, obj, self.target, a[2], rise);
+        let input = RewardInput {
+            fingertips: &tips,
+            palm,
+            obj,
+            target: self.target,
+            a_z: a[2],
+            rise,
+        };
+        let reward = grasp_reward(&self.cfg.reward, &input);
         let success = (obj - self.target).length() < self.cfg.reward.lambda_0;
+        self.succeeded |= success;
         Ok((
             StepResult {
                 reward,
                 done: self.step >= self.cfg.episode_length,
                 success,
+                succeeded: self.succeeded,
             },
             obs,
         ))

@@ -17,6 +17,7 @@ pub use error::{Result, SimError};
 pub mod config;
 pub mod env;
 pub mod observation;
+pub mod probe;
 pub mod reward;
 pub mod rollout;
 pub mod scripted;

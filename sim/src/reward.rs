@@ -1,33 +1,64 @@
-//! The grasping reward of UniDexGrasp++ (eqs. 6-9), with components kept apart.
+//! The grasping rewards, with components kept apart: UniDexGrasp++ eqs. 6-9 (`paper`) and the
+//! terms of the released code (`released`), chosen by [`RewardConfig::kind`].
 
-use rapier3d::math::Vector;
+use rapier3d::math::{Pose, Vector};
 
-use crate::config::RewardConfig;
+use crate::config::{RewardConfig, RewardKind};
 
-/// The reward of one step, by component (eq. 9: `total = reach + lift + move`).
+/// The reward of one step, by component (`total = reach + lift + moving`).
+///
+/// For `paper` the components are eqs. 6, 7 and 8. For `released`: `reach` is the distance part
+/// `−w_tips·d_tips − w_palm·d_palm`, `lift` the gated `hand_up` term, `moving` the flag-gated goal
+/// term plus the bonus.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RewardTerms {
-    /// r_reach = -ω_r Σ‖x_finger − x_obj‖ (eq. 6).
+    /// Reaching: r_reach = -ω_r Σ‖x_finger − x_obj‖ (eq. 6), or the released distance terms.
     pub reach: f32,
-    /// r_lift = ω_l (1 + a_z) if f = 2 else 0 (eq. 7).
+    /// Lifting: r_lift = ω_l (1 + a_z) if f = 2 else 0 (eq. 7), or the released `hand_up`.
     pub lift: f32,
-    /// r_move = −ω_m d_obj (+ 1/(1 + ω_b d_obj) if d_obj < λ_0) (eq. 8).
+    /// Moving: r_move = −ω_m d_obj (+ 1/(1 + ω_b d_obj) if d_obj < λ_0) (eq. 8), or the released
+    /// goal term plus bonus.
     pub moving: f32,
     /// Sum of the three (eq. 9).
     pub total: f32,
 }
 
-/// Computes eqs. 6-9. `a_z` is the scaled root force command along z in (-1, 1); `rise` is the
-/// object's height above its settled height (m), which gates the lifting term when
-/// `cfg.lift_min_rise > 0`.
-pub fn grasp_reward(
-    cfg: &RewardConfig,
-    fingertips: &[Vector; 5],
-    obj: Vector,
-    target: Vector,
-    a_z: f32,
-    rise: f32,
-) -> RewardTerms {
+/// What a reward is computed from, all in the world frame (m).
+#[derive(Clone, Copy, Debug)]
+pub struct RewardInput<'a> {
+    /// The five fingertip points.
+    pub fingertips: &'a [Vector; 5],
+    /// The palm (wrist body) pose.
+    pub palm: Pose,
+    /// The object's centre.
+    pub obj: Vector,
+    /// The lift target.
+    pub target: Vector,
+    /// The root force command along z, in [-1, 1].
+    pub a_z: f32,
+    /// The object's height above its settled height.
+    pub rise: f32,
+}
+
+/// The reward of `cfg.kind` for one step.
+pub fn grasp_reward(cfg: &RewardConfig, input: &RewardInput<'_>) -> RewardTerms {
+    match cfg.kind {
+        RewardKind::Paper => paper_reward(cfg, input),
+        RewardKind::Released => released_reward(cfg, input),
+    }
+}
+
+/// Eqs. 6-9 of UniDexGrasp++. The lifting term is paid only when the object has risen
+/// `cfg.lift_min_rise` (0 by default: eq. 7 as written).
+pub fn paper_reward(cfg: &RewardConfig, input: &RewardInput<'_>) -> RewardTerms {
+    let RewardInput {
+        fingertips,
+        obj,
+        target,
+        a_z,
+        rise,
+        ..
+    } = *input;
     let dist_sum: f32 = fingertips.iter().map(|f| (*f - obj).length()).sum();
     let reach = -cfg.w_reach * dist_sum;
     let d_obj = (obj - target).length();
@@ -50,16 +81,82 @@ pub fn grasp_reward(
     }
 }
 
+/// The palm point of the released reward: `palm · palm_offset` (m, world frame).
+pub fn palm_point(cfg: &RewardConfig, palm: Pose) -> Vector {
+    let [x, y, z] = cfg.released.palm_offset;
+    palm * Vector::new(x, y, z)
+}
+
+/// The released code's reward ([`crate::config::ReleasedRewardConfig`] has the formula).
+pub fn released_reward(cfg: &RewardConfig, input: &RewardInput<'_>) -> RewardTerms {
+    let r = &cfg.released;
+    let obj = input.obj;
+    let d_tips = input
+        .fingertips
+        .iter()
+        .map(|f| (*f - obj).length())
+        .sum::<f32>()
+        .min(r.tips_clip);
+    let d_palm = (palm_point(cfg, input.palm) - obj)
+        .length()
+        .min(r.palm_clip);
+    let d_goal = (obj - input.target).length();
+    let flagged = d_tips <= r.tips_flag && d_palm <= r.palm_flag;
+    let reach = -r.w_tips * d_tips - r.w_palm * d_palm;
+    let (mut lift, mut moving) = (0.0, 0.0);
+    if flagged {
+        moving = r.goal_base - r.goal_slope * d_goal;
+        if d_goal <= cfg.lambda_0 {
+            moving += 1.0 / (1.0 + cfg.w_bonus * d_goal);
+        }
+        if input.rise >= r.rise_high {
+            lift = 0.2;
+        } else if input.rise >= r.rise_low {
+            lift = 0.1 + 0.1 * input.a_z;
+        }
+    }
+    RewardTerms {
+        reach,
+        lift,
+        moving,
+        total: reach + lift + moving,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn paper(
+        cfg: &RewardConfig,
+        tips: &[Vector; 5],
+        obj: Vector,
+        target: Vector,
+        a_z: f32,
+        rise: f32,
+    ) -> RewardTerms {
+        let input = RewardInput {
+            fingertips: tips,
+            palm: Pose::IDENTITY,
+            obj,
+            target,
+            a_z,
+            rise,
+        };
+        let paper = RewardConfig {
+            kind: RewardKind::Paper,
+            ..*cfg
+        };
+        assert_eq!(grasp_reward(&paper, &input), paper_reward(cfg, &input));
+        paper_reward(cfg, &input)
+    }
+
     #[test]
-    fn terms_match_hand_computation() {
+    fn paper_terms_match_hand_computation() {
         let cfg = RewardConfig::default();
         let tips = [Vector::new(0.03, 0.0, 0.0); 5];
         // Σ distance = 0.15 < λ_f1, d_obj = 0.2 > λ_0 => f = 2, lift active.
-        let r = grasp_reward(
+        let r = paper(
             &cfg,
             &tips,
             Vector::ZERO,
@@ -72,7 +169,7 @@ mod tests {
         assert!((r.moving - (-2.0 * 0.2)).abs() < 1e-6);
         assert!((r.total - (r.reach + r.lift + r.moving)).abs() < 1e-6);
         // At the target: bonus 1/(1+10·0.01), no lift term.
-        let r = grasp_reward(
+        let r = paper(
             &cfg,
             &tips,
             Vector::ZERO,
@@ -85,7 +182,7 @@ mod tests {
         // Fingers far: no lift term even if the object is far from the target.
         let far = [Vector::new(0.2, 0.0, 0.0); 5];
         assert_eq!(
-            grasp_reward(
+            paper(
                 &cfg,
                 &far,
                 Vector::ZERO,
@@ -102,7 +199,7 @@ mod tests {
             lift_min_rise: 0.01,
             ..cfg
         };
-        let still = grasp_reward(
+        let still = paper(
             &gated,
             &tips,
             Vector::ZERO,
@@ -111,7 +208,7 @@ mod tests {
             0.0,
         );
         assert_eq!(still.lift, 0.0);
-        let up = grasp_reward(
+        let up = paper(
             &gated,
             &tips,
             Vector::ZERO,
@@ -120,5 +217,78 @@ mod tests {
             0.02,
         );
         assert!((up.lift - 0.2).abs() < 1e-6);
+    }
+
+    /// The released reward at a wrist pose with the palm point on the object (offset rotated by
+    /// the palm-down pose: hand x, y, z = world y, z, x).
+    fn released(tips: f32, palm_gap: f32, rise: f32, d_goal: f32, a_z: f32) -> RewardTerms {
+        let cfg = RewardConfig::default();
+        assert_eq!(cfg.kind, RewardKind::Released);
+        let obj = Vector::new(0.0, 0.0, 0.05 + rise);
+        // Palm point = wrist + (0.08, 0, −0.02) in the world for the palm-down pose.
+        let wrist = obj - Vector::new(0.08, 0.0, -0.02) + Vector::new(0.0, 0.0, palm_gap);
+        let palm = crate::world::palm_down_pose(wrist);
+        assert!((palm_point(&cfg, palm) - (obj + Vector::new(0.0, 0.0, palm_gap))).length() < 1e-6);
+        // Five tips at `tips / 5` from the object each.
+        let fingertips = [obj + Vector::new(tips / 5.0, 0.0, 0.0); 5];
+        let input = RewardInput {
+            fingertips: &fingertips,
+            palm,
+            obj,
+            target: obj + Vector::new(0.0, 0.0, d_goal),
+            a_z,
+            rise,
+        };
+        let r = grasp_reward(&cfg, &input);
+        assert_eq!(r, released_reward(&cfg, &input));
+        assert!((r.total - (r.reach + r.lift + r.moving)).abs() < 1e-6);
+        r
+    }
+
+    fn close(a: f32, b: f32) -> bool {
+        (a - b).abs() < 1e-5
+    }
+
+    #[test]
+    fn released_distances_are_clipped_and_ungated_without_both_flags() {
+        // Far away: Σ tips clipped at 3 m, palm at 0.5 m, no gated term.
+        let r = released(5.0, 0.9, 0.0, 0.2, 1.0);
+        assert!(close(r.reach, -0.5 * 3.0 - 0.5), "{r:?}");
+        assert_eq!((r.lift, r.moving), (0.0, 0.0));
+        // Tips flag only (Σ 0.5 ≤ 0.6, palm 0.2 > 0.12): still nothing gated, even lifted.
+        let r = released(0.5, 0.2, 0.1, 0.2, 1.0);
+        assert!(close(r.reach, -0.25 - 0.2), "{r:?}");
+        assert_eq!((r.lift, r.moving), (0.0, 0.0));
+        // Palm flag only (palm 0.1 ≤ 0.12, Σ tips 0.7 > 0.6).
+        let r = released(0.7, 0.1, 0.1, 0.2, 1.0);
+        assert!(close(r.reach, -0.35 - 0.1), "{r:?}");
+        assert_eq!((r.lift, r.moving), (0.0, 0.0));
+        // Just inside both flags (Σ 0.59 ≤ 0.6, palm 0.119 ≤ 0.12): the goal term is paid.
+        let r = released(0.59, 0.119, 0.0, 0.2, 0.0);
+        assert!(close(r.reach, -0.295 - 0.119), "{r:?}");
+        assert!(close(r.moving, 0.9 - 0.4), "{r:?}");
+    }
+
+    #[test]
+    fn released_gates_goal_lift_and_bonus_on_both_flags_and_the_rise() {
+        // Both flags, object on the table: the goal term 0.9 − 2·d_goal, no lift term.
+        let r = released(0.3, 0.05, 0.0, 0.2, 1.0);
+        assert!(close(r.reach, -0.15 - 0.05), "{r:?}");
+        assert!(close(r.moving, 0.9 - 0.4), "{r:?}");
+        assert_eq!(r.lift, 0.0);
+        // Risen 2.9 cm: below the 3 cm gate.
+        assert_eq!(released(0.3, 0.05, 0.029, 0.17, 1.0).lift, 0.0);
+        // Risen 5 cm: 0.1 + 0.1·a_z.
+        let r = released(0.3, 0.05, 0.05, 0.15, -0.5);
+        assert!(close(r.lift, 0.1 - 0.05), "{r:?}");
+        assert!(close(r.moving, 0.9 - 0.3), "{r:?}");
+        // Risen 18 cm: 0.2 whatever a_z.
+        assert!(close(released(0.3, 0.05, 0.18, 0.06, -1.0).lift, 0.2));
+        // Within λ_0 = 5 cm of the goal: the bonus 1/(1 + 10·d_goal) on top.
+        let r = released(0.3, 0.05, 0.19, 0.04, 0.0);
+        assert!(close(r.moving, 0.9 - 0.08 + 1.0 / 1.4), "{r:?}");
+        // Just outside λ_0: no bonus.
+        let r = released(0.3, 0.05, 0.19, 0.051, 0.0);
+        assert!(close(r.moving, 0.9 - 0.102), "{r:?}");
     }
 }

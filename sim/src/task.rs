@@ -79,16 +79,61 @@ impl TaskObject {
     }
 }
 
-/// A task: which object, dropped with which rotation.
+/// A task: which object, dropped with which rotation, and where the hand starts.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Task {
     /// Index of the object in the task set's object list.
     pub object: usize,
     /// Initial rotation as a unit quaternion `[x, y, z, w]`.
     pub rotation: [f32; 4],
+    /// Offset of the hand's start pose from `EnvConfig::hand_start` palm-down: a translation (m,
+    /// world frame) and a rotation vector (rad, world frame, about the wrist). Zero by default;
+    /// evaluation draws small ones ([`Task::with_start_jitter`]) so one task is many episodes.
+    #[serde(default)]
+    pub start_offset: [f32; 6],
 }
 
 impl Task {
+    /// A task with the hand at its nominal start pose.
+    pub fn new(object: usize, rotation: [f32; 4]) -> Self {
+        Task {
+            object,
+            rotation,
+            start_offset: [0.0; 6],
+        }
+    }
+
+    /// This task with a random hand start offset: a translation of length uniform in
+    /// `[0, max_shift]` (m) along a uniformly random direction, and a rotation of at most `max_angle` (rad) about a uniformly random axis,
+    /// drawn from `rng`.
+    #[must_use]
+    pub fn with_start_jitter(self, max_shift: f32, max_angle: f32, rng: &mut ChaCha8Rng) -> Self {
+        let unit = |rng: &mut ChaCha8Rng| loop {
+            let v: [f32; 3] = std::array::from_fn(|_| 2.0 * rng.random::<f32>() - 1.0);
+            let n2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+            if n2 > 1e-6 && n2 <= 1.0 {
+                return v;
+            }
+        };
+        let p = unit(rng);
+        let axis = unit(rng);
+        let axis_len = (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt();
+        let (shift, angle) = (
+            rng.random::<f32>() * max_shift,
+            rng.random::<f32>() * max_angle,
+        );
+        let pn = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        let mut start_offset = [0.0; 6];
+        for k in 0..3 {
+            start_offset[k] = p[k] / pn * shift;
+            start_offset[3 + k] = axis[k] / axis_len * angle;
+        }
+        Task {
+            start_offset,
+            ..self
+        }
+    }
+
     /// The rotation as a quaternion.
     pub fn rotation(&self) -> Rotation {
         let [x, y, z, w] = self.rotation;
@@ -106,10 +151,7 @@ impl Task {
             b * (tau * u3).sin(),
             b * (tau * u3).cos(),
         ];
-        Task {
-            object,
-            rotation: q,
-        }
+        Task::new(object, q)
     }
 }
 

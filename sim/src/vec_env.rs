@@ -47,6 +47,11 @@ impl VecEnv {
         &mut self.envs[i]
     }
 
+    /// All environments, e.g. to drive them with one's own parallel loop.
+    pub fn envs_mut(&mut self) -> &mut [GraspEnv] {
+        &mut self.envs
+    }
+
     /// Resets env `i` to `tasks[i]` with `objects[tasks[i].object]`, in parallel;
     /// writes observations row-major into `obs` (N × OBS_DIM).
     pub fn reset_all(
@@ -55,13 +60,39 @@ impl VecEnv {
         objects: &[TaskObject],
         obs: &mut [f32],
     ) -> Result<()> {
+        self.reset_where(&vec![true; self.envs.len()], tasks, objects, obs)
+    }
+
+    /// Resets, in parallel, every env `i` with `mask[i]` to `tasks[i]` and writes its observation
+    /// into row `i` of `obs` (N × OBS_DIM); the other envs and rows are left as they are.
+    pub fn reset_where(
+        &mut self,
+        mask: &[bool],
+        tasks: &[Task],
+        objects: &[TaskObject],
+        obs: &mut [f32],
+    ) -> Result<()> {
         self.check(tasks.len(), obs.len(), "tasks")?;
+        self.check(mask.len(), obs.len(), "mask")?;
+        if let Some(t) = tasks.iter().find(|t| t.object >= objects.len()) {
+            return Err(SimError::InvalidInput {
+                what: "tasks".into(),
+                message: format!(
+                    "object index {} but only {} objects",
+                    t.object,
+                    objects.len()
+                ),
+            });
+        }
         self.envs
             .par_iter_mut()
             .zip(tasks.par_iter())
+            .zip(mask.par_iter())
             .zip(obs.par_chunks_mut(OBS_DIM))
-            .for_each(|((env, task), o)| {
-                o.copy_from_slice(&env.reset(*task, &objects[task.object]))
+            .for_each(|(((env, task), &m), o)| {
+                if m {
+                    o.copy_from_slice(&env.reset(*task, &objects[task.object]));
+                }
             });
         Ok(())
     }

@@ -94,10 +94,7 @@ fn bad_actions_are_rejected_not_simulated() {
         "step before reset"
     );
     env.reset(
-        unidex_sim::Task {
-            object: 0,
-            rotation: [0.0, 0.0, 0.0, 1.0],
-        },
+        unidex_sim::Task::new(0, [0.0, 0.0, 0.0, 1.0]),
         &common::cube(0.03),
     );
     let before = env.state_hash();

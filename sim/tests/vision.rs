@@ -16,10 +16,7 @@ use unidex_sim::{
 
 /// Object `object` dropped upright.
 fn upright(object: usize) -> Task {
-    Task {
-        object,
-        rotation: [0.0, 0.0, 0.0, 1.0],
-    }
+    Task::new(object, [0.0, 0.0, 0.0, 1.0])
 }
 
 const HALF: [f32; 3] = [0.04, 0.03, 0.02];

@@ -1,20 +1,25 @@
 //! Runs policies in a batch of grasping envs: PPO rollouts and evaluation episodes.
 //!
-//! Episodes of all envs run in lockstep (every env resets together, with tasks drawn from the
-//! run's RNG), so the end of an episode is a point where the whole training state is the networks,
-//! the optimiser, the normaliser and the RNG: that is where checkpoints are taken, and a resumed run
-//! continues bit-identically.
+//! By default the episodes of all envs run in lockstep (every env resets together, with tasks drawn
+//! from the run's RNG). With `desync_episodes` each env's first episode is cut to a random length,
+//! after which every env resets on its own when its episode ends. Either way the runner's own state
+//! between two steps is small: each env's task, episode length, step and the actions it executed
+//! since its reset ([`RunnerState`]). The simulator is deterministic, so replaying those actions
+//! rebuilds every env bit for bit: that is what a checkpoint stores, and a resumed run continues
+//! bit-identically wherever it was stopped.
 
 use std::sync::Arc;
+use std::time::Instant;
 
 use faer::Par;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use unidex_sim::hand::HandModel;
 use unidex_sim::observation::{layout, ACTION_DIM, GEOMETRY_DIM, OBS_DIM};
 use unidex_sim::{EnvConfig, StepResult, Task, VecEnv};
 
-use crate::ppo::{ActorCritic, RolloutBuffer};
+use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer};
 use crate::tasks::TaskSet;
 use crate::Result;
 
@@ -56,10 +61,19 @@ pub struct EpisodeStats {
     pub episodes: usize,
     /// Of those, episodes whose object was at the lift target at the last step (sec. 5.1).
     pub successes: usize,
+    /// Of those, episodes whose object was at the lift target at some step (the released
+    /// code's sticky success; at least `successes`).
+    pub sticky_successes: usize,
     /// Sum of the episodes' total rewards.
     pub reward_sum: f64,
     /// Control steps taken (summed over envs).
     pub env_steps: usize,
+    /// Wall-clock seconds spent stepping and resetting the envs (informational; never feeds a
+    /// result).
+    pub sim_s: f64,
+    /// Wall-clock seconds spent in the policy: normalising, forward passes and sampling
+    /// (informational).
+    pub policy_s: f64,
 }
 
 impl EpisodeStats {
@@ -69,6 +83,15 @@ impl EpisodeStats {
             0.0
         } else {
             self.successes as f64 / self.episodes as f64
+        }
+    }
+
+    /// `sticky_successes / episodes` (0 when none ended).
+    pub fn sticky_success_rate(&self) -> f64 {
+        if self.episodes == 0 {
+            0.0
+        } else {
+            self.sticky_successes as f64 / self.episodes as f64
         }
     }
 
@@ -82,14 +105,37 @@ impl EpisodeStats {
     }
 }
 
-/// `N` lockstepped grasping envs.
+/// Where a runner's envs stand between two steps: enough to rebuild them exactly
+/// ([`EnvRunner::restore`]) by replaying each env's actions since its reset.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunnerState {
+    /// Whether the runner has started its first episodes (the desynchronised first lengths are
+    /// drawn once, then).
+    pub started: bool,
+    /// Task index of each env.
+    pub task_ids: Vec<usize>,
+    /// Length of each env's current episode (control steps).
+    pub lengths: Vec<usize>,
+    /// Control steps each env has taken in its current episode (0: it resets before its next step).
+    pub steps: Vec<usize>,
+    /// The clipped actions each env executed since its reset, `steps[e] × ACTION_DIM` values each.
+    pub actions: Vec<Vec<f32>>,
+}
+
+impl RunnerState {
+    /// True when every env is between episodes.
+    pub fn at_episode_boundary(&self) -> bool {
+        self.steps.iter().all(|&s| s == 0)
+    }
+}
+
+/// `N` grasping envs run as one batch.
 pub struct EnvRunner {
     envs: VecEnv,
     obs: Vec<f32>,
     results: Vec<StepResult>,
     episode_reward: Vec<f64>,
-    task_ids: Vec<usize>,
-    step: usize,
+    state: RunnerState,
     episode_length: usize,
 }
 
@@ -101,8 +147,13 @@ impl EnvRunner {
             obs: vec![0.0; n * OBS_DIM],
             results: Vec::with_capacity(n),
             episode_reward: vec![0.0; n],
-            task_ids: vec![0; n],
-            step: 0,
+            state: RunnerState {
+                started: false,
+                task_ids: vec![0; n],
+                lengths: vec![cfg.episode_length; n],
+                steps: vec![0; n],
+                actions: vec![Vec::new(); n],
+            },
             episode_length: cfg.episode_length,
         }
     }
@@ -117,22 +168,93 @@ impl EnvRunner {
         self.envs.is_empty()
     }
 
-    /// True between episodes (the next rollout starts by resetting every env).
+    /// True when every env is between episodes (the next step resets all of them).
     pub fn at_episode_boundary(&self) -> bool {
-        self.step == 0
+        self.state.at_episode_boundary()
     }
 
     /// Index (into the task set's tasks) of the task each env is running.
     pub fn task_ids(&self) -> &[usize] {
-        &self.task_ids
+        &self.state.task_ids
+    }
+
+    /// The runner's state, for a checkpoint.
+    pub fn state(&self) -> &RunnerState {
+        &self.state
+    }
+
+    /// Rebuilds the envs at `state` on the tasks of `set` (as saved by [`EnvRunner::state`] from a
+    /// runner of the same size and config): every env in mid-episode is reset to its task and
+    /// replays its actions, so its physics, observation, episode reward and sticky success are
+    /// bit-identical to the saved runner's.
+    pub fn restore(&mut self, state: RunnerState, set: &TaskSet) -> Result<()> {
+        let n = self.len();
+        let ok = state.task_ids.len() == n
+            && state.lengths.len() == n
+            && state.steps.len() == n
+            && state.actions.len() == n
+            && (0..n).all(|e| {
+                state.task_ids[e] < set.tasks.len()
+                    && state.steps[e] <= state.lengths[e]
+                    && state.lengths[e] <= self.episode_length
+                    && state.actions[e].len() == state.steps[e] * ACTION_DIM
+            });
+        if !ok {
+            return Err(crate::TrainError::Shape {
+                what: "runner state",
+                message: format!(
+                    "expected {n} envs with task ids below {}, steps <= lengths <= {} and \
+                     steps × {ACTION_DIM} actions each",
+                    set.tasks.len(),
+                    self.episode_length
+                ),
+            });
+        }
+        let mask: Vec<bool> = state.steps.iter().map(|&s| s > 0).collect();
+        self.state.task_ids.copy_from_slice(&state.task_ids);
+        self.reset_masked(&mask, set)?;
+        let replayed: Vec<Result<f64>> = self
+            .envs
+            .envs_mut()
+            .par_iter_mut()
+            .zip(state.actions.par_iter())
+            .zip(self.obs.par_chunks_mut(OBS_DIM))
+            .map(|((env, actions), o)| {
+                let mut reward = 0.0f64;
+                for a in actions.chunks(ACTION_DIM) {
+                    let (r, ob) = env.step(a)?;
+                    reward += r.reward.total as f64;
+                    o.copy_from_slice(&ob);
+                }
+                Ok(reward)
+            })
+            .collect();
+        for (e, r) in replayed.into_iter().enumerate() {
+            if mask[e] {
+                self.episode_reward[e] = r?;
+            }
+        }
+        self.state = state;
+        Ok(())
     }
 
     /// Resets env `i` to task `ids[i]` of `set`, with its geometry feature when the set has them.
     fn reset(&mut self, ids: &[usize], set: &TaskSet) -> Result<()> {
-        let tasks: Vec<Task> = ids.iter().map(|&i| set.tasks[i]).collect();
-        self.envs.reset_all(&tasks, &set.objects, &mut self.obs)?;
-        if let Some(f) = &set.features {
-            for (e, &t) in ids.iter().enumerate() {
+        self.state.task_ids.copy_from_slice(ids);
+        self.reset_masked(&vec![true; ids.len()], set)
+    }
+
+    /// Resets every env `e` with `mask[e]` to its task `self.state.task_ids[e]` of `set` (with its
+    /// geometry feature when the set has them) and zeroes its episode reward.
+    fn reset_masked(&mut self, mask: &[bool], set: &TaskSet) -> Result<()> {
+        let tasks: Vec<Task> = self.state.task_ids.iter().map(|&i| set.tasks[i]).collect();
+        self.envs
+            .reset_where(mask, &tasks, &set.objects, &mut self.obs)?;
+        for (e, &t) in self.state.task_ids.iter().enumerate() {
+            if !mask[e] {
+                continue;
+            }
+            if let Some(f) = &set.features {
                 let z: [f32; GEOMETRY_DIM] = f[t * GEOMETRY_DIM..(t + 1) * GEOMETRY_DIM]
                     .try_into()
                     .expect("GEOMETRY_DIM values");
@@ -140,26 +262,27 @@ impl EnvRunner {
                 self.obs[e * OBS_DIM + layout::GEOMETRY.start..e * OBS_DIM + layout::GEOMETRY.end]
                     .copy_from_slice(&z);
             }
+            self.episode_reward[e] = 0.0;
+            self.state.actions[e].clear();
         }
-        self.task_ids.copy_from_slice(ids);
-        self.episode_reward.iter_mut().for_each(|r| *r = 0.0);
         Ok(())
     }
 
     /// Collects `buf.steps` steps of every env with actions sampled from `ac` (PPO's rollout phase).
     ///
-    /// At an episode boundary the envs first reset to tasks drawn uniformly from `set` with `rng`.
-    /// The normaliser is updated with each step's raw observations before they are normalised. A time-limit
-    /// end adds `γ V(s_final)` to the last reward (the episode is truncated, not terminated).
-    #[allow(clippy::too_many_arguments)]
+    /// An env between episodes first resets to a task drawn uniformly from `set` with `rng` (envs in
+    /// order). On the runner's very first reset with `cfg.desync_episodes`, each env's first episode
+    /// is cut to `episode_length − k` steps with `k` uniform in `[0, episode_length)`. With
+    /// `cfg.normalize_observations` the normaliser is updated with each step's raw observations
+    /// before they are normalised. A time-limit end adds `γ V(s_final)` to the last reward (the
+    /// episode is truncated, not terminated).
     pub fn collect(
         &mut self,
         ac: &mut ActorCritic,
         set: &TaskSet,
         buf: &mut RolloutBuffer,
         rng: &mut ChaCha8Rng,
-        gamma: f32,
-        clip_actions: f32,
+        cfg: &PpoConfig,
         par: Par,
     ) -> Result<EpisodeStats> {
         let n = self.len();
@@ -167,39 +290,62 @@ impl EnvRunner {
         buf.clear();
         buf.log_std = ac.log_std.value.as_slice().to_vec();
         let mut actions = vec![0.0f32; n * ACTION_DIM];
+        let mut dones = vec![false; n];
         for _ in 0..buf.steps {
-            if self.step == 0 {
-                let ids: Vec<usize> = (0..n)
-                    .map(|_| rng.random_range(0..set.tasks.len()))
-                    .collect();
-                self.reset(&ids, set)?;
+            let mask: Vec<bool> = self.state.steps.iter().map(|&s| s == 0).collect();
+            let t_reset = Instant::now();
+            if mask.iter().any(|&m| m) {
+                for e in (0..n).filter(|&e| mask[e]) {
+                    self.state.task_ids[e] = rng.random_range(0..set.tasks.len());
+                    self.state.lengths[e] = self.episode_length;
+                }
+                if !self.state.started && cfg.desync_episodes {
+                    for len in self.state.lengths.iter_mut() {
+                        *len = self.episode_length - rng.random_range(0..self.episode_length);
+                    }
+                }
+                self.state.started = true;
+                self.reset_masked(&mask, set)?;
             }
-            ac.norm.update(&self.obs);
+            stats.sim_s += t_reset.elapsed().as_secs_f64();
+            let t_policy = Instant::now();
+            if cfg.normalize_observations {
+                ac.norm.update(&self.obs);
+            }
             buf.raw_obs.extend_from_slice(&self.obs);
-            buf.task_ids.extend_from_slice(&self.task_ids);
+            buf.task_ids.extend_from_slice(&self.state.task_ids);
             let x = ac.normalized(&self.obs);
             let mu = ac.mean(&x, par);
             let v = ac.value(&x, par);
             let (a, lp) = ac.sample(&mu, rng);
             for (o, s) in actions.iter_mut().zip(a.as_slice()) {
-                *o = s.clamp(-clip_actions, clip_actions);
+                *o = s.clamp(-cfg.clip_actions, cfg.clip_actions);
             }
+            stats.policy_s += t_policy.elapsed().as_secs_f64();
+            let t_sim = Instant::now();
             self.envs.step(&actions, &mut self.obs, &mut self.results)?;
-            self.step += 1;
-            let done = self.step >= self.episode_length;
+            stats.sim_s += t_sim.elapsed().as_secs_f64();
             let mut rewards: Vec<f32> = self.results.iter().map(|r| r.reward.total).collect();
-            for (acc, r) in self.episode_reward.iter_mut().zip(&rewards) {
-                *acc += *r as f64;
+            for e in 0..n {
+                self.state.actions[e]
+                    .extend_from_slice(&actions[e * ACTION_DIM..(e + 1) * ACTION_DIM]);
+                self.state.steps[e] += 1;
+                self.episode_reward[e] += rewards[e] as f64;
+                dones[e] = self.state.steps[e] >= self.state.lengths[e];
             }
-            if done {
+            if dones.iter().any(|&d| d) {
                 let v_final = ac.value(&ac.normalized(&self.obs), par);
-                for (r, vf) in rewards.iter_mut().zip(&v_final) {
-                    *r += gamma * vf;
+                let mut ended_reward = 0.0f64;
+                for e in (0..n).filter(|&e| dones[e]) {
+                    rewards[e] += cfg.gamma * v_final[e];
+                    stats.episodes += 1;
+                    stats.successes += self.results[e].success as usize;
+                    stats.sticky_successes += self.results[e].succeeded as usize;
+                    ended_reward += self.episode_reward[e];
+                    self.state.steps[e] = 0;
+                    self.state.actions[e].clear();
                 }
-                stats.episodes += n;
-                stats.successes += self.results.iter().filter(|r| r.success).count();
-                stats.reward_sum += self.episode_reward.iter().sum::<f64>();
-                self.step = 0;
+                stats.reward_sum += ended_reward;
             }
             buf.obs.extend_from_slice(x.as_slice());
             buf.actions.extend_from_slice(a.as_slice());
@@ -207,13 +353,19 @@ impl EnvRunner {
             buf.log_prob.extend_from_slice(&lp);
             buf.values.extend_from_slice(&v);
             buf.rewards.extend_from_slice(&rewards);
-            buf.dones.extend(std::iter::repeat_n(done, n));
+            buf.dones.extend_from_slice(&dones);
             stats.env_steps += n;
         }
-        buf.last_values = if self.step == 0 {
+        buf.last_values = if self.at_episode_boundary() {
             vec![0.0; n]
         } else {
-            ac.value(&ac.normalized(&self.obs), par)
+            let mut v = ac.value(&ac.normalized(&self.obs), par);
+            for (v, &s) in v.iter_mut().zip(&self.state.steps) {
+                if s == 0 {
+                    *v = 0.0;
+                }
+            }
+            v
         };
         Ok(stats)
     }
@@ -239,7 +391,7 @@ impl EnvRunner {
     ) -> Result<EpisodeStats> {
         let n = self.len();
         assert!(
-            self.step == 0 && buf.steps == self.episode_length,
+            self.at_episode_boundary() && buf.steps == self.episode_length,
             "guided collection runs whole episodes"
         );
         let mut stats = EpisodeStats::default();
@@ -256,7 +408,7 @@ impl EnvRunner {
         for t in 0..self.episode_length {
             student.norm.update(&self.obs);
             buf.raw_obs.extend_from_slice(&self.obs);
-            buf.task_ids.extend_from_slice(&self.task_ids);
+            buf.task_ids.extend_from_slice(&self.state.task_ids);
             guide.label(&self.envs, &self.obs, t, &mut labels);
             let x = student.normalized(&self.obs);
             let mu = student.mean(&x, par);
@@ -297,10 +449,10 @@ impl EnvRunner {
         for e in (0..n).filter(|&e| !teacher_acts[e]) {
             stats.episodes += 1;
             stats.successes += self.results[e].success as usize;
+            stats.sticky_successes += self.results[e].succeeded as usize;
             stats.reward_sum += self.episode_reward[e];
         }
         buf.last_values = vec![0.0; n];
-        self.step = 0;
         Ok(stats)
     }
 
@@ -328,10 +480,10 @@ impl EnvRunner {
             let live = chunk.len();
             stats.episodes += live;
             stats.successes += self.results[..live].iter().filter(|r| r.success).count();
+            stats.sticky_successes += self.results[..live].iter().filter(|r| r.succeeded).count();
             stats.reward_sum += self.episode_reward[..live].iter().sum::<f64>();
             stats.env_steps += live * self.episode_length;
         }
-        self.step = 0;
         Ok(stats)
     }
 }

@@ -1,6 +1,8 @@
 //! The task space of a run: which library objects train and evaluate, and their drop rotations
 //! (UniDexGrasp++ sec. 3 and 5.1: train objects, unseen objects of seen categories, unseen categories).
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use unidex_sim::objects::{default_cache_dir, Category, LibraryConfig, ObjectLibrary, Split};
 use unidex_sim::task::{task_grid, Task, TaskObject};
@@ -29,6 +31,15 @@ pub struct TaskSetConfig {
     pub eval_unseen_categories: Vec<String>,
     /// Seed of the drop rotations.
     pub rotation_seed: u64,
+    /// Evaluate the `train` split on the training tasks themselves (same objects and drop
+    /// rotations) instead of fresh rotations of the training objects. Default false.
+    pub eval_train_tasks: bool,
+    /// Evaluation episodes per task; each repeat gets its own hand start jitter. Default 1.
+    pub eval_repeats: usize,
+    /// Largest hand start jitter of an evaluation episode: `[shift (m), angle (degrees)]`
+    /// ([`unidex_sim::Task::with_start_jitter`]); drawn from a stream of `rotation_seed`, so an
+    /// evaluation is repeatable. Default `[0, 0]` (every episode starts at the nominal pose).
+    pub eval_start_jitter: [f32; 2],
 }
 
 impl Default for TaskSetConfig {
@@ -43,6 +54,9 @@ impl Default for TaskSetConfig {
             eval_rotations: 2,
             eval_unseen_categories: Vec::new(),
             rotation_seed: 1,
+            eval_train_tasks: false,
+            eval_repeats: 1,
+            eval_start_jitter: [0.0, 0.0],
         }
     }
 }
@@ -107,6 +121,18 @@ impl TaskSetConfig {
             source,
             "tasks.eval_unseen_categories",
         )?;
+        let [shift, angle] = self.eval_start_jitter;
+        if self.eval_repeats == 0
+            || !(shift >= 0.0 && shift.is_finite() && (0.0..=180.0).contains(&angle))
+        {
+            return Err(TrainError::Config {
+                source_name: source.into(),
+                field: "tasks.eval_repeats".into(),
+                message:
+                    "expected eval_repeats >= 1 and eval_start_jitter = [m >= 0, 0..=180 degrees]"
+                        .into(),
+            });
+        }
         if self.rotations == 0 || self.instances_per_category == 0 {
             return Err(TrainError::Config {
                 source_name: source.into(),
@@ -171,8 +197,45 @@ impl TaskSetConfig {
         })
     }
 
-    /// Evaluation tasks of the training objects: the same objects with fresh rotations.
+    /// The evaluation task set of `split`: the split's tasks (for `Train`, [`Self::train_eval`]),
+    /// each repeated `eval_repeats` times with its own hand start jitter.
+    pub fn eval_set(&self, split: Split, train: &TaskSet, source: &str) -> Result<TaskSet> {
+        let mut set = match split {
+            Split::Train => self.train_eval(train),
+            s => self.build(s, source)?,
+        };
+        let [shift, angle] = self.eval_start_jitter;
+        if self.eval_repeats > 1 || shift > 0.0 || angle > 0.0 {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.rotation_seed ^ 0x0057_A127);
+            rng.set_stream(EVAL_SPLITS.iter().position(|&s| s == split).unwrap_or(0) as u64);
+            let jittered = |t: Task, rng: &mut ChaCha8Rng| {
+                if shift > 0.0 || angle > 0.0 {
+                    t.with_start_jitter(shift, angle.to_radians(), rng)
+                } else {
+                    t
+                }
+            };
+            set.tasks = set
+                .tasks
+                .iter()
+                .flat_map(|&t| std::iter::repeat_n(t, self.eval_repeats))
+                .map(|t| jittered(t, &mut rng))
+                .collect();
+            set.features = None;
+        }
+        Ok(set)
+    }
+
+    /// Evaluation tasks of the training objects: the same objects with fresh rotations, or the
+    /// training tasks themselves with `eval_train_tasks`.
     pub fn train_eval(&self, train: &TaskSet) -> TaskSet {
+        if self.eval_train_tasks {
+            return TaskSet {
+                objects: train.objects.clone(),
+                tasks: train.tasks.clone(),
+                features: None,
+            };
+        }
         let objects = evenly(train.objects.clone(), self.eval_objects);
         let tasks = task_grid(
             objects.len(),

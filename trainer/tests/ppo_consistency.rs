@@ -26,12 +26,45 @@ fn a_tiny_learning_rate_leaves_ratios_at_one() {
     let par = faer::Par::Seq;
     for _ in 0..3 {
         runner
-            .collect(&mut ac, &set, &mut buf, &mut rng, 0.96, 1.0, par)
+            .collect(&mut ac, &set, &mut buf, &mut rng, &cfg.ppo, par)
             .unwrap();
         let s = ppo_update(&mut ac, &mut adam, &mut buf, &cfg.ppo, &mut rng, par).unwrap();
         println!("{s:?}");
         assert_eq!(s.clip_fraction, 0.0, "{s:?}");
         assert!(s.kl < 1e-6, "{s:?}");
+    }
+}
+
+/// `ppo.normalize_observations = false` (the released code's raw observations) leaves the
+/// normaliser at its initial identity, so the networks see the raw observations clipped; the
+/// default updates it from the first rollout on.
+#[test]
+fn the_observation_normaliser_is_updated_only_when_enabled() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
+    let mut cfg = TrainConfig::from_toml_file(&path).unwrap();
+    assert!(cfg.ppo.normalize_observations, "the default");
+    let model = load_hand(&cfg).unwrap();
+    let set = cfg.tasks.build(Split::Train, "tiny").unwrap();
+    for normalize in [true, false] {
+        cfg.ppo.normalize_observations = normalize;
+        let (mut ac, _) = fresh_model(&cfg);
+        let initial = ac.norm.clone();
+        let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, model.clone());
+        let mut buf =
+            RolloutBuffer::new(cfg.ppo.rollout_steps, cfg.ppo.num_envs, OBS_DIM, ACTION_DIM);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        runner
+            .collect(&mut ac, &set, &mut buf, &mut rng, &cfg.ppo, faer::Par::Seq)
+            .unwrap();
+        assert_eq!(ac.norm != initial, normalize, "normalize = {normalize}");
+        if !normalize {
+            let clip = cfg.ppo.clip_observations;
+            let raw: Vec<f32> = buf.raw_obs.iter().map(|v| v.clamp(-clip, clip)).collect();
+            assert_eq!(
+                buf.obs, raw,
+                "the networks saw the clipped raw observations"
+            );
+        }
     }
 }
 

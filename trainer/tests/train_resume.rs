@@ -41,8 +41,9 @@ fn metrics_without_timing(run: &Path) -> Vec<String> {
         .into_iter()
         .map(|mut v| {
             let o = v.as_object_mut().unwrap();
-            o.remove("wall_s");
-            o.remove("steps_per_s");
+            for k in ["wall_s", "steps_per_s", "sim_s", "policy_s", "update_s"] {
+                o.remove(k);
+            }
             v.to_string()
         })
         .collect()
@@ -233,4 +234,56 @@ fn warm_start_is_reproducible_across_the_hand_over_to_ppo() {
         e.contains("iter-000004") && e.contains("warm_start_dagger"),
         "{e}"
     );
+}
+
+/// Desynchronised episodes (the released code's random first-episode lengths): the envs really run
+/// out of phase, a checkpoint taken in mid-episode stores every env's episode state, and a run
+/// killed there resumes to the uninterrupted weights and metrics.
+#[test]
+fn desynchronised_training_killed_mid_episode_resumes_bit_identically() {
+    use unidex_trainer::train::runner_file::{load_runner_state, runner_path};
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny();
+    cfg.ppo.desync_episodes = true;
+    cfg.train.iterations = 9;
+    cfg.train.checkpoint_every = 3; // not a multiple of the 2 iterations of an episode
+    cfg.validate("desync").unwrap();
+    let full = dir.path().join("full");
+    train_ppo(&cfg, &full, false, None, &mut Quiet).unwrap();
+    let ck = RunDir::new(&full).latest().unwrap().unwrap();
+    let state = load_runner_state(&runner_path(&ck)).unwrap();
+    assert!(state.started);
+    assert!(
+        state.steps.windows(2).any(|w| w[0] != w[1]),
+        "envs in phase: {:?}",
+        state.steps
+    );
+    assert!(state.lengths.iter().all(|&l| l <= cfg.env.episode_length));
+
+    let part = dir.path().join("part");
+    train_ppo(&cfg, &part, false, Some(5), &mut Quiet).unwrap();
+    assert_eq!(RunDir::new(&part).checkpoint_iterations().unwrap(), vec![3]);
+    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
+    assert_eq!(weights_hash(&full), weights_hash(&part));
+    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
+    // The same run with synchronised episodes trains other weights.
+    let mut sync = cfg.clone();
+    sync.ppo.desync_episodes = false;
+    sync.train.iterations = 8;
+    sync.train.checkpoint_every = 4;
+    let s = dir.path().join("sync");
+    train_ppo(&sync, &s, false, None, &mut Quiet).unwrap();
+    assert_ne!(weights_hash(&full), weights_hash(&s));
+    // A damaged runner state is an error naming its file.
+    let stopped = dir.path().join("stopped");
+    train_ppo(&cfg, &stopped, false, Some(4), &mut Quiet).unwrap();
+    std::fs::write(
+        runner_path(&RunDir::new(&stopped).checkpoint_path(3)),
+        b"junk",
+    )
+    .unwrap();
+    let e = train_ppo(&cfg, &stopped, true, None, &mut Quiet)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("runner.safetensors"), "{e}");
 }

@@ -31,7 +31,7 @@ pub fn dagger_iteration(
     rng: &mut ChaCha8Rng,
     par: Par,
 ) -> Result<(EpisodeStats, DistillLoss)> {
-    let stats = runner.collect(student, set, buf, rng, cfg.gamma, cfg.clip_actions, par)?;
+    let stats = runner.collect(student, set, buf, rng, cfg, par)?;
     let n = buf.len();
     buf.compute_returns(cfg.gamma, cfg.gae_lambda)?;
     let (od, ad) = (buf.obs_dim, buf.act_dim);

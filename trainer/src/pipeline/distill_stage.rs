@@ -22,6 +22,7 @@ use crate::distill::{dagger_iteration, DaggerBuffer};
 use crate::ppo::{ActorCritic, RolloutBuffer, UpdateStats};
 use crate::runner::EnvRunner;
 use crate::train::run_dir::{RngState, TrainState, STATE_FORMAT, STATE_VERSION};
+use crate::train::runner_file::{restore_runner_from, save_runner_into};
 use crate::train::{fresh_model, IterationMetrics, PpoClock, Progress, RunDir};
 use crate::{Result, TrainError};
 
@@ -92,6 +93,9 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
     }
     let teacher_of = |task: usize| index[spec.assignment[task]];
     let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, env.shared.model.clone());
+    if let Some(dir) = run.latest()? {
+        restore_runner_from(&dir, &mut runner, train)?;
+    }
     let mut buf = RolloutBuffer::new(
         p.dagger_rollout_steps,
         cfg.ppo.num_envs,
@@ -125,6 +129,7 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
             iteration: clock.iteration,
             env_steps: clock.env_steps,
             success_rate: (st.episodes > 0).then(|| st.success_rate()),
+            sticky_success_rate: (st.episodes > 0).then(|| st.sticky_success_rate()),
             episode_reward: (st.episodes > 0).then(|| st.mean_reward()),
             step_reward: buf.rewards.iter().map(|&r| r as f64).sum::<f64>() / buf.len() as f64,
             update: UpdateStats {
@@ -135,6 +140,9 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
                 ..Default::default()
             },
             steps_per_s: st.env_steps as f64 / dt.max(1e-9),
+            sim_s: st.sim_s,
+            policy_s: st.policy_s,
+            update_s: (dt - st.sim_s - st.policy_s).max(0.0),
         };
         let mut line = serde_json::to_value(&m).expect("metrics serialise");
         line["action_loss"] = serde_json::json!(loss.action);
@@ -145,7 +153,6 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
         env.progress.iteration(&m);
         let i = clock.iteration;
         if i == total || i.is_multiple_of(cfg.train.checkpoint_every) {
-            debug_assert!(runner.at_episode_boundary());
             let state = TrainState {
                 format: STATE_FORMAT.into(),
                 version: STATE_VERSION,
@@ -161,7 +168,10 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
                 &state,
                 &cfg,
                 cfg.train.keep_checkpoints,
-                &|tmp| data.save(&tmp.join(BUFFER_FILE)),
+                &|tmp| {
+                    data.save(&tmp.join(BUFFER_FILE))?;
+                    save_runner_into(tmp, &runner, cfg.ppo.desync_episodes)
+                },
             )?;
         }
         if env.should_stop(i) && i < total {

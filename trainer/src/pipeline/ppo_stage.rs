@@ -19,8 +19,9 @@ use crate::ppo::RolloutBuffer;
 use crate::runner::EnvRunner;
 use crate::train::run_dir::write_atomic;
 use crate::train::{
-    fresh_model, log_iteration, ppo_iteration, save_ppo_checkpoint, save_warm_checkpoint,
-    warm_start_step, PpoClock, Progress, RunDir, WarmStart,
+    fresh_model, log_iteration, ppo_iteration, runner_file::restore_runner_from,
+    save_ppo_checkpoint, save_warm_checkpoint, warm_start_step, PpoClock, Progress, RunDir,
+    WarmStart,
 };
 use crate::{Result, TrainError};
 
@@ -96,6 +97,9 @@ pub(crate) fn run(env: &mut StageEnv, spec: &PpoStage, par: Par) -> Result<Ran> 
     let saturated = |s: &[Option<f64>]| spec.rule.is_some_and(|r| r.saturated(s));
     let mut done = saturated(&success);
     let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, env.shared.model.clone());
+    if let Some(dir) = run.latest()? {
+        restore_runner_from(&dir, &mut runner, &set)?;
+    }
     let mut buf = RolloutBuffer::new(cfg.ppo.rollout_steps, cfg.ppo.num_envs, OBS_DIM, ACTION_DIM);
     let mut warm = if dagger {
         WarmStart::open(&cfg, run.latest()?.as_deref(), clock.iteration)?
@@ -149,8 +153,7 @@ pub(crate) fn run(env: &mut StageEnv, spec: &PpoStage, par: Par) -> Result<Ran> 
         let i = clock.iteration;
         let end = done || i == spec.iterations;
         if end || i.is_multiple_of(cfg.train.checkpoint_every) {
-            debug_assert!(runner.at_episode_boundary());
-            save_ppo_checkpoint(&run, &ac, &adam, &rng, clock, &cfg)?;
+            save_ppo_checkpoint(&run, &ac, &adam, &rng, clock, &cfg, &runner)?;
         }
         if env.should_stop(i) && !end {
             return Ok(Ran::Stopped);

@@ -24,8 +24,11 @@ pub struct PpoConfig {
     pub gae_lambda: f32,
     /// Entropy coefficient. Default 0.
     pub entropy_coef: f32,
-    /// Value-loss coefficient. Default 1.0.
+    /// Value-loss coefficient. Default 1.0 (the released code: 2.0).
     pub value_coef: f32,
+    /// Clip the value loss (`max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²)`); `false` gives
+    /// the plain squared error of the released code. Default true.
+    pub clip_value: bool,
     /// Global gradient-norm clip. Default 1.0.
     pub max_grad_norm: f32,
     /// Initial learning rate. Default 3e-4.
@@ -33,14 +36,26 @@ pub struct PpoConfig {
     /// Desired KL of the adaptive learning-rate schedule. Default 0.016, the value of the
     /// released UniDexGrasp code; Table 5 prints 0.16. Set `0` to keep the rate fixed.
     pub desired_kl: f32,
+    /// Lower bound of the adaptive learning rate. Default 1e-6 (the released code: 1e-5).
+    pub lr_min: f32,
+    /// Upper bound of the adaptive learning rate. Default 1e-2.
+    pub lr_max: f32,
     /// Initial policy standard deviation (learned log-std). Default 0.8.
     pub init_std: f32,
+    /// Keep a running mean and variance of the observations and normalise with them; `false`
+    /// feeds the raw observations (only clipped), as the released code does. Default true.
+    pub normalize_observations: bool,
     /// Observation clip after normalisation. Default 5.
     pub clip_observations: f32,
     /// Action clip. Default 1.
     pub clip_actions: f32,
     /// Hidden layer widths of actor and critic (ELU). Default [1024, 1024, 512, 512].
     pub hidden: Vec<usize>,
+    /// Start each env's first episode at a random step in `[0, episode_length)` (seeded), so
+    /// envs run out of phase and every rollout mixes all phases of an episode, as the released
+    /// code does; afterwards every env resets on its own when its episode ends. Default false
+    /// (all envs reset together).
+    pub desync_episodes: bool,
 }
 
 impl Default for PpoConfig {
@@ -55,13 +70,18 @@ impl Default for PpoConfig {
             gae_lambda: 0.95,
             entropy_coef: 0.0,
             value_coef: 1.0,
+            clip_value: true,
             max_grad_norm: 1.0,
             learning_rate: 3e-4,
             desired_kl: 0.016,
+            lr_min: 1e-6,
+            lr_max: 1e-2,
             init_std: 0.8,
+            normalize_observations: true,
             clip_observations: 5.0,
             clip_actions: 1.0,
             hidden: vec![1024, 1024, 512, 512],
+            desync_episodes: false,
         }
     }
 }
@@ -91,6 +111,15 @@ impl PpoConfig {
             return bad(
                 "learning_rate",
                 "learning_rate, init_std and clip_range must be positive",
+            );
+        }
+        if !(self.lr_min > 0.0 && self.lr_max >= self.lr_min && self.lr_max.is_finite()) {
+            return bad("lr_min", "expected 0 < lr_min <= lr_max");
+        }
+        if !(self.learning_rate >= self.lr_min && self.learning_rate <= self.lr_max) {
+            return bad(
+                "learning_rate",
+                "expected lr_min <= learning_rate <= lr_max",
             );
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {

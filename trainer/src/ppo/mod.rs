@@ -15,5 +15,4 @@ pub use gae::gae;
 pub use normalizer::RunningNorm;
 pub use update::{
     minibatch_kl, minibatch_loss_and_grad, permutation, ppo_update, MinibatchLoss, UpdateStats,
-    LR_RANGE,
 };

@@ -1,5 +1,5 @@
 //! One PPO update (Schulman et al. 2017) on a collected rollout: advantages, then minibatch epochs of
-//! the clipped surrogate with a clipped value loss and the KL-adaptive learning rate.
+//! the clipped surrogate with a (by default clipped) value loss and the KL-adaptive learning rate.
 
 use faer::Par;
 use rand::Rng;
@@ -10,9 +10,6 @@ use super::actor_critic::{gaussian_kl, gaussian_log_prob, ActorCritic};
 use super::{PpoConfig, RolloutBuffer};
 use crate::nn::{Adam, Layer, Parameters, Tensor};
 use crate::Result;
-
-/// Smallest and largest learning rate of the KL-adaptive schedule.
-pub const LR_RANGE: (f32, f32) = (1e-6, 1e-2);
 
 /// What one update did (means over its minibatches).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -58,11 +55,12 @@ fn normalize_advantages(adv: &mut [f32]) {
 ///
 /// Per minibatch of size `B`, with `r = exp(log π − log π_old)` and normalised advantages `A`:
 /// `L = −(1/B) Σ min(r A, clip(r, 1 − ε, 1 + ε) A)`
-/// ` + c_v (1/B) Σ max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²) − c_e H[π]`,
+/// ` + c_v (1/B) Σ max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²) − c_e H[π]`
+/// (with `cfg.clip_value = false` the value term is `c_v (1/B) Σ (V − R)²`),
 /// gradients by hand (`∂ log π/∂μ = (a − μ)/σ²`, `∂ log π/∂ log σ = ((a − μ)/σ)² − 1`), global-norm
 /// clipping and Adam. When `cfg.desired_kl > 0` the learning rate is divided by 1.5 when the minibatch KL
 /// exceeds `2 · desired_kl` and multiplied by 1.5 when it is below `desired_kl / 2` (the schedule of the
-/// released UniDexGrasp code), within [`LR_RANGE`].
+/// released UniDexGrasp code), within `[cfg.lr_min, cfg.lr_max]`.
 pub fn ppo_update(
     ac: &mut ActorCritic,
     adam: &mut Adam,
@@ -86,9 +84,9 @@ pub fn ppo_update(
                 // KL-adaptive learning rate, measured on this minibatch before its step.
                 let kl = minibatch_kl(ac, buf, batch, par);
                 if kl > 2.0 * cfg.desired_kl as f64 {
-                    adam.lr = (adam.lr / 1.5).max(LR_RANGE.0);
+                    adam.lr = (adam.lr / 1.5).max(cfg.lr_min);
                 } else if kl < 0.5 * cfg.desired_kl as f64 && kl > 0.0 {
-                    adam.lr = (adam.lr * 1.5).min(LR_RANGE.1);
+                    adam.lr = (adam.lr * 1.5).min(cfg.lr_max);
                 }
                 kl_before = Some(kl);
             }
@@ -215,8 +213,8 @@ pub fn minibatch_loss_and_grad(
         let (vo, ret) = (buf.values[i], buf.returns[i]);
         let vc = vo + (v[r] - vo).clamp(-eps, eps);
         let (e1, e2) = ((v[r] - ret).powi(2), (vc - ret).powi(2));
-        out.value += e1.max(e2) as f64;
-        let g = if e1 >= e2 {
+        out.value += if cfg.clip_value { e1.max(e2) } else { e1 } as f64;
+        let g = if !cfg.clip_value || e1 >= e2 {
             2.0 * (v[r] - ret)
         } else if (v[r] - vo).abs() < eps {
             2.0 * (vc - ret)
@@ -306,11 +304,50 @@ mod tests {
     /// matches central finite differences, for parameters of the actor, the critic and `log σ`.
     #[test]
     fn ppo_loss_gradient_matches_finite_differences() {
+        check_ppo_gradient(true);
+    }
+
+    /// The same with the released code's unclipped value loss, whose value differs from the clipped
+    /// one on this batch.
+    #[test]
+    fn ppo_loss_gradient_without_value_clipping_matches_finite_differences() {
+        let value = |clip_value| {
+            let mut rng = ChaCha8Rng::seed_from_u64(11);
+            let cfg = PpoConfig {
+                hidden: vec![6],
+                clip_value,
+                ..Default::default()
+            };
+            let (od, ad, n) = (4, 3, 12);
+            let mut ac = ActorCritic::new(od, ad, &cfg, &mut rng);
+            let mut buf = RolloutBuffer::new(1, n, od, ad);
+            buf.obs = (0..n * od).map(|i| (i as f32 * 0.37).sin()).collect();
+            buf.actions = vec![0.1; n * ad];
+            buf.mean = vec![0.0; n * ad];
+            buf.log_std = vec![0.0; ad];
+            buf.log_prob = vec![0.0; n];
+            buf.values = (0..n).map(|i| 3.0 * (i as f32).cos()).collect();
+            buf.returns = (0..n).map(|i| (i as f32 * 0.5).sin()).collect();
+            buf.advantages = vec![0.0; n];
+            let batch: Vec<usize> = (0..n).collect();
+            minibatch_loss_and_grad(&mut ac, &buf, &batch, &cfg, Par::Seq).value
+        };
+        assert!(
+            value(true) > value(false),
+            "{} vs {}",
+            value(true),
+            value(false)
+        );
+        check_ppo_gradient(false);
+    }
+
+    fn check_ppo_gradient(clip_value: bool) {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let cfg = PpoConfig {
             hidden: vec![6],
             entropy_coef: 0.01,
             clip_range: 0.2,
+            clip_value,
             ..Default::default()
         };
         let (od, ad, n) = (4, 3, 12);

@@ -121,14 +121,20 @@ impl TrainConfig {
         self.ppo.validate(source)?;
         self.tasks.validate(source)?;
         let (len, t) = (self.env.episode_length, self.ppo.rollout_steps);
-        if !len.is_multiple_of(t) {
-            return bad(
-                "ppo.rollout_steps",
-                format!("must divide env.episode_length ({len}): checkpoints are taken between episodes"),
-            );
-        }
-        let e = len / t;
         let l = &self.train;
+        // Synchronised episodes are checkpointed between episodes; desynchronised ones have no
+        // such point (the runner's episode state goes into the checkpoint instead).
+        let e = if self.ppo.desync_episodes {
+            1
+        } else {
+            if !len.is_multiple_of(t) {
+                return bad(
+                    "ppo.rollout_steps",
+                    format!("must divide env.episode_length ({len}): checkpoints are taken between episodes"),
+                );
+            }
+            len / t
+        };
         if l.checkpoint_every == 0 || !l.checkpoint_every.is_multiple_of(e) {
             return bad(
                 "train.checkpoint_every",
@@ -139,6 +145,12 @@ impl TrainConfig {
             return bad(
                 "train.iterations",
                 format!("must be a positive multiple of {e} iterations (one episode)"),
+            );
+        }
+        if self.ppo.desync_episodes && self.warm_start.teacher != super::WarmTeacher::None {
+            return bad(
+                "ppo.desync_episodes",
+                "the warm start runs whole synchronised episodes; turn one of them off".into(),
             );
         }
         let g = &self.geometry;
@@ -159,6 +171,7 @@ impl TrainConfig {
         let w = &self.warm_start;
         if w.teacher != super::WarmTeacher::None {
             // A pipeline's DAgger-learner stages set their own rounds.
+            let e = len / t;
             if w.rounds * e > l.iterations && self.pipeline.is_none() {
                 return bad(
                     "warm_start.rounds",
@@ -223,5 +236,13 @@ mod tests {
         let again = TrainConfig::from_toml_str(&cfg.to_toml(), "again").unwrap();
         assert_eq!(cfg, again);
         assert_eq!(cfg.ppo.desired_kl, 0.016);
+        // The PPO options of the released code, at the defaults of the measured runs.
+        let p = &cfg.ppo;
+        assert!(p.clip_value && p.normalize_observations && !p.desync_episodes);
+        assert_eq!((p.value_coef, p.lr_min, p.lr_max), (1.0, 1e-6, 1e-2));
+        assert_eq!(
+            cfg.env.reward.kind,
+            unidex_sim::config::RewardKind::Released
+        );
     }
 }

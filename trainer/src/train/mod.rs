@@ -4,6 +4,7 @@ mod config;
 mod geometry_stage;
 mod ppo_run;
 pub mod run_dir;
+pub mod runner_file;
 mod warm_start;
 
 pub use config::{LoopConfig, TrainConfig};

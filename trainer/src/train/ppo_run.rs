@@ -15,6 +15,7 @@ use unidex_sim::objects::Split;
 use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
 
 use super::run_dir::{RngState, RunDir, TrainState, STATE_FORMAT, STATE_VERSION};
+use super::runner_file::{restore_runner_from, save_runner_into};
 use super::TrainConfig;
 use crate::nn::Adam;
 use crate::ppo::{ppo_update, ActorCritic, PpoConfig, RolloutBuffer, UpdateStats};
@@ -29,8 +30,11 @@ pub struct IterationMetrics {
     pub iteration: usize,
     /// Control steps collected so far.
     pub env_steps: u64,
-    /// Success rate of the episodes that ended in this iteration (`null` if none ended).
+    /// Success rate (at the last step) of the episodes that ended in this iteration (`null` if
+    /// none ended).
     pub success_rate: Option<f64>,
+    /// Sticky success rate (at some step) of those episodes.
+    pub sticky_success_rate: Option<f64>,
     /// Mean total reward of those episodes.
     pub episode_reward: Option<f64>,
     /// Mean per-step reward of this rollout.
@@ -40,6 +44,12 @@ pub struct IterationMetrics {
     pub update: UpdateStats,
     /// Control steps per second of this iteration (collection + update; informational).
     pub steps_per_s: f64,
+    /// Seconds of this iteration spent in the simulator (env steps and resets; informational).
+    pub sim_s: f64,
+    /// Seconds spent in the rollout's policy forward passes and sampling (informational).
+    pub policy_s: f64,
+    /// Seconds spent in the PPO update (advantages and minibatch epochs; informational).
+    pub update_s: f64,
 }
 
 /// Receives progress (the CLI draws a progress bar; tests ignore it).
@@ -63,10 +73,17 @@ pub struct SplitResult {
     pub split: String,
     /// Episodes run.
     pub episodes: usize,
-    /// Successful episodes.
+    /// Successful episodes: the object within λ_0 of the lift target at the last step (sec. 5.1).
     pub successes: usize,
     /// `successes / episodes`.
     pub success_rate: f64,
+    /// Episodes whose object was within λ_0 of the target at some step (the released code's
+    /// sticky success).
+    #[serde(default)]
+    pub sticky_successes: usize,
+    /// `sticky_successes / episodes`.
+    #[serde(default)]
+    pub sticky_success_rate: f64,
     /// Mean episode reward.
     pub mean_reward: f64,
 }
@@ -160,9 +177,11 @@ pub fn ppo_iteration(
     par: Par,
 ) -> Result<IterationMetrics> {
     let t0 = Instant::now();
-    let st: EpisodeStats = runner.collect(ac, set, buf, rng, cfg.gamma, cfg.clip_actions, par)?;
+    let st: EpisodeStats = runner.collect(ac, set, buf, rng, cfg, par)?;
     let step_reward = buf.rewards.iter().map(|&r| r as f64).sum::<f64>() / buf.rewards.len() as f64;
+    let t_update = Instant::now();
     let update = ppo_update(ac, adam, buf, cfg, rng, par)?;
+    let update_s = t_update.elapsed().as_secs_f64();
     clock.iteration += 1;
     clock.env_steps += st.env_steps as u64;
     let dt = t0.elapsed().as_secs_f64();
@@ -171,10 +190,14 @@ pub fn ppo_iteration(
         iteration: clock.iteration,
         env_steps: clock.env_steps,
         success_rate: (st.episodes > 0).then(|| st.success_rate()),
+        sticky_success_rate: (st.episodes > 0).then(|| st.sticky_success_rate()),
         episode_reward: (st.episodes > 0).then(|| st.mean_reward()),
         step_reward,
         update,
         steps_per_s: st.env_steps as f64 / dt.max(1e-9),
+        sim_s: st.sim_s,
+        policy_s: st.policy_s,
+        update_s,
     })
 }
 
@@ -185,8 +208,9 @@ pub fn log_iteration(run: &RunDir, m: &IterationMetrics, wall_s: f64) -> Result<
     run.append_metrics(&line)
 }
 
-/// Writes a complete checkpoint of a PPO loop (taken between episodes): networks, Adam, the
-/// normaliser, the RNG position and `clock`; keeps the newest `cfg.train.keep_checkpoints`.
+/// Writes a complete checkpoint of a PPO loop: networks, Adam, the normaliser, the RNG position,
+/// `clock` and, when an env is in mid-episode or episodes are desynchronised, the runner's
+/// per-env episode state ([`super::runner_file`]); keeps the newest `cfg.train.keep_checkpoints`.
 pub fn save_ppo_checkpoint(
     run: &RunDir,
     ac: &ActorCritic,
@@ -194,8 +218,11 @@ pub fn save_ppo_checkpoint(
     rng: &ChaCha8Rng,
     clock: PpoClock,
     cfg: &TrainConfig,
+    runner: &EnvRunner,
 ) -> Result<std::path::PathBuf> {
-    save_ppo_checkpoint_with(run, ac, adam, rng, clock, cfg, &|_| Ok(()))
+    save_ppo_checkpoint_with(run, ac, adam, rng, clock, cfg, &|dir| {
+        save_runner_into(dir, runner, cfg.ppo.desync_episodes)
+    })
 }
 
 /// [`save_ppo_checkpoint`] with `extra` files written into the checkpoint folder before it is
@@ -289,11 +316,13 @@ fn train_inner(
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     rng.set_stream(2);
     let mut clock = PpoClock::default();
+    let mut resumed_from = None;
     if resume {
         if let Some((st, dir)) = run.restore_latest(&mut ac, &mut adam)? {
             rng = st.rng.restore(&dir)?;
             clock = PpoClock::of(&st);
             progress.message(&format!("resumed from {}", dir.display()));
+            resumed_from = Some(dir);
         }
         run.truncate_metrics(clock.iteration)?;
     } else if run.metrics_path().exists() {
@@ -301,6 +330,9 @@ fn train_inner(
     }
 
     let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, model.clone());
+    if let Some(dir) = &resumed_from {
+        restore_runner_from(dir, &mut runner, &train_set)?;
+    }
     let mut buf = RolloutBuffer::new(cfg.ppo.rollout_steps, cfg.ppo.num_envs, OBS_DIM, ACTION_DIM);
     let total = cfg.train.iterations;
     let end = stop_after.map_or(total, |s| (clock.iteration + s).min(total));
@@ -360,8 +392,7 @@ fn train_inner(
         progress.iteration(&m);
         let iteration = clock.iteration;
         if iteration.is_multiple_of(cfg.train.checkpoint_every) || iteration == total {
-            debug_assert!(runner.at_episode_boundary());
-            save_ppo_checkpoint(&run, &ac, &adam, &rng, clock, cfg)?;
+            save_ppo_checkpoint(&run, &ac, &adam, &rng, clock, cfg, &runner)?;
         }
     }
     let PpoClock {
@@ -413,10 +444,7 @@ pub fn evaluate_splits(
     };
     let mut out = Vec::new();
     for split in EVAL_SPLITS {
-        let mut set = match split {
-            Split::Train => cfg.tasks.train_eval(train_set),
-            s => cfg.tasks.build(s, source)?,
-        };
+        let mut set = cfg.tasks.eval_set(split, train_set, source)?;
         if let Some(ae) = encoder.as_deref_mut() {
             set.features = Some(super::task_features(ae, cfg, model.clone(), &set, par)?);
         }
@@ -427,25 +455,37 @@ pub fn evaluate_splits(
             episodes: st.episodes,
             successes: st.successes,
             success_rate: st.success_rate(),
+            sticky_successes: st.sticky_successes,
+            sticky_success_rate: st.sticky_success_rate(),
             mean_reward: st.mean_reward(),
         });
     }
     Ok(out)
 }
 
-/// The evaluation as a markdown table (the layout of Table 1).
+/// The evaluation as a markdown table (the layout of Table 1): `success` is the object at the
+/// lift target at the episode's last step (the figure reported everywhere), `sticky` at some step.
 pub fn eval_markdown(eval: &[SplitResult]) -> String {
-    let mut s = String::from("| split | episodes | success |\n|---|---:|---:|\n");
+    let mut s = String::from(
+        "| split | episodes | success (last step) | sticky (any step) |\n|---|---:|---:|---:|\n",
+    );
     for r in eval {
         s.push_str(&format!(
-            "| {} | {} | {:.1}% ({}/{}) |\n",
+            "| {} | {} | {:.1}% ({}/{}) | {:.1}% ({}/{}) |\n",
             r.split,
             r.episodes,
             100.0 * r.success_rate,
             r.successes,
+            r.episodes,
+            100.0 * r.sticky_success_rate,
+            r.sticky_successes,
             r.episodes
         ));
     }
+    s.push_str(
+        "\nsuccess: the object within λ_0 of its lift target at the last step (the figure \
+         reported); sticky: within λ_0 at some step of the episode (the released code's success).\n",
+    );
     s
 }
 

@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 mod export_cmd;
+mod probe_cmd;
 mod train_cmd;
 
 use anyhow::{bail, Context, Result};
@@ -107,6 +108,22 @@ enum Command {
         /// Drop poses per evaluated object (default: the config's `tasks.eval_rotations`).
         #[arg(long)]
         rotations: Option<usize>,
+    },
+    /// The exploration probe: episodes of zero-mean Gaussian actions on a config's first training
+    /// task, printing the palm's angular speed, its angle from palm-down and the wrist's drift.
+    Probe {
+        /// Training config (TOML) whose env and first training task are probed; defaults if omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Episodes.
+        #[arg(long, default_value_t = 16)]
+        episodes: usize,
+        /// Standard deviation of every action entry (PPO's initial σ is 0.8).
+        #[arg(long, default_value_t = 0.8)]
+        sigma: f32,
+        /// Seed of the action noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
     /// Redraw a run's learning curve (RUN/learning_curve.png) from its metrics, also while it trains.
     Plot {
@@ -348,6 +365,12 @@ fn main() -> Result<()> {
             rotations,
         } => train_cmd::eval(&run, checkpoint.as_deref(), rotations),
         Command::Plot { run } => train_cmd::plot(&run),
+        Command::Probe {
+            config,
+            episodes,
+            sigma,
+            seed,
+        } => probe_cmd::probe(config.as_deref(), episodes, sigma, seed),
         Command::Export {
             run,
             out,

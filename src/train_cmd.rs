@@ -28,8 +28,9 @@ impl Progress for Bar {
             self.last_success = m.success_rate;
         }
         self.bar.set_position(m.iteration as u64);
+        let total = (m.sim_s + m.policy_s + m.update_s).max(1e-9);
         self.bar.set_message(format!(
-            "success {} | step reward {:.3} | kl {:.4} lr {:.1e} σ {:.2} | {:.0} steps/s | {} steps",
+            "success {} | step reward {:.3} | kl {:.4} lr {:.1e} σ {:.2} | {:.0} steps/s (sim {:.0}% policy {:.0}% update {:.0}%) | {} steps",
             self.last_success
                 .map(|s| format!("{:.1}%", 100.0 * s))
                 .unwrap_or_else(|| "  -  ".into()),
@@ -38,6 +39,9 @@ impl Progress for Bar {
             m.update.learning_rate,
             m.update.mean_std,
             m.steps_per_s,
+            100.0 * m.sim_s / total,
+            100.0 * m.policy_s / total,
+            100.0 * m.update_s / total,
             m.env_steps
         ));
     }

@@ -16,6 +16,27 @@ pub fn golden_path(blob: &Path) -> PathBuf {
     blob.with_file_name(format!("{stem}.golden.json"))
 }
 
+/// A file beside `blob` with `suffix` after its stem: `policy.udx` → `policy.<suffix>`.
+fn beside(blob: &Path, suffix: &str) -> PathBuf {
+    let stem = blob
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "policy".into());
+    blob.with_file_name(format!("{stem}.{suffix}"))
+}
+
+/// The run config written beside `blob` (`policy.run.toml`): what a host needs besides the blob
+/// to run it as trained (the geometry feature's settings and the env it was trained in).
+pub fn run_config_path(blob: &Path) -> PathBuf {
+    beside(blob, "run.toml")
+}
+
+/// The frozen point-cloud encoder written beside the blob of a geometry-conditioned run
+/// (`policy.encoder.safetensors`, the run's encoder checkpoint as it is).
+pub fn encoder_path(blob: &Path) -> PathBuf {
+    beside(blob, "encoder.safetensors")
+}
+
 /// Runs `unidex export`.
 pub fn export(run: &Path, out: &Path, episodes: usize) -> Result<()> {
     let dir = RunDir::new(run);
@@ -26,9 +47,10 @@ pub fn export(run: &Path, out: &Path, episodes: usize) -> Result<()> {
     let mut set = cfg
         .tasks
         .build(Split::Train, &dir.config_path().display().to_string())?;
-    if let Some(mut ae) = unidex_trainer::train::load_encoder(&cfg, &dir)? {
+    let mut encoder = unidex_trainer::train::load_encoder(&cfg, &dir)?;
+    if let Some(ae) = encoder.as_mut() {
         set.features = Some(unidex_trainer::train::task_features(
-            &mut ae,
+            ae,
             &cfg,
             model.clone(),
             &set,
@@ -49,6 +71,20 @@ pub fn export(run: &Path, out: &Path, episodes: usize) -> Result<()> {
     let gp = golden_path(out);
     let json = serde_json::to_vec_pretty(&golden)?;
     unidex_trainer::train::run_dir::write_atomic(&gp, &json)?;
+    // Everything a host needs to deploy the blob without the run folder: the run's config and,
+    // for a geometry-conditioned run, its frozen encoder (the features z are computed from them).
+    let rc = run_config_path(out);
+    unidex_trainer::train::run_dir::write_atomic(&rc, cfg.to_toml().as_bytes())?;
+    if encoder.is_some() {
+        let src = unidex_trainer::train::encoder_file(&cfg, &dir);
+        let bytes = std::fs::read(&src).with_context(|| format!("reading {}", src.display()))?;
+        unidex_trainer::train::run_dir::write_atomic(&encoder_path(out), &bytes)?;
+        println!(
+            "{}: the frozen point-cloud encoder; {}: the run's config",
+            encoder_path(out).display(),
+            rc.display()
+        );
+    }
     println!(
         "{}: {} bytes, iteration {} of {}; {} golden vectors in {}; max |int8 − f32| = {:.4} of the half-range",
         out.display(),

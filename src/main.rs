@@ -207,32 +207,53 @@ fn rollout(
     meshes: Vec<UserMesh>,
     record_points: bool,
 ) -> Result<()> {
-    let run_cfg = if policy != "scripted" && Path::new(policy).is_dir() {
+    let is_run = policy != "scripted" && Path::new(policy).is_dir();
+    let blob_cfg = export_cmd::run_config_path(Path::new(policy));
+    let run_cfg = if is_run {
         Some(
             unidex_trainer::train::RunDir::new(Path::new(policy))
                 .load_config()
                 .with_context(|| format!("--policy {policy}"))?,
         )
+    } else if policy != "scripted" && blob_cfg.exists() {
+        // An exported blob with the run's config beside it (`unidex export` writes both).
+        Some(
+            unidex_trainer::train::TrainConfig::from_toml_file(&blob_cfg)
+                .with_context(|| format!("--policy {policy}: reading {}", blob_cfg.display()))?,
+        )
     } else {
         None
     };
-    // A geometry-conditioned run: its frozen encoder gives every episode's task its z.
+    // A geometry-conditioned policy: its frozen encoder gives every episode's task its z (from
+    // the run folder, or from the file `unidex export` wrote beside the blob).
     let mut encoder = match &run_cfg {
-        Some(c) => unidex_trainer::train::load_encoder(
+        Some(c) if is_run => unidex_trainer::train::load_encoder(
             c,
             &unidex_trainer::train::RunDir::new(Path::new(policy)),
         )
         .with_context(|| format!("--policy {policy}: loading the run's point-cloud encoder"))?,
-        None => None,
+        Some(c) if c.geometry.enabled => {
+            let path = export_cmd::encoder_path(Path::new(policy));
+            Some(
+                unidex_trainer::train::load_encoder_file(c, &path).with_context(|| {
+                    format!(
+                        "--policy {policy}: {} says the policy needs the geometry feature; loading its encoder {}",
+                        blob_cfg.display(),
+                        path.display()
+                    )
+                })?,
+            )
+        }
+        _ => None,
     };
     let cfg = match (&config, &run_cfg) {
         (Some(p), _) => EnvConfig::from_toml_file(p)?,
-        (None, Some(r)) => r.env.clone(),
-        (None, None) => EnvConfig::default(),
+        (None, Some(r)) if is_run => r.env.clone(),
+        _ => EnvConfig::default(),
     };
     let inner: Box<dyn Policy> = match policy {
         "scripted" => Box::new(ScriptedGrasp::default()),
-        p if run_cfg.is_some() => {
+        p if is_run => {
             let (_, ac, _) = unidex_trainer::train::RunDir::new(Path::new(p))
                 .load_policy()
                 .with_context(|| format!("--policy {p}"))?;

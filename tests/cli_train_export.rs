@@ -240,3 +240,73 @@ fn a_geometry_run_rolls_out_with_its_encoders_z() {
         "{err}"
     );
 }
+
+/// Issue 12 (4): the exported artefact of a geometry-conditioned run deploys on its own. `unidex
+/// export` writes the blob, its golden vectors, the run's config and the frozen encoder; with the
+/// run folder moved away, `rollout --policy policy.udx --record` computes z from them and the
+/// recording replays bit-exactly. Without the encoder the rollout is refused, naming the file.
+#[test]
+fn an_exported_geometry_policy_deploys_from_its_folder_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = std::fs::read_to_string(tiny_path()).unwrap();
+    text.push_str(
+        "\n[geometry]\nenabled = true\nsamples = 6\n\n[geometry.ae]\npoints = 32\nencoder = [16, 64]\ndecoder = [32]\nepochs = 3\nbatch = 4\n",
+    );
+    let cfg_path = dir.path().join("tiny-geometry.toml");
+    std::fs::write(&cfg_path, &text).unwrap();
+    let run = dir.path().join("run");
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(&cfg_path)
+            .arg("--out")
+            .arg(&run),
+    );
+    let deploy = dir.path().join("deploy");
+    let blob = deploy.join("policy.udx");
+    let out = run_ok(
+        unidex()
+            .args(["export", "--calibration-episodes", "2", "--run"])
+            .arg(&run)
+            .arg("--out")
+            .arg(&blob),
+    );
+    assert!(out.contains("policy.encoder.safetensors"), "{out}");
+    for f in [
+        "policy.udx",
+        "policy.golden.json",
+        "policy.run.toml",
+        "policy.encoder.safetensors",
+    ] {
+        assert!(deploy.join(f).exists(), "{f}");
+    }
+    std::fs::rename(&run, dir.path().join("moved-away")).unwrap();
+    let roll = |record: &Path| {
+        run_ok(
+            unidex()
+                .args(["rollout", "--policy"])
+                .arg(&blob)
+                .args(["--categories", "box", "--episodes", "2", "--seed", "3"])
+                .arg("--record")
+                .arg(record),
+        )
+    };
+    let a = roll(&deploy.join("a.mcap"));
+    let b = roll(&deploy.join("b.mcap"));
+    assert_eq!(a.replace("/a-", "/x-"), b.replace("/b-", "/x-"), "deterministic");
+    for k in 0..2 {
+        run_ok(unidex().arg("replay").arg(deploy.join(format!("a-{k:03}.mcap"))));
+    }
+    std::fs::remove_file(deploy.join("policy.encoder.safetensors")).unwrap();
+    let out = unidex()
+        .args(["rollout", "--policy"])
+        .arg(&blob)
+        .args(["--categories", "box", "--episodes", "1"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("policy.encoder.safetensors"),
+        "{err}"
+    );
+}

@@ -2,7 +2,7 @@
 //! (UniDexGrasp++ sec. 4.2), frozen, and the 64-d feature `z` of every task that fills the
 //! observation's geometry slot.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use faer::Par;
@@ -91,13 +91,23 @@ pub fn load_encoder(cfg: &TrainConfig, run: &RunDir) -> Result<Option<PointCloud
     if !cfg.geometry.enabled {
         return Ok(None);
     }
-    let path = match cfg.pipeline {
+    load_encoder_file(cfg, &encoder_file(cfg, run)).map(Some)
+}
+
+/// Where the frozen encoder of a run made by `cfg` is (a pipeline keeps it in its geometry stage).
+pub fn encoder_file(cfg: &TrainConfig, run: &RunDir) -> PathBuf {
+    match cfg.pipeline {
         Some(_) => crate::pipeline::encoder_path(&run.root),
         None => encoder_path(run),
-    };
+    }
+}
+
+/// The frozen encoder of `cfg.geometry.ae` from the checkpoint at `path` (e.g. the one `unidex
+/// export` writes beside a blob).
+pub fn load_encoder_file(cfg: &TrainConfig, path: &Path) -> Result<PointCloudAe> {
     let mut ae = PointCloudAe::new(&cfg.geometry.ae);
-    load_checkpoint(&path, &mut ae, None)?;
-    Ok(Some(ae))
+    load_checkpoint(path, &mut ae, None)?;
+    Ok(ae)
 }
 
 /// `z = E(P_{t=0})` of every task of `set`, `[tasks, latent]` flat, encoded 64 clouds at a time.

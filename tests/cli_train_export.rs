@@ -293,9 +293,17 @@ fn an_exported_geometry_policy_deploys_from_its_folder_alone() {
     };
     let a = roll(&deploy.join("a.mcap"));
     let b = roll(&deploy.join("b.mcap"));
-    assert_eq!(a.replace("/a-", "/x-"), b.replace("/b-", "/x-"), "deterministic");
+    assert_eq!(
+        a.replace("/a-", "/x-"),
+        b.replace("/b-", "/x-"),
+        "deterministic"
+    );
     for k in 0..2 {
-        run_ok(unidex().arg("replay").arg(deploy.join(format!("a-{k:03}.mcap"))));
+        run_ok(
+            unidex()
+                .arg("replay")
+                .arg(deploy.join(format!("a-{k:03}.mcap"))),
+        );
     }
     std::fs::remove_file(deploy.join("policy.encoder.safetensors")).unwrap();
     let out = unidex()

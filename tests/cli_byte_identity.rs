@@ -170,7 +170,8 @@ fn two_tiny_runs_write_byte_identical_files_and_thread_count_changes_only_its_re
     }
 
     // One thread instead of two: the same weights, blob and golden vectors; only the recorded
-    // thread count (config and checkpoint metadata) differs.
+    // thread count (the run's config, the one exported beside the blob, and the checkpoint
+    // metadata) differs.
     let text = std::fs::read_to_string(tiny()).unwrap();
     assert!(text.contains("threads = 2"));
     let one = dir.path().join("tiny-1-thread.toml");
@@ -186,7 +187,7 @@ fn two_tiny_runs_write_byte_identical_files_and_thread_count_changes_only_its_re
                 without_thread_count(&c.join(f)),
                 "{name}"
             );
-        } else if name.ends_with("config.toml") {
+        } else if name.ends_with("config.toml") || name.ends_with(".run.toml") {
             let norm = |p: &Path| {
                 std::fs::read_to_string(p)
                     .unwrap()

@@ -1,4 +1,4 @@
-//! `unidex`: the command-line entry point (rollout, replay, train, stage, eval, plot, export).
+//! `unidex`: the command-line entry point (rollout, replay, train, stage, eval, plot, export, probe).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -170,19 +170,15 @@ fn train_export_and_roll_out_through_the_runtime() {
     assert!(err.contains("bad.udx"), "{err}");
 }
 
-/// `unidex rollout --policy RUN_DIR` of a geometry-conditioned run computes each episode's `z` with
-/// the run's frozen encoder: it runs, is deterministic, records MCAP that replays bit-exactly, and
-/// it needs the encoder (a run folder without it is an error naming the file).
-#[test]
-fn a_geometry_run_rolls_out_with_its_encoders_z() {
-    let dir = tempfile::tempdir().unwrap();
+/// Trains the tiny config with a small geometry encoder into `dir/run` and returns that folder.
+fn train_tiny_geometry(dir: &Path) -> std::path::PathBuf {
     let mut text = std::fs::read_to_string(tiny_path()).unwrap();
     text.push_str(
         "\n[geometry]\nenabled = true\nsamples = 6\n\n[geometry.ae]\npoints = 32\nencoder = [16, 64]\ndecoder = [32]\nepochs = 3\nbatch = 4\n",
     );
-    let cfg_path = dir.path().join("tiny-geometry.toml");
+    let cfg_path = dir.join("tiny-geometry.toml");
     std::fs::write(&cfg_path, &text).unwrap();
-    let run = dir.path().join("run");
+    let run = dir.join("run");
     run_ok(
         unidex()
             .args(["train", "--config"])
@@ -190,6 +186,16 @@ fn a_geometry_run_rolls_out_with_its_encoders_z() {
             .arg("--out")
             .arg(&run),
     );
+    run
+}
+
+/// `unidex rollout --policy RUN_DIR` of a geometry-conditioned run computes each episode's `z` with
+/// the run's frozen encoder: it runs, is deterministic, records MCAP that replays bit-exactly, and
+/// it needs the encoder (a run folder without it is an error naming the file).
+#[test]
+fn a_geometry_run_rolls_out_with_its_encoders_z() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = train_tiny_geometry(dir.path());
     let roll = |record: &Path| {
         run_ok(
             unidex()
@@ -248,20 +254,7 @@ fn a_geometry_run_rolls_out_with_its_encoders_z() {
 #[test]
 fn an_exported_geometry_policy_deploys_from_its_folder_alone() {
     let dir = tempfile::tempdir().unwrap();
-    let mut text = std::fs::read_to_string(tiny_path()).unwrap();
-    text.push_str(
-        "\n[geometry]\nenabled = true\nsamples = 6\n\n[geometry.ae]\npoints = 32\nencoder = [16, 64]\ndecoder = [32]\nepochs = 3\nbatch = 4\n",
-    );
-    let cfg_path = dir.path().join("tiny-geometry.toml");
-    std::fs::write(&cfg_path, &text).unwrap();
-    let run = dir.path().join("run");
-    run_ok(
-        unidex()
-            .args(["train", "--config"])
-            .arg(&cfg_path)
-            .arg("--out")
-            .arg(&run),
-    );
+    let run = train_tiny_geometry(dir.path());
     let deploy = dir.path().join("deploy");
     let blob = deploy.join("policy.udx");
     let out = run_ok(

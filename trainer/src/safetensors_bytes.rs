@@ -7,8 +7,73 @@
 //! same SHA-256.
 
 use safetensors::tensor::View;
-use safetensors::SafeTensorError;
+use safetensors::{SafeTensorError, SafeTensors};
 use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::{Result, TrainError};
+
+/// A safetensors file read from disk with its string metadata, for loaders whose every error
+/// names the file.
+pub(crate) struct SafetensorsFile {
+    path: PathBuf,
+    bytes: Vec<u8>,
+    /// The `__metadata__` map (empty when the file has none).
+    pub(crate) meta: BTreeMap<String, String>,
+}
+
+impl SafetensorsFile {
+    /// Reads `path` and parses its header.
+    pub(crate) fn read(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|source| TrainError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut file = SafetensorsFile {
+            path: path.to_path_buf(),
+            bytes,
+            meta: BTreeMap::new(),
+        };
+        let (_, header) =
+            SafeTensors::read_metadata(&file.bytes).map_err(|e| file.corrupt(e.to_string()))?;
+        file.meta = header
+            .metadata()
+            .clone()
+            .unwrap_or_default()
+            .into_iter()
+            .collect();
+        Ok(file)
+    }
+
+    /// The tensors (validated offsets and shapes).
+    pub(crate) fn tensors(&self) -> Result<SafeTensors<'_>> {
+        SafeTensors::deserialize(&self.bytes).map_err(|e| self.corrupt(e.to_string()))
+    }
+
+    /// Metadata field `key`, or an error naming it.
+    pub(crate) fn field(&self, key: &str) -> Result<&str> {
+        self.meta
+            .get(key)
+            .map(String::as_str)
+            .ok_or_else(|| self.mismatch(format!("metadata field {key} is missing")))
+    }
+
+    /// The file is not valid safetensors.
+    pub(crate) fn corrupt(&self, reason: String) -> TrainError {
+        TrainError::CorruptCheckpoint {
+            path: self.path.clone(),
+            reason,
+        }
+    }
+
+    /// The file is valid but not what the loader expects.
+    pub(crate) fn mismatch(&self, what: String) -> TrainError {
+        TrainError::CheckpointMismatch {
+            path: self.path.clone(),
+            what,
+        }
+    }
+}
 
 /// Bytes of a safetensors file holding `tensors` and the string metadata `meta`, with the
 /// metadata keys in sorted order and the header padded with spaces to a multiple of 8 bytes (as
@@ -20,7 +85,7 @@ use std::collections::BTreeMap;
 pub(crate) fn serialize_sorted<S, V, I>(
     tensors: I,
     meta: &BTreeMap<String, String>,
-) -> Result<Vec<u8>, SafeTensorError>
+) -> std::result::Result<Vec<u8>, SafeTensorError>
 where
     S: AsRef<str> + Ord + std::fmt::Display,
     V: View,

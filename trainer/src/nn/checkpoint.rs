@@ -1,10 +1,10 @@
 //! Saving and loading network parameters and Adam state as safetensors.
 
 use super::{Adam, Parameters, Tensor};
-use crate::safetensors_bytes::serialize_sorted;
+use crate::safetensors_bytes::{serialize_sorted, SafetensorsFile};
 use crate::{Result, TrainError};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// The `format` metadata value of every file this module writes.
@@ -167,26 +167,10 @@ pub fn load_checkpoint(
     model: &mut dyn Parameters,
     adam: Option<&mut Adam>,
 ) -> Result<CheckpointMeta> {
-    let bytes = std::fs::read(path).map_err(|source| TrainError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let corrupt = |reason: String| TrainError::CorruptCheckpoint {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let mismatch = |what: String| TrainError::CheckpointMismatch {
-        path: path.to_path_buf(),
-        what,
-    };
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| corrupt(e.to_string()))?;
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| corrupt(e.to_string()))?;
-    let empty = HashMap::new();
-    let meta = header.metadata().as_ref().unwrap_or(&empty);
-    let field = |key: &str| {
-        meta.get(key)
-            .ok_or_else(|| mismatch(format!("metadata field {key} is missing")))
-    };
+    let file = SafetensorsFile::read(path)?;
+    let st = file.tensors()?;
+    let mismatch = |what: String| file.mismatch(what);
+    let field = |key: &str| file.field(key);
     if field("format")? != CHECKPOINT_FORMAT {
         return Err(mismatch(format!(
             "format is {:?}, expected {CHECKPOINT_FORMAT:?}",
@@ -206,8 +190,8 @@ pub fn load_checkpoint(
         .map_err(|_| mismatch("threads is not a number".into()))?;
     let info = CheckpointMeta {
         format_version: version,
-        config: field("config")?.clone(),
-        cpu_features: field("cpu_features")?.clone(),
+        config: field("config")?.to_string(),
+        cpu_features: field("cpu_features")?.to_string(),
         threads,
     };
 
@@ -430,7 +414,7 @@ mod tests {
         let path = dir.path().join("future.safetensors");
         let bytes = 0f32.to_le_bytes();
         let view = TensorView::new(Dtype::F32, vec![1, 1], &bytes).unwrap();
-        let meta: HashMap<String, String> = [
+        let meta: std::collections::HashMap<String, String> = [
             ("format", CHECKPOINT_FORMAT),
             ("format_version", "2"),
             ("config", "{}"),

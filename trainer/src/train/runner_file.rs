@@ -5,12 +5,12 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use safetensors::tensor::{Dtype, TensorView};
 use unidex_sim::observation::ACTION_DIM;
 
 use super::run_dir::write_atomic;
 use crate::runner::{EnvRunner, RunnerState};
-use crate::safetensors_bytes::serialize_sorted;
+use crate::safetensors_bytes::{serialize_sorted, SafetensorsFile};
 use crate::tasks::TaskSet;
 use crate::{Result, TrainError};
 
@@ -73,36 +73,19 @@ pub fn save_runner_state(path: &Path, state: &RunnerState) -> Result<()> {
 
 /// Reads a runner state written by [`save_runner_state`]; errors name the file and what is wrong.
 pub fn load_runner_state(path: &Path) -> Result<RunnerState> {
-    let bytes = std::fs::read(path).map_err(|source| TrainError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let corrupt = |reason: String| TrainError::CorruptCheckpoint {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let mismatch = |what: String| TrainError::CheckpointMismatch {
-        path: path.to_path_buf(),
-        what,
-    };
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| corrupt(e.to_string()))?;
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| corrupt(e.to_string()))?;
-    let meta = header.metadata().clone().unwrap_or_default();
-    let field = |k: &str| {
-        meta.get(k)
-            .cloned()
-            .ok_or_else(|| mismatch(format!("metadata field {k} is missing")))
-    };
-    if field("format")? != RUNNER_FORMAT {
+    let file = SafetensorsFile::read(path)?;
+    let st = file.tensors()?;
+    let mismatch = |what: String| file.mismatch(what);
+    if file.field("format")? != RUNNER_FORMAT {
         return Err(mismatch(format!("format is not {RUNNER_FORMAT}")));
     }
-    if field("format_version")? != RUNNER_VERSION.to_string() {
+    let version = file.field("format_version")?;
+    if version != RUNNER_VERSION.to_string() {
         return Err(mismatch(format!(
-            "format_version {} (this build reads {RUNNER_VERSION})",
-            field("format_version")?
+            "format_version {version} (this build reads {RUNNER_VERSION})"
         )));
     }
-    let started = match field("started")?.as_str() {
+    let started = match file.field("started")? {
         "true" => true,
         "false" => false,
         other => {

@@ -41,5 +41,6 @@ pub use mesh::{sample_surface, TriMeshData};
 pub use params::{ShapeParams, MAX_EXTENT, MIN_EXTENT};
 pub use shape::{CompoundPart, ObjectShape, IDENTITY_ROTATION};
 pub use user_mesh::{
-    default_cache_dir, load_user_mesh, load_user_mesh_with_cache, read_mesh_file, MIN_USER_VOLUME,
+    default_cache_dir, load_user_mesh, load_user_mesh_with_cache, parse_mesh_bytes, read_mesh_file,
+    MeshFormat, MIN_USER_VOLUME,
 };

@@ -16,6 +16,7 @@
 mod foxglove;
 mod header;
 mod reader;
+mod record_fields;
 mod replay;
 mod scan;
 mod writer;

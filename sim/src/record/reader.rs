@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use super::header::{EpisodeHeader, LOG_FORMAT_VERSION};
+use super::record_fields::{OP_CHANNEL, OP_FOOTER, OP_MESSAGE, OP_METADATA};
 use crate::error::{Result, SimError};
 use crate::observation::ACTION_DIM;
 
@@ -78,6 +79,15 @@ impl EpisodeLog {
                 }
                 mcap::sans_io::LinearReadEvent::Record { opcode, data } => (opcode, data),
             };
+            if ![OP_FOOTER, OP_CHANNEL, OP_MESSAGE, OP_METADATA].contains(&opcode) {
+                continue; // not read: header, schemas, attachments, indexes and statistics
+            }
+            super::record_fields::check(opcode, data).map_err(|e| {
+                fail(
+                    format!("corrupted MCAP record (opcode {opcode:#04x}): {e}"),
+                    steps.len(),
+                )
+            })?;
             let rec = mcap::parse_record(opcode, data)
                 .map_err(|e| fail(format!("corrupted MCAP record: {e}"), steps.len()))?;
             match rec {

@@ -216,11 +216,12 @@ impl EnvConfig {
 
     /// Parses TOML text; unknown or mistyped fields are errors naming the field.
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self> {
-        let cfg: EnvConfig = toml::from_str(text).map_err(|e| SimError::Config {
-            source_name: source_name.into(),
-            field: e.span().map(|s| text[s].to_string()).unwrap_or_default(),
-            message: e.message().to_string(),
-        })?;
+        let cfg: EnvConfig =
+            crate::config_toml::parse_config(text).map_err(|e| SimError::Config {
+                source_name: source_name.into(),
+                field: e.field,
+                message: e.message,
+            })?;
         cfg.validate(source_name)?;
         Ok(cfg)
     }

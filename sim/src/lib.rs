@@ -15,6 +15,7 @@ pub mod world;
 
 pub use error::{Result, SimError};
 pub mod config;
+pub mod config_toml;
 pub mod env;
 pub mod observation;
 pub mod probe;

@@ -76,15 +76,12 @@ pub struct TrainConfig {
 impl TrainConfig {
     /// Parses and validates a config; errors name `source` and the field.
     pub fn from_toml_str(text: &str, source: &str) -> Result<Self> {
-        let cfg: TrainConfig = toml::from_str(text).map_err(|e| TrainError::Config {
-            source_name: source.into(),
-            field: e
-                .span()
-                .and_then(|s| text.get(s))
-                .map(|s| s.trim().to_string())
-                .unwrap_or_default(),
-            message: e.message().to_string(),
-        })?;
+        let cfg: TrainConfig =
+            unidex_sim::config_toml::parse_config(text).map_err(|e| TrainError::Config {
+                source_name: source.into(),
+                field: e.field,
+                message: e.message,
+            })?;
         cfg.validate(source)?;
         Ok(cfg)
     }

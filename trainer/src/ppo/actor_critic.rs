@@ -10,8 +10,13 @@ use crate::nn::{normal, Init, Layer, Mlp, Param, Parameters, Tensor};
 /// `ln √(2π)`, the per-dimension constant of the Gaussian log-density.
 pub const LN_SQRT_2PI: f32 = 0.918_938_5;
 
+/// Leading action channels that drive the hand's root (3 force + 3 torque, `docs/sim.md`).
+pub const ROOT_CHANNELS: usize =
+    unidex_sim::observation::ACTION_DIM - unidex_sim::observation::NUM_FINGER_JOINTS;
+
 /// Actor `μ(s)` and critic `V(s)`, separate MLPs with ELU (Table 5: 1024, 1024, 512, 512), and
-/// `log σ`, one learned value per action dimension (initial `σ = init_std`, 0.8).
+/// `log σ`, one learned value per action dimension (initial `σ = init_std`, 0.8; the first
+/// [`ROOT_CHANNELS`] `root_init_std` when set).
 ///
 /// Both networks read the *normalised* observation `clip((s − mean) / std, ±5)` of [`Self::norm`].
 #[derive(Clone, Debug)]
@@ -37,11 +42,12 @@ impl ActorCritic {
             rng,
         );
         let critic = Mlp::new(obs_dim, &cfg.hidden, 1, Init::Orthogonal { gain: 1.0 }, rng);
-        let log_std = Param::new(Tensor::from_vec(
-            1,
-            act_dim,
-            vec![cfg.init_std.ln(); act_dim],
-        ));
+        let mut log_std = vec![cfg.init_std.ln(); act_dim];
+        if let Some(root) = cfg.root_init_std {
+            let n_root = ROOT_CHANNELS.min(act_dim);
+            log_std[..n_root].fill(root.ln());
+        }
+        let log_std = Param::new(Tensor::from_vec(1, act_dim, log_std));
         ActorCritic {
             actor,
             critic,
@@ -184,6 +190,36 @@ mod tests {
             assert!((lp[r] - want).abs() < 1e-5, "{} vs {want}", lp[r]);
         }
         assert!((ac.std()[0] - 0.8).abs() < 1e-6);
+    }
+
+    #[test]
+    fn root_init_std_sets_only_the_six_root_channels() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let cfg = PpoConfig {
+            hidden: vec![8],
+            root_init_std: Some(0.3),
+            ..PpoConfig::default()
+        };
+        let ac = ActorCritic::new(10, 24, &cfg, &mut rng);
+        let std = ac.std();
+        assert!(
+            std[..ROOT_CHANNELS].iter().all(|&s| (s - 0.3).abs() < 1e-6),
+            "{std:?}"
+        );
+        assert!(
+            std[ROOT_CHANNELS..].iter().all(|&s| (s - 0.8).abs() < 1e-6),
+            "{std:?}"
+        );
+        let plain = ActorCritic::new(
+            10,
+            24,
+            &PpoConfig {
+                root_init_std: None,
+                ..cfg
+            },
+            &mut rng,
+        );
+        assert!(plain.std().iter().all(|&s| (s - 0.8).abs() < 1e-6));
     }
 
     #[test]

@@ -42,6 +42,12 @@ pub struct PpoConfig {
     pub lr_max: f32,
     /// Initial policy standard deviation (learned log-std). Default 0.8.
     pub init_std: f32,
+    /// Initial σ of the six root channels (actions 0..3 force, 3..6 torque) when set; the finger
+    /// channels keep `init_std`. A smaller root σ keeps exploration near the object (the rig probe:
+    /// wrist drift 0.88 m at σ 0.8, 0.38 m at σ 0.3, `docs/results.md`). Not in the paper or the
+    /// released code. Default unset (every channel `init_std`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub root_init_std: Option<f32>,
     /// Keep a running mean and variance of the observations and normalise with them; `false`
     /// feeds the raw observations (only clipped), as the released code does. Default true.
     pub normalize_observations: bool,
@@ -77,6 +83,7 @@ impl Default for PpoConfig {
             lr_min: 1e-6,
             lr_max: 1e-2,
             init_std: 0.8,
+            root_init_std: None,
             normalize_observations: true,
             clip_observations: 5.0,
             clip_actions: 1.0,
@@ -106,6 +113,15 @@ impl PpoConfig {
         }
         if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.gae_lambda) {
             return bad("gamma", "γ and λ must lie in [0, 1]");
+        }
+        if self
+            .root_init_std
+            .is_some_and(|s| !(s > 0.0 && s.is_finite()))
+        {
+            return bad(
+                "root_init_std",
+                "expected a positive, finite standard deviation",
+            );
         }
         if !(self.learning_rate > 0.0) || !(self.init_std > 0.0) || !(self.clip_range > 0.0) {
             return bad(

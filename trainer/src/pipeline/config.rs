@@ -212,10 +212,16 @@ impl PipelineConfig {
                 format!("{t} must divide env.episode_length ({len})"),
             );
         }
-        if !(cfg.ppo.num_envs * t).is_multiple_of(cfg.ppo.minibatches) {
+        let batch = cfg.ppo.num_envs.checked_mul(t);
+        if !batch
+            .is_some_and(|b| b <= crate::ppo::MAX_BATCH && b.is_multiple_of(cfg.ppo.minibatches))
+        {
             return bad(
                 "dagger_rollout_steps",
-                "ppo.minibatches must divide ppo.num_envs × dagger_rollout_steps".into(),
+                format!(
+                    "ppo.minibatches must divide ppo.num_envs × dagger_rollout_steps, at most {} samples",
+                    crate::ppo::MAX_BATCH
+                ),
             );
         }
         let d = len / t;

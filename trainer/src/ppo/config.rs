@@ -93,6 +93,10 @@ impl Default for PpoConfig {
     }
 }
 
+/// Largest rollout batch a config may ask for (`num_envs × rollout_steps`, 2^24 samples: the
+/// buffer alone would then hold tens of GB of observations).
+pub const MAX_BATCH: usize = 1 << 24;
+
 impl PpoConfig {
     /// Checks value ranges; errors name the field.
     pub fn validate(&self, source_name: &str) -> Result<()> {
@@ -105,6 +109,13 @@ impl PpoConfig {
         };
         if self.num_envs == 0 || self.rollout_steps == 0 || self.epochs == 0 {
             return bad("num_envs/rollout_steps/epochs", "expected positive counts");
+        }
+        let batch = self.num_envs.checked_mul(self.rollout_steps);
+        if batch.is_none_or(|b| b > MAX_BATCH) {
+            return bad(
+                "num_envs",
+                &format!("expected num_envs × rollout_steps ≤ {MAX_BATCH} samples per batch"),
+            );
         }
         if self.minibatches == 0
             || !(self.num_envs * self.rollout_steps).is_multiple_of(self.minibatches)
@@ -142,5 +153,23 @@ impl PpoConfig {
             return bad("hidden", "expected at least one positive layer width");
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_batch_too_large_or_overflowing_is_refused_naming_num_envs() {
+        for num_envs in [usize::MAX / 2, MAX_BATCH] {
+            let cfg = PpoConfig {
+                num_envs,
+                ..PpoConfig::default()
+            };
+            let e = cfg.validate("c.toml").unwrap_err().to_string();
+            assert!(e.contains("ppo.num_envs") && e.contains("c.toml"), "{e}");
+        }
+        assert!(PpoConfig::default().validate("c.toml").is_ok());
     }
 }

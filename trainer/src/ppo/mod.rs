@@ -10,7 +10,7 @@ mod update;
 
 pub use actor_critic::{gaussian_kl, gaussian_log_prob, ActorCritic, LN_SQRT_2PI};
 pub use buffer::RolloutBuffer;
-pub use config::PpoConfig;
+pub use config::{PpoConfig, MAX_BATCH};
 pub use gae::gae;
 pub use normalizer::RunningNorm;
 pub use update::{

@@ -8,6 +8,8 @@
 # --seconds S  stop each target after S seconds (with --execs: whichever comes first);
 # --smoke S    CI mode: S seconds per target, no exec count, AFL's seed fixed; fail on any crash
 #              or hang.
+# --resume     continue each target's campaign in fuzz/out/TARGET (its queue, and its exec count
+#              and run time in the printed row) instead of starting afresh from the seed corpus.
 # Installs cargo-afl (pinned) and builds AFL++ with the system C compiler when missing, builds the
 # instrumented driver in fuzz/afl, fuzzes each target from its seed corpus fuzz/corpus/TARGET into
 # fuzz/out/TARGET (git-ignored), and prints one markdown row per target for docs/reliability.md.
@@ -20,13 +22,15 @@ CARGO_AFL_VERSION=0.18.2
 execs=10000000
 seconds=""
 smoke=0
+resume=0
 targets=()
 while [[ $# -gt 0 ]]; do
     case "$1" in
         --execs) execs="$2"; shift 2 ;;
         --seconds) seconds="$2"; shift 2 ;;
         --smoke) seconds="$2"; execs=""; smoke=1; shift 2 ;;
-        -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
+        --resume) resume=1; shift ;;
+        -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
         -*) echo "scripts/fuzz.sh: unknown option $1" >&2; exit 2 ;;
         *) targets+=("$1"); shift ;;
     esac
@@ -56,16 +60,21 @@ echo "| target | execs | wall s | execs/s | corpus | edges found | bitmap covera
 echo "|---|---|---|---|---|---|---|---|---|"
 for t in "${targets[@]}"; do
     out="fuzz/out/$t"
-    rm -rf "$out"
-    mkdir -p "$out"
+    input=(-i "fuzz/corpus/$t")
+    if [[ "$resume" == 1 && -f "$out/default/fuzzer_stats" ]]; then
+        input=(-i -)
+    else
+        rm -rf "$out"
+        mkdir -p "$out"
+    fi
     stop=()
     [[ -n "$execs" ]] && stop+=(-E "$execs")
     [[ -n "$seconds" ]] && stop+=(-V "$seconds")
     # CI: a fixed seed for AFL's own random choices, so a smoke run mutates the same way each time.
     [[ "$smoke" == 1 ]] && stop+=(-s 1)
     # -m 2048: an input that makes a parser allocate gigabytes is a crash, not a slow success.
-    if ! cargo afl fuzz -i "fuzz/corpus/$t" -o "$out" -m 2048 -t 1000 "${stop[@]}" -- "$driver" "$t" \
-        >"$out/afl.log" 2>&1; then
+    if ! cargo afl fuzz "${input[@]}" -o "$out" -m 2048 -t 1000 "${stop[@]}" -- "$driver" "$t" \
+        >>"$out/afl.log" 2>&1; then
         echo "scripts/fuzz.sh: afl-fuzz failed on $t; last lines of $out/afl.log:" >&2
         tail -20 "$out/afl.log" >&2
         status=1

@@ -19,7 +19,7 @@ use unidex_sim::hand::HandModel;
 use unidex_sim::observation::{layout, ACTION_DIM, GEOMETRY_DIM, OBS_DIM};
 use unidex_sim::{EnvConfig, StepResult, Task, VecEnv};
 
-use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer};
+use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer, ROOT_CHANNELS};
 use crate::tasks::TaskSet;
 use crate::Result;
 
@@ -120,6 +120,9 @@ pub struct RunnerState {
     pub steps: Vec<usize>,
     /// The clipped actions each env executed since its reset, `steps[e] × ACTION_DIM` values each.
     pub actions: Vec<Vec<f32>>,
+    /// The exploration noise `ε` of each env's last step (`[n, ACTION_DIM]` row-major) with
+    /// `PpoConfig::noise_correlation`; empty otherwise.
+    pub noise: Vec<f32>,
 }
 
 impl RunnerState {
@@ -153,6 +156,7 @@ impl EnvRunner {
                 lengths: vec![cfg.episode_length; n],
                 steps: vec![0; n],
                 actions: vec![Vec::new(); n],
+                noise: Vec::new(),
             },
             episode_length: cfg.episode_length,
         }
@@ -198,13 +202,14 @@ impl EnvRunner {
                     && state.steps[e] <= state.lengths[e]
                     && state.lengths[e] <= self.episode_length
                     && state.actions[e].len() == state.steps[e] * ACTION_DIM
-            });
+            })
+            && (state.noise.is_empty() || state.noise.len() == n * ACTION_DIM);
         if !ok {
             return Err(crate::TrainError::Shape {
                 what: "runner state",
                 message: format!(
-                    "expected {n} envs with task ids below {}, steps <= lengths <= {} and \
-                     steps × {ACTION_DIM} actions each",
+                    "expected {n} envs with task ids below {}, steps <= lengths <= {}, \
+                     steps × {ACTION_DIM} actions each and no noise or {ACTION_DIM} values per env",
                     set.tasks.len(),
                     self.episode_length
                 ),
@@ -236,6 +241,26 @@ impl EnvRunner {
         }
         self.state = state;
         Ok(())
+    }
+
+    /// Advances every env's exploration noise by one step: `ε ← ρ ε + √(1 − ρ²) ξ` on the finger
+    /// channels, `ε ← ξ` on the six root channels, `ξ ~ N(0, 1)` drawn from `rng` env by env; an env at
+    /// its episode's first step takes `ε = ξ` everywhere.
+    fn correlate_noise(&mut self, rho: f32, rng: &mut ChaCha8Rng) {
+        let n = self.len();
+        self.state.noise.resize(n * ACTION_DIM, 0.0);
+        let keep = (1.0 - rho * rho).sqrt();
+        for (e, eps) in self.state.noise.chunks_exact_mut(ACTION_DIM).enumerate() {
+            let fresh = self.state.steps[e] == 0;
+            for (j, v) in eps.iter_mut().enumerate() {
+                let xi = crate::nn::normal(rng) as f32;
+                *v = if fresh || j < ROOT_CHANNELS {
+                    xi
+                } else {
+                    rho * *v + keep * xi
+                };
+            }
+        }
     }
 
     /// Resets env `i` to task `ids[i]` of `set`, with its geometry feature when the set has them.
@@ -317,7 +342,13 @@ impl EnvRunner {
             let x = ac.normalized(&self.obs);
             let mu = ac.mean(&x, par);
             let v = ac.value(&x, par);
-            let (a, lp) = ac.sample(&mu, rng);
+            let (a, lp) = match cfg.noise_correlation {
+                None => ac.sample(&mu, rng),
+                Some(rho) => {
+                    self.correlate_noise(rho, rng);
+                    ac.actions_from_noise(&mu, &self.state.noise)
+                }
+            };
             for (o, s) in actions.iter_mut().zip(a.as_slice()) {
                 *o = s.clamp(-cfg.clip_actions, cfg.clip_actions);
             }

@@ -287,3 +287,43 @@ fn desynchronised_training_killed_mid_episode_resumes_bit_identically() {
         .to_string();
     assert!(e.contains("runner.safetensors"), "{e}");
 }
+
+/// Correlated exploration noise (`ppo.noise_correlation`, with desynchronised episodes so that a
+/// checkpoint falls in mid-episode): a checkpoint stores every
+/// env's noise, a run killed there resumes to the uninterrupted weights and metrics, and the noise
+/// changes what is learned (the white-noise run trains other weights).
+#[test]
+fn correlated_noise_training_killed_mid_episode_resumes_bit_identically() {
+    use unidex_trainer::train::runner_file::{load_runner_state, runner_path};
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny();
+    cfg.ppo.noise_correlation = Some(0.9);
+    cfg.ppo.desync_episodes = true; // checkpoints in mid-episode need desynchronised episodes
+    cfg.train.iterations = 9;
+    cfg.train.checkpoint_every = 3; // not a multiple of the 2 iterations of an episode
+    cfg.validate("noise").unwrap();
+    let full = dir.path().join("full");
+    train_ppo(&cfg, &full, false, None, &mut Quiet).unwrap();
+    let ck = RunDir::new(&full).latest().unwrap().unwrap();
+    let state = load_runner_state(&runner_path(&ck)).unwrap();
+    assert_eq!(state.noise.len(), cfg.ppo.num_envs * 24);
+    assert!(state.noise.iter().all(|v| v.is_finite()) && state.noise.iter().any(|&v| v != 0.0));
+
+    let part = dir.path().join("part");
+    train_ppo(&cfg, &part, false, Some(5), &mut Quiet).unwrap();
+    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
+    assert_eq!(weights_hash(&full), weights_hash(&part));
+    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
+    let mut white = cfg.clone();
+    white.ppo.noise_correlation = None;
+    let w = dir.path().join("white");
+    train_ppo(&white, &w, false, None, &mut Quiet).unwrap();
+    assert_ne!(weights_hash(&full), weights_hash(&w));
+    let mut bad = cfg.clone();
+    bad.ppo.noise_correlation = Some(1.0);
+    let e = bad.validate("bad.toml").unwrap_err().to_string();
+    assert!(
+        e.contains("ppo.noise_correlation") && e.contains("bad.toml"),
+        "{e}"
+    );
+}

@@ -110,16 +110,25 @@ impl ActorCritic {
     /// Samples `a = μ + σ ε`, `ε ~ N(0, I)` drawn row by row from `rng`; returns the actions and their
     /// log-densities `log π(a | s)`.
     pub fn sample(&self, mean: &Tensor, rng: &mut ChaCha8Rng) -> (Tensor, Vec<f32>) {
+        let eps: Vec<f32> = (0..mean.rows() * mean.cols())
+            .map(|_| normal(rng) as f32)
+            .collect();
+        self.actions_from_noise(mean, &eps)
+    }
+
+    /// `a = μ + σ ε` for given standard-normal noise `ε` (`[n, act]` row-major, e.g. the correlated
+    /// noise of `PpoConfig::noise_correlation`), with `log π(a | s) = Σ_j −½ ε_j² − log σ_j − ln √(2π)`.
+    pub fn actions_from_noise(&self, mean: &Tensor, eps: &[f32]) -> (Tensor, Vec<f32>) {
+        assert_eq!(eps.len(), mean.rows() * mean.cols(), "one ε per action");
         let std = self.std();
         let log_std = self.log_std.value.as_slice();
         let mut actions = Tensor::zeros(mean.rows(), mean.cols());
         let mut logp = Vec::with_capacity(mean.rows());
-        for r in 0..mean.rows() {
+        for (r, eps) in eps.chunks_exact(mean.cols().max(1)).enumerate() {
             let mut lp = 0.0f32;
             for (j, (a, &mu)) in actions.row_mut(r).iter_mut().zip(mean.row(r)).enumerate() {
-                let eps = normal(rng) as f32;
-                *a = mu + std[j] * eps;
-                lp += -0.5 * eps * eps - log_std[j] - LN_SQRT_2PI;
+                *a = mu + std[j] * eps[j];
+                lp += -0.5 * eps[j] * eps[j] - log_std[j] - LN_SQRT_2PI;
             }
             logp.push(lp);
         }

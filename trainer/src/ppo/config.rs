@@ -24,6 +24,12 @@ pub struct PpoConfig {
     pub gae_lambda: f32,
     /// Entropy coefficient. Default 0.
     pub entropy_coef: f32,
+    /// Weight `c_b` of the action-bounds loss `c_b (1/B) Σ_i Σ_j (max(|μ_ij| − c_a, 0))²` with
+    /// `c_a = clip_actions`: it pulls the mean action back inside the range the env executes. Without
+    /// it nothing stops a mean from drifting past the clip (every sample beyond it executes the same
+    /// action), and a channel whose mean sits past the clip no longer explores. Isaac Gym's PPO
+    /// (rl_games) has it as `bounds_loss_coef`; not in the paper or the released code. Default 0.
+    pub bounds_loss_coef: f32,
     /// Value-loss coefficient. Default 1.0 (the released code: 2.0).
     pub value_coef: f32,
     /// Clip the value loss (`max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²)`); `false` gives
@@ -48,6 +54,15 @@ pub struct PpoConfig {
     /// released code. Default unset (every channel `init_std`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub root_init_std: Option<f32>,
+    /// Temporally correlated exploration of the fingers: per env and finger channel the noise of
+    /// `a = μ + σ ε` follows `ε_t = ρ ε_{t−1} + √(1 − ρ²) ξ_t`, `ξ_t ~ N(0, 1)` (a fresh `ε` at each
+    /// episode start), so each `ε_t` is still N(0, 1) and the stored log-probabilities are those of
+    /// the Gaussian policy; a finger then explores by sustained closings over about `1/(1 − ρ)`
+    /// control steps instead of white-noise chatter. The six root channels keep white noise (the
+    /// root integrates force, so correlated force noise would carry the wrist away). Not in the paper
+    /// or the released code (their noise is white, as unset here). Expected `0 ≤ ρ < 1`. Default unset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise_correlation: Option<f32>,
     /// Keep a running mean and variance of the observations and normalise with them; `false`
     /// feeds the raw observations (only clipped), as the released code does. Default true.
     pub normalize_observations: bool,
@@ -75,6 +90,7 @@ impl Default for PpoConfig {
             gamma: 0.96,
             gae_lambda: 0.95,
             entropy_coef: 0.0,
+            bounds_loss_coef: 0.0,
             value_coef: 1.0,
             clip_value: true,
             max_grad_norm: 1.0,
@@ -84,6 +100,7 @@ impl Default for PpoConfig {
             lr_max: 1e-2,
             init_std: 0.8,
             root_init_std: None,
+            noise_correlation: None,
             normalize_observations: true,
             clip_observations: 5.0,
             clip_actions: 1.0,
@@ -133,6 +150,15 @@ impl PpoConfig {
                 "root_init_std",
                 "expected a positive, finite standard deviation",
             );
+        }
+        if !(self.bounds_loss_coef >= 0.0 && self.bounds_loss_coef.is_finite()) {
+            return bad("bounds_loss_coef", "expected a finite weight >= 0");
+        }
+        if self
+            .noise_correlation
+            .is_some_and(|r| !(0.0..1.0).contains(&r))
+        {
+            return bad("noise_correlation", "expected 0 <= ρ < 1");
         }
         if !(self.learning_rate > 0.0) || !(self.init_std > 0.0) || !(self.clip_range > 0.0) {
             return bad(

@@ -8,7 +8,7 @@ mod gae;
 mod normalizer;
 mod update;
 
-pub use actor_critic::{gaussian_kl, gaussian_log_prob, ActorCritic, LN_SQRT_2PI};
+pub use actor_critic::{gaussian_kl, gaussian_log_prob, ActorCritic, LN_SQRT_2PI, ROOT_CHANNELS};
 pub use buffer::RolloutBuffer;
 pub use config::{PpoConfig, MAX_BATCH};
 pub use gae::gae;

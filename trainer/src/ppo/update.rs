@@ -28,6 +28,10 @@ pub struct UpdateStats {
     pub learning_rate: f32,
     /// Mean policy standard deviation after the update.
     pub mean_std: f32,
+    /// Fraction of the rollout's mean-action components beyond `±clip_actions` (a channel there
+    /// executes its clip whatever the noise, so it no longer explores).
+    #[serde(default)]
+    pub saturated_mean: f32,
 }
 
 /// Fisher–Yates shuffle of `0..n` from `rng`.
@@ -56,6 +60,7 @@ fn normalize_advantages(adv: &mut [f32]) {
 /// Per minibatch of size `B`, with `r = exp(log π − log π_old)` and normalised advantages `A`:
 /// `L = −(1/B) Σ min(r A, clip(r, 1 − ε, 1 + ε) A)`
 /// ` + c_v (1/B) Σ max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²) − c_e H[π]`
+/// ` + c_b (1/B) Σ Σ_j (max(|μ_j| − c_a, 0))²` (the bounds loss, `cfg.bounds_loss_coef`)
 /// (with `cfg.clip_value = false` the value term is `c_v (1/B) Σ (V − R)²`),
 /// gradients by hand (`∂ log π/∂μ = (a − μ)/σ²`, `∂ log π/∂ log σ = ((a − μ)/σ)² − 1`), global-norm
 /// clipping and Adam. When `cfg.desired_kl > 0` the learning rate is divided by 1.5 when the minibatch KL
@@ -70,6 +75,11 @@ pub fn ppo_update(
     par: Par,
 ) -> Result<UpdateStats> {
     let n = buf.len();
+    let saturated = buf
+        .mean
+        .iter()
+        .filter(|m| m.abs() > cfg.clip_actions)
+        .count();
     buf.compute_returns(cfg.gamma, cfg.gae_lambda)?;
     normalize_advantages(&mut buf.advantages);
     let mb = n / cfg.minibatches;
@@ -79,19 +89,17 @@ pub fn ppo_update(
     for _ in 0..cfg.epochs {
         let perm = permutation(n, rng);
         for batch in perm.chunks_exact(mb) {
-            let mut kl_before = None;
+            // The loss pass runs on the parameters before this minibatch's step, so its KL is the one
+            // the KL-adaptive learning rate reads (no separate forward pass for it).
+            let loss = minibatch_loss_and_grad(ac, buf, batch, cfg, par);
             if cfg.desired_kl > 0.0 {
-                // KL-adaptive learning rate, measured on this minibatch before its step.
-                let kl = minibatch_kl(ac, buf, batch, par);
-                if kl > 2.0 * cfg.desired_kl as f64 {
+                if loss.kl > 2.0 * cfg.desired_kl as f64 {
                     adam.lr = (adam.lr / 1.5).max(cfg.lr_min);
-                } else if kl < 0.5 * cfg.desired_kl as f64 && kl > 0.0 {
+                } else if loss.kl < 0.5 * cfg.desired_kl as f64 && loss.kl > 0.0 {
                     adam.lr = (adam.lr * 1.5).min(cfg.lr_max);
                 }
-                kl_before = Some(kl);
             }
-            let loss = minibatch_loss_and_grad(ac, buf, batch, cfg, par);
-            let kl = kl_before.unwrap_or(loss.kl);
+            let kl = loss.kl;
             let norm = adam.step(ac);
             stats.policy_loss += loss.policy as f32;
             stats.value_loss += loss.value as f32;
@@ -108,6 +116,7 @@ pub fn ppo_update(
     stats.grad_norm /= c;
     stats.clip_fraction = clipped as f32 / (count * mb) as f32;
     stats.learning_rate = adam.lr;
+    stats.saturated_mean = saturated as f32 / buf.mean.len().max(1) as f32;
     let std = ac.std();
     stats.mean_std = std.iter().sum::<f32>() / std.len() as f32;
     Ok(stats)
@@ -120,7 +129,10 @@ pub struct MinibatchLoss {
     pub policy: f64,
     /// Clipped value loss `(1/B) Σ max((V − R)², (V_clip − R)²)`.
     pub value: f64,
-    /// `c_v · value + policy − c_e · H`, the loss the gradients are of.
+    /// Action-bounds loss `(1/B) Σ_i Σ_j (max(|μ_ij| − clip_actions, 0))²` (0 unless
+    /// `bounds_loss_coef > 0`).
+    pub bounds: f64,
+    /// `c_v · value + policy − c_e · H + c_b · bounds`, the loss the gradients are of.
     pub total: f64,
     /// `KL(π_old ‖ π)` of the minibatch.
     pub kl: f64,
@@ -175,8 +187,8 @@ pub fn minibatch_loss_and_grad(
     let x = gather(buf, batch);
     let mu = ac.actor.forward(&x, par).clone();
     let v = ac.critic.forward(&x, par).as_slice().to_vec();
-    let log_std = ac.log_std.value.as_slice().to_vec();
     ac.zero_grad();
+    let log_std = ac.log_std.value.as_slice().to_vec();
     let inv_b = 1.0 / b as f32;
     let mut dmu = Tensor::zeros(b, ad);
     let mut dv = Tensor::zeros(b, 1);
@@ -206,8 +218,15 @@ pub fn minibatch_loss_and_grad(
         };
         for j in 0..ad {
             let inv_var = (-2.0 * log_std[j]).exp();
-            let d = a[j] - mu.get(r, j);
-            dmu.row_mut(r)[j] = dlp * d * inv_var;
+            let m = mu.get(r, j);
+            let d = a[j] - m;
+            let mut g = dlp * d * inv_var;
+            if cfg.bounds_loss_coef > 0.0 {
+                let over = (m.abs() - cfg.clip_actions).max(0.0);
+                out.bounds += (over * over) as f64;
+                g += cfg.bounds_loss_coef * 2.0 * over * m.signum() * inv_b;
+            }
+            dmu.row_mut(r)[j] = g;
             dlog_std[j] += dlp * (d * d * inv_var - 1.0);
         }
         let (vo, ret) = (buf.values[i], buf.returns[i]);
@@ -230,12 +249,14 @@ pub fn minibatch_loss_and_grad(
     ac.critic.backward_params(&dv, par);
     out.policy /= b as f64;
     out.value /= b as f64;
+    out.bounds /= b as f64;
     out.kl /= b as f64;
     let entropy: f64 = log_std
         .iter()
         .map(|&l| l as f64 + 0.5 + super::LN_SQRT_2PI as f64)
         .sum();
-    out.total = out.policy + cfg.value_coef as f64 * out.value - cfg.entropy_coef as f64 * entropy;
+    out.total = out.policy + cfg.value_coef as f64 * out.value - cfg.entropy_coef as f64 * entropy
+        + cfg.bounds_loss_coef as f64 * out.bounds;
     out
 }
 
@@ -348,6 +369,9 @@ mod tests {
             entropy_coef: 0.01,
             clip_range: 0.2,
             clip_value,
+            // A tight action range, so that some means lie beyond it and the bounds loss is checked.
+            clip_actions: 0.05,
+            bounds_loss_coef: 0.5,
             ..Default::default()
         };
         let (od, ad, n) = (4, 3, 12);
@@ -383,6 +407,7 @@ mod tests {
             "clipped {}",
             base.clipped
         );
+        assert!(base.bounds > 0.0, "no mean beyond the action range");
         let mut grads: Vec<(String, Vec<f32>)> = Vec::new();
         ac.visit_params("", &mut |name, p| {
             grads.push((name.into(), p.grad.as_slice().to_vec()))
@@ -411,6 +436,53 @@ mod tests {
             }
         }
         assert!(checked > 20);
+    }
+
+    /// A whole update on two threads leaves every parameter and statistic bit-identical to the
+    /// sequential update.
+    #[test]
+    fn update_on_two_threads_is_bit_identical_to_one() {
+        let run = |par: Par| {
+            let mut rng = ChaCha8Rng::seed_from_u64(5);
+            let cfg = PpoConfig {
+                num_envs: 16,
+                rollout_steps: 4,
+                hidden: vec![32, 16],
+                ..Default::default()
+            };
+            let (od, ad, n) = (5, 3, 64);
+            let mut ac = ActorCritic::new(od, ad, &cfg, &mut rng);
+            let mut adam = Adam::new(cfg.learning_rate);
+            let mut buf = RolloutBuffer::new(cfg.rollout_steps, cfg.num_envs, od, ad);
+            let r = |rng: &mut ChaCha8Rng| crate::nn::normal(rng) as f32;
+            buf.obs = (0..n * od).map(|_| r(&mut rng)).collect();
+            let x = Tensor::from_vec(n, od, buf.obs.clone());
+            let mu = ac.mean(&x, par);
+            let v = ac.value(&x, par);
+            let (a, lp) = ac.sample(&mu, &mut rng);
+            buf.actions = a.as_slice().to_vec();
+            buf.mean = mu.as_slice().to_vec();
+            buf.log_std = ac.log_std.value.as_slice().to_vec();
+            buf.log_prob = lp;
+            buf.values = v;
+            buf.rewards = (0..n).map(|_| r(&mut rng)).collect();
+            buf.dones = (0..n).map(|i| i % 7 == 0).collect();
+            buf.last_values = vec![0.0; cfg.num_envs];
+            let stats = ppo_update(&mut ac, &mut adam, &mut buf, &cfg, &mut rng, par).unwrap();
+            let mut bits = Vec::new();
+            ac.visit_params("", &mut |_, p| {
+                bits.extend(p.value.as_slice().iter().map(|v| v.to_bits()))
+            });
+            (bits, stats)
+        };
+        let seq = run(Par::Seq);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let two = pool.install(|| run(Par::rayon(2)));
+        assert!(seq.0 == two.0, "parameters differ between 1 and 2 threads");
+        assert_eq!(seq.1, two.1);
     }
 
     #[test]

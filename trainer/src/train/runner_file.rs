@@ -49,8 +49,9 @@ pub fn save_runner_state(path: &Path, state: &RunnerState) -> Result<()> {
         .flatten()
         .flat_map(|v| v.to_le_bytes())
         .collect();
+    let noise: Vec<u8> = state.noise.iter().flat_map(|v| v.to_le_bytes()).collect();
     let n = state.task_ids.len();
-    let tensors = [
+    let mut tensors = vec![
         ("task_ids", view(Dtype::I64, vec![n], &ids)),
         ("lengths", view(Dtype::I64, vec![n], &lengths)),
         ("steps", view(Dtype::I64, vec![n], &steps)),
@@ -59,6 +60,10 @@ pub fn save_runner_state(path: &Path, state: &RunnerState) -> Result<()> {
             view(Dtype::F32, vec![actions.len() / 4], &actions),
         ),
     ];
+    // Only runs with correlated exploration noise have one (the files of the others are unchanged).
+    if !noise.is_empty() {
+        tensors.push(("noise", view(Dtype::F32, vec![noise.len() / 4], &noise)));
+    }
     let meta = BTreeMap::from([
         ("format".to_string(), RUNNER_FORMAT.to_string()),
         ("format_version".to_string(), RUNNER_VERSION.to_string()),
@@ -119,7 +124,21 @@ pub fn load_runner_state(path: &Path) -> Result<RunnerState> {
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
         .collect();
+    let noise: Vec<f32> = if st.tensor("noise").is_ok() {
+        tensor("noise", Dtype::F32)?
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+            .collect()
+    } else {
+        Vec::new()
+    };
     let n = task_ids.len();
+    if !(noise.is_empty() || noise.len() == n * ACTION_DIM) {
+        return Err(mismatch(format!(
+            "tensor noise: {} values, expected {n} envs × {ACTION_DIM}",
+            noise.len()
+        )));
+    }
     let total: usize = steps.iter().map(|s| s * ACTION_DIM).sum();
     if lengths.len() != n || steps.len() != n || flat.len() != total {
         return Err(mismatch(format!(
@@ -141,6 +160,7 @@ pub fn load_runner_state(path: &Path) -> Result<RunnerState> {
         lengths,
         steps,
         actions,
+        noise,
     })
 }
 
@@ -190,7 +210,17 @@ mod tests {
                     .map(|i| f32::from_bits(0x3f00_0000 + i as u32))
                     .collect(),
             ],
+            noise: vec![],
         };
+        // With correlated exploration noise the noise of every env round-trips too.
+        let noisy = RunnerState {
+            noise: (0..3 * ACTION_DIM)
+                .map(|i| (i as f32 * 0.7).sin())
+                .collect(),
+            ..state.clone()
+        };
+        save_runner_state(&path, &noisy).unwrap();
+        assert_eq!(load_runner_state(&path).unwrap(), noisy);
         save_runner_state(&path, &state).unwrap();
         assert_eq!(load_runner_state(&path).unwrap(), state);
         let bytes = std::fs::read(&path).unwrap();

@@ -99,11 +99,10 @@ pub fn ppo_update(
                     adam.lr = (adam.lr * 1.5).min(cfg.lr_max);
                 }
             }
-            let kl = loss.kl;
             let norm = adam.step(ac);
             stats.policy_loss += loss.policy as f32;
             stats.value_loss += loss.value as f32;
-            stats.kl += kl as f32;
+            stats.kl += loss.kl as f32;
             stats.grad_norm += norm;
             clipped += loss.clipped;
             count += 1;
@@ -187,8 +186,8 @@ pub fn minibatch_loss_and_grad(
     let x = gather(buf, batch);
     let mu = ac.actor.forward(&x, par).clone();
     let v = ac.critic.forward(&x, par).as_slice().to_vec();
-    ac.zero_grad();
     let log_std = ac.log_std.value.as_slice().to_vec();
+    ac.zero_grad();
     let inv_b = 1.0 / b as f32;
     let mut dmu = Tensor::zeros(b, ad);
     let mut dv = Tensor::zeros(b, 1);

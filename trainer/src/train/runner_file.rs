@@ -120,15 +120,16 @@ pub fn load_runner_state(path: &Path) -> Result<RunnerState> {
             .collect()
     };
     let (task_ids, lengths, steps) = (ints("task_ids")?, ints("lengths")?, ints("steps")?);
-    let flat: Vec<f32> = tensor("actions", Dtype::F32)?
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
-        .collect();
-    let noise: Vec<f32> = if st.tensor("noise").is_ok() {
-        tensor("noise", Dtype::F32)?
+    let floats = |name: &str| -> Result<Vec<f32>> {
+        Ok(tensor(name, Dtype::F32)?
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
-            .collect()
+            .collect())
+    };
+    let flat = floats("actions")?;
+    // Written only by runs with correlated exploration noise.
+    let noise = if st.tensor("noise").is_ok() {
+        floats("noise")?
     } else {
         Vec::new()
     };

@@ -327,3 +327,39 @@ fn correlated_noise_training_killed_mid_episode_resumes_bit_identically() {
         "{e}"
     );
 }
+
+/// Value normalisation (`ppo.normalize_value`): the return statistics are part of the checkpoint
+/// (`state.json`), a stopped run resumes to the uninterrupted weights and metrics, and the option
+/// changes what is learned.
+#[test]
+fn value_normalised_training_resumes_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny();
+    cfg.ppo.normalize_value = true;
+    cfg.train.iterations = 8;
+    cfg.train.checkpoint_every = 2;
+    cfg.validate("value-norm").unwrap();
+    let full = dir.path().join("full");
+    train_ppo(&cfg, &full, false, None, &mut Quiet).unwrap();
+    let ck = RunDir::new(&full).latest().unwrap().unwrap();
+    let state: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ck.join("state.json")).unwrap()).unwrap();
+    let vn = &state["value_norm"];
+    assert!(vn["count"].as_f64().unwrap() > 1.0, "{vn}");
+    assert!(vn["var"][0].as_f64().unwrap() > 0.0, "{vn}");
+
+    let part = dir.path().join("part");
+    train_ppo(&cfg, &part, false, Some(3), &mut Quiet).unwrap();
+    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
+    assert_eq!(weights_hash(&full), weights_hash(&part));
+    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
+
+    let mut plain = cfg.clone();
+    plain.ppo.normalize_value = false;
+    let p = dir.path().join("plain");
+    train_ppo(&plain, &p, false, None, &mut Quiet).unwrap();
+    assert_ne!(weights_hash(&full), weights_hash(&p));
+    let ck = RunDir::new(&p).latest().unwrap().unwrap();
+    let text = std::fs::read_to_string(ck.join("state.json")).unwrap();
+    assert!(!text.contains("value_norm"), "{text}");
+}

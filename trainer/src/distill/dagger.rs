@@ -96,6 +96,9 @@ pub fn distill_step(
         .collect();
     let x = student.normalized(&raw);
     let mu = student.actor.forward(&x, par).clone();
+    // The critic term in reward units, whatever the student's value normalisation
+    // (`V = m + s · critic(x)`, so `∂/∂critic = s · ∂/∂V`).
+    let (vm, vs) = student.value_affine();
     let v = student.critic.forward(&x, par).as_slice().to_vec();
     let mut dmu = Tensor::zeros(b, ad);
     let mut dv = Tensor::zeros(b, 1);
@@ -107,9 +110,13 @@ pub fn distill_step(
             out.action += (d * d) as f64;
             dmu.row_mut(r)[j] = sa * d;
         }
-        let e = v[r] - buf.returns[i];
+        let e = if student.value_norm.is_some() {
+            vm + vs * v[r] - buf.returns[i]
+        } else {
+            v[r] - buf.returns[i]
+        };
         out.value += (e * e) as f64;
-        dv.row_mut(r)[0] = value_coef * sv * e;
+        dv.row_mut(r)[0] = value_coef * sv * e * vs;
     }
     out.action /= (b * ad) as f64;
     out.value /= b as f64;
@@ -193,6 +200,52 @@ mod tests {
         println!("{first:?} → {last:?}");
         assert!(last.action < 0.1 * first.action, "{first:?} → {last:?}");
         assert!(last.value < 0.2 * first.value, "{first:?} → {last:?}");
+    }
+
+    /// A student with value normalisation is distilled towards the returns in reward units: the
+    /// critic term is the squared error of `value()` (m + s · critic), not of the raw output.
+    #[test]
+    fn critic_term_is_in_reward_units_with_value_normalisation() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let (od, ad) = (3, 2);
+        let cfg = PpoConfig {
+            hidden: vec![8],
+            normalize_value: true,
+            ..Default::default()
+        };
+        let mut student = ActorCritic::new(od, ad, &cfg, &mut rng);
+        student
+            .value_norm
+            .as_mut()
+            .unwrap()
+            .update(&[40.0, 60.0, 55.0]);
+        let mut buf = DaggerBuffer::new(4, od, ad);
+        for k in 0..4 {
+            let s: Vec<f32> = (0..od).map(|j| (k * od + j) as f32 * 0.2).collect();
+            buf.push(&s, &[0.0, 0.0], 50.0 + k as f32);
+        }
+        let batch: Vec<usize> = (0..4).collect();
+        let x = student.normalized(&buf.obs);
+        let v = student.value(&x, Par::Seq);
+        let expect = v
+            .iter()
+            .zip(&buf.returns)
+            .map(|(v, r)| ((v - r) as f64).powi(2))
+            .sum::<f64>()
+            / 4.0;
+        let got = distill_step(
+            &mut student,
+            &mut Adam::new(0.0),
+            &buf,
+            &batch,
+            1.0,
+            Par::Seq,
+        );
+        assert!(
+            (got.value - expect).abs() < 1e-3 * expect,
+            "{} vs {expect}",
+            got.value
+        );
     }
 
     #[test]

@@ -160,6 +160,7 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
                 env_steps: clock.env_steps,
                 wall_s: clock.wall_s,
                 norm: student.norm.clone(),
+                value_norm: student.value_norm.clone(),
                 rng: RngState::of(&rng),
             };
             run.save_with(

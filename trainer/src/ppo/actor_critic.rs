@@ -29,6 +29,9 @@ pub struct ActorCritic {
     pub log_std: Param,
     /// Running observation normaliser, exported with the actor.
     pub norm: RunningNorm,
+    /// Running mean and variance of the returns when `PpoConfig::normalize_value` is on: the
+    /// critic's output is then `(V − m) / s` (see [`Self::value_affine`]).
+    pub value_norm: Option<RunningNorm>,
 }
 
 impl ActorCritic {
@@ -53,6 +56,15 @@ impl ActorCritic {
             critic,
             log_std,
             norm: RunningNorm::new(obs_dim, cfg.clip_observations),
+            value_norm: cfg.normalize_value.then(|| RunningNorm::new(1, f32::MAX)),
+        }
+    }
+
+    /// `(m, s)` of the value normalisation (`V = m + s · critic(x)`); `(0, 1)` without it.
+    pub fn value_affine(&self) -> (f32, f32) {
+        match &self.value_norm {
+            Some(n) => (n.mean[0] as f32, (n.var[0] + 1e-8).sqrt() as f32),
+            None => (0.0, 1.0),
         }
     }
 
@@ -87,9 +99,14 @@ impl ActorCritic {
         a
     }
 
-    /// Values `V(x)` for a normalised batch `x` (`n` values).
+    /// Values `V(x)` in reward units for a normalised batch `x` (`n` values).
     pub fn value(&mut self, x: &Tensor, par: Par) -> Vec<f32> {
-        self.critic.forward(x, par).as_slice().to_vec()
+        let mut v = self.critic.forward(x, par).as_slice().to_vec();
+        if self.value_norm.is_some() {
+            let (m, s) = self.value_affine();
+            v.iter_mut().for_each(|v| *v = m + s * *v);
+        }
+        v
     }
 
     /// Sets `σ` of every action dimension to `std` (log σ = ln std).

@@ -35,6 +35,15 @@ pub struct PpoConfig {
     /// Clip the value loss (`max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²)`); `false` gives
     /// the plain squared error of the released code. Default true.
     pub clip_value: bool,
+    /// Value normalisation: the critic predicts `(V − m) / s` with `m`, `s²` the running mean and
+    /// variance of the GAE returns (updated with every rollout's returns before its update), and
+    /// the value loss, its clip `ε` and the reported `value_loss` are in those normalised units;
+    /// [`super::ActorCritic::value`] still returns `V` in reward units. Without it the ±ε value clip
+    /// acts on raw returns (tens of reward units here), so the critic can follow a jump of the
+    /// returns — the first lifts — only ε per update. rl_games' `normalize_value`; not in the paper
+    /// or the released code. Default false.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub normalize_value: bool,
     /// Global gradient-norm clip. Default 1.0.
     pub max_grad_norm: f32,
     /// Initial learning rate. Default 3e-4.
@@ -93,6 +102,7 @@ impl Default for PpoConfig {
             bounds_loss_coef: 0.0,
             value_coef: 1.0,
             clip_value: true,
+            normalize_value: false,
             max_grad_norm: 1.0,
             learning_rate: 3e-4,
             desired_kl: 0.016,

@@ -82,6 +82,9 @@ pub fn ppo_update(
         .count();
     buf.compute_returns(cfg.gamma, cfg.gae_lambda)?;
     normalize_advantages(&mut buf.advantages);
+    if let Some(vn) = ac.value_norm.as_mut() {
+        vn.update(&buf.returns);
+    }
     let mb = n / cfg.minibatches;
     let mut stats = UpdateStats::default();
     let mut count = 0usize;
@@ -187,6 +190,9 @@ pub fn minibatch_loss_and_grad(
     let mu = ac.actor.forward(&x, par).clone();
     let v = ac.critic.forward(&x, par).as_slice().to_vec();
     let log_std = ac.log_std.value.as_slice().to_vec();
+    // With value normalisation the critic's output, its old values and targets are all compared in
+    // the normalised units of the returns.
+    let vnorm = ac.value_norm.is_some().then(|| ac.value_affine());
     ac.zero_grad();
     let inv_b = 1.0 / b as f32;
     let mut dmu = Tensor::zeros(b, ad);
@@ -228,7 +234,10 @@ pub fn minibatch_loss_and_grad(
             dmu.row_mut(r)[j] = g;
             dlog_std[j] += dlp * (d * d * inv_var - 1.0);
         }
-        let (vo, ret) = (buf.values[i], buf.returns[i]);
+        let (vo, ret) = match vnorm {
+            Some((m, s)) => ((buf.values[i] - m) / s, (buf.returns[i] - m) / s),
+            None => (buf.values[i], buf.returns[i]),
+        };
         let vc = vo + (v[r] - vo).clamp(-eps, eps);
         let (e1, e2) = ((v[r] - ret).powi(2), (vc - ret).powi(2));
         out.value += if cfg.clip_value { e1.max(e2) } else { e1 } as f64;
@@ -361,13 +370,64 @@ mod tests {
         check_ppo_gradient(false);
     }
 
+    /// With value normalisation the critic is fitted in the returns' normalised units: the loss
+    /// gradient still matches finite differences, and the value term equals the plain one computed
+    /// by hand from `(R − m) / s`.
+    #[test]
+    fn ppo_loss_gradient_with_value_normalisation_matches_finite_differences() {
+        check_ppo_gradient_with(true, true);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let cfg = PpoConfig {
+            hidden: vec![5],
+            clip_value: false,
+            normalize_value: true,
+            ..Default::default()
+        };
+        let (od, ad, n) = (3, 2, 8);
+        let mut ac = ActorCritic::new(od, ad, &cfg, &mut rng);
+        let returns: Vec<f32> = (0..n).map(|i| 20.0 + 5.0 * (i as f32).sin()).collect();
+        ac.value_norm.as_mut().unwrap().update(&returns);
+        let (m, s) = ac.value_affine();
+        assert!((m - 20.0).abs() < 3.0 && s > 1.0, "m {m} s {s}");
+        let mut buf = RolloutBuffer::new(1, n, od, ad);
+        buf.obs = (0..n * od).map(|i| (i as f32 * 0.3).cos()).collect();
+        buf.actions = vec![0.0; n * ad];
+        buf.mean = vec![0.0; n * ad];
+        buf.log_std = vec![0.0; ad];
+        buf.log_prob = vec![0.0; n];
+        buf.values = returns.clone();
+        buf.returns = returns.clone();
+        buf.advantages = vec![0.0; n];
+        let batch: Vec<usize> = (0..n).collect();
+        let x = gather(&buf, &batch);
+        let raw = ac.critic.forward(&x, Par::Seq).as_slice().to_vec();
+        // `value()` is in reward units: m + s · critic(x).
+        let v = ac.value(&x, Par::Seq);
+        for (v, r) in v.iter().zip(&raw) {
+            assert_eq!(*v, m + s * r);
+        }
+        let expect: f64 = raw
+            .iter()
+            .zip(&returns)
+            .map(|(c, r)| ((c - (r - m) / s) as f64).powi(2))
+            .sum::<f64>()
+            / n as f64;
+        let got = minibatch_loss_and_grad(&mut ac, &buf, &batch, &cfg, Par::Seq).value;
+        assert!((got - expect).abs() < 1e-6 * expect, "{got} vs {expect}");
+    }
+
     fn check_ppo_gradient(clip_value: bool) {
+        check_ppo_gradient_with(clip_value, false);
+    }
+
+    fn check_ppo_gradient_with(clip_value: bool, normalize_value: bool) {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let cfg = PpoConfig {
             hidden: vec![6],
             entropy_coef: 0.01,
             clip_range: 0.2,
             clip_value,
+            normalize_value,
             // A tight action range, so that some means lie beyond it and the bounds loss is checked.
             clip_actions: 0.05,
             bounds_loss_coef: 0.5,
@@ -375,6 +435,9 @@ mod tests {
         };
         let (od, ad, n) = (4, 3, 12);
         let mut ac = ActorCritic::new(od, ad, &cfg, &mut rng);
+        if let Some(vn) = ac.value_norm.as_mut() {
+            vn.update(&[4.0, 6.0, 9.0, 3.0]);
+        }
         // Move the policy away from the one that "collected", so some ratios are clipped.
         ac.visit_params_mut("", &mut |_, p| {
             for v in p.value.as_mut_slice() {

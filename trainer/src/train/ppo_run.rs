@@ -243,6 +243,7 @@ pub(super) fn save_ppo_checkpoint_with(
         env_steps: clock.env_steps,
         wall_s: clock.wall_s,
         norm: ac.norm.clone(),
+        value_norm: ac.value_norm.clone(),
         rng: RngState::of(rng),
     };
     run.save_with(ac, adam, &state, cfg, cfg.train.keep_checkpoints, extra)

@@ -82,6 +82,9 @@ pub struct TrainState {
     pub wall_s: f64,
     /// The policy's observation normaliser.
     pub norm: RunningNorm,
+    /// The critic's return normaliser (`ppo.normalize_value`); absent without it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_norm: Option<RunningNorm>,
     /// The run RNG.
     pub rng: RngState,
 }
@@ -256,6 +259,11 @@ impl RunDir {
             });
         }
         ac.norm = state.norm.clone();
+        // A critic trained with value normalisation is read with it, whatever the loading config
+        // says; a checkpoint without it keeps the (identity) normaliser of a fresh model.
+        if let Some(vn) = &state.value_norm {
+            ac.value_norm = Some(vn.clone());
+        }
         Ok(state)
     }
 

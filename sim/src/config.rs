@@ -71,8 +71,13 @@ impl Default for RewardConfig {
 /// `f = [Σ tips ≤ tips_flag] + [d_palm ≤ palm_flag]`, `hand_up = 0.1 + 0.1·a_z` once the object
 /// has risen `rise_low` above its settled height and `0.2` once `rise_high`, both only at `f = 2`,
 /// and `bonus = 1/(1 + w_bonus·d_goal)` at `f = 2` and `d_goal ≤ λ_0`. The release gates the lift
-/// term on absolute heights above the table (3 cm / 20 cm); here it is the rise above the settled
-/// height, so it means the same for every object size.
+/// term on absolute heights of the object's centre above the table top (3 cm / 20 cm:
+/// `lift_gate = "table"`, `table_low` / `table_high`); by default it is the rise above the settled
+/// height (`lift_gate = "settled"`, `rise_low` / `rise_high`), which means the same for every
+/// object size. The two differ where it matters for exploration: an object whose centre rests 3 cm
+/// or more above the table (most objects of 6 cm and up) gets `0.1 + 0.1·a_z` with the table gate
+/// as soon as the hand is at it (`f = 2`), so commanding the hand up there is paid before anything
+/// rises; the settled gate pays it only after a 3 cm rise.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReleasedRewardConfig {
@@ -99,6 +104,47 @@ pub struct ReleasedRewardConfig {
     pub rise_low: f32,
     /// Rise above the settled height (m) from which `0.2` is paid. Default 0.18.
     pub rise_high: f32,
+    /// What the lift term's thresholds measure: `"settled"` (default), the rise of the object's
+    /// centre above its settled height against `rise_low` / `rise_high`; `"table"`, the height of
+    /// its centre above the table top against `table_low` / `table_high` (the released code).
+    #[serde(skip_serializing_if = "LiftGate::is_settled")]
+    pub lift_gate: LiftGate,
+    /// Height of the object's centre above the table top (m) from which `0.1 + 0.1·a_z` is paid
+    /// with `lift_gate = "table"`. Default 0.03 (the release: 0.63 with its table top at 0.6).
+    #[serde(skip_serializing_if = "is_default_table_low")]
+    pub table_low: f32,
+    /// Height of the object's centre above the table top (m) from which `0.2` is paid with
+    /// `lift_gate = "table"`. Default 0.2 (the release: 0.8).
+    #[serde(skip_serializing_if = "is_default_table_high")]
+    pub table_high: f32,
+}
+
+// Defaults are left out of serialised configs, so configs (and the files that embed them) written
+// before these fields existed keep their bytes.
+fn is_default_table_low(v: &f32) -> bool {
+    *v == ReleasedRewardConfig::default().table_low
+}
+
+fn is_default_table_high(v: &f32) -> bool {
+    *v == ReleasedRewardConfig::default().table_high
+}
+
+/// What the released reward's lift thresholds measure ([`ReleasedRewardConfig::lift_gate`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LiftGate {
+    /// The rise of the object's centre above its settled height.
+    #[default]
+    Settled,
+    /// The height of the object's centre above the table top (z = 0), as the released code.
+    Table,
+}
+
+impl LiftGate {
+    /// `true` for the default, [`LiftGate::Settled`].
+    pub fn is_settled(&self) -> bool {
+        *self == LiftGate::Settled
+    }
 }
 
 impl Default for ReleasedRewardConfig {
@@ -115,6 +161,9 @@ impl Default for ReleasedRewardConfig {
             goal_slope: 2.0,
             rise_low: 0.03,
             rise_high: 0.18,
+            lift_gate: LiftGate::Settled,
+            table_low: 0.03,
+            table_high: 0.2,
         }
     }
 }
@@ -194,6 +243,12 @@ impl EnvConfig {
             return bad(
                 "reward.released.rise_high",
                 "expected 0 <= rise_low <= rise_high, finite metres",
+            );
+        }
+        if !(r.table_low >= 0.0 && r.table_high >= r.table_low && r.table_high.is_finite()) {
+            return bad(
+                "reward.released.table_high",
+                "expected 0 <= table_low <= table_high, finite metres above the table top",
             );
         }
         if !(r.tips_clip > 0.0 && r.palm_clip > 0.0 && r.tips_flag > 0.0 && r.palm_flag > 0.0) {

@@ -3,7 +3,7 @@
 
 use rapier3d::math::{Pose, Vector};
 
-use crate::config::{RewardConfig, RewardKind};
+use crate::config::{LiftGate, RewardConfig, RewardKind};
 
 /// The reward of one step, by component (`total = reach + lift + moving`).
 ///
@@ -109,9 +109,14 @@ pub fn released_reward(cfg: &RewardConfig, input: &RewardInput<'_>) -> RewardTer
         if d_goal <= cfg.lambda_0 {
             moving += 1.0 / (1.0 + cfg.w_bonus * d_goal);
         }
-        if input.rise >= r.rise_high {
+        // The table top is the plane z = 0, so the centre's height above it is `obj.z`.
+        let (h, low, high) = match r.lift_gate {
+            LiftGate::Settled => (input.rise, r.rise_low, r.rise_high),
+            LiftGate::Table => (obj.z, r.table_low, r.table_high),
+        };
+        if h >= high {
             lift = 0.2;
-        } else if input.rise >= r.rise_low {
+        } else if h >= low {
             lift = 0.1 + 0.1 * input.a_z;
         }
     }
@@ -290,5 +295,40 @@ mod tests {
         // Just outside λ_0: no bonus.
         let r = released(0.3, 0.05, 0.19, 0.051, 0.0);
         assert!(close(r.moving, 0.9 - 0.102), "{r:?}");
+    }
+
+    /// The table gate (`lift_gate = "table"`, the released code): the thresholds are heights of
+    /// the object's centre above the table top, so an object resting with its centre 3 cm or more
+    /// above the table gets `0.1 + 0.1·a_z` as soon as both flags hold, before it rises.
+    #[test]
+    fn released_table_gate_reads_the_centre_height_above_the_table() {
+        let mut cfg = RewardConfig::default();
+        cfg.released.lift_gate = LiftGate::Table;
+        let at = |cfg: &RewardConfig, centre_z: f32, rise: f32, a_z: f32, tips: f32| {
+            let obj = Vector::new(0.0, 0.0, centre_z);
+            let wrist = obj - Vector::new(0.08, 0.0, -0.02);
+            let fingertips = [obj + Vector::new(tips / 5.0, 0.0, 0.0); 5];
+            let input = RewardInput {
+                fingertips: &fingertips,
+                palm: crate::world::palm_down_pose(wrist),
+                obj,
+                target: Vector::new(0.0, 0.0, 0.25),
+                a_z,
+                rise,
+            };
+            released_reward(cfg, &input)
+        };
+        // A box of 6 cm at rest (centre 3 cm up, no rise): paid 0.1 + 0.1·a_z at once.
+        assert!(close(at(&cfg, 0.03, 0.0, 1.0, 0.3).lift, 0.2));
+        assert!(close(at(&cfg, 0.03, 0.0, -0.5, 0.3).lift, 0.05));
+        // A flat object (centre 2.9 cm up), even risen 5 cm by the settled measure: below the gate.
+        assert_eq!(at(&cfg, 0.029, 0.05, 1.0, 0.3).lift, 0.0);
+        // Centre 20 cm above the table: 0.2 whatever a_z.
+        assert!(close(at(&cfg, 0.2, 0.17, -1.0, 0.3).lift, 0.2));
+        // Without the tips flag (Σ 0.7 > 0.6) nothing is paid, whatever the height.
+        assert_eq!(at(&cfg, 0.1, 0.07, 1.0, 0.7).lift, 0.0);
+        // The settled gate on the same resting box pays nothing.
+        cfg.released.lift_gate = LiftGate::Settled;
+        assert_eq!(at(&cfg, 0.03, 0.0, 1.0, 0.3).lift, 0.0);
     }
 }

@@ -2,7 +2,11 @@
 //! height, the summed fingertip distance to the object (eq. 6), the root force commands, the mean
 //! finger action (−1 open … 1 closed), and the reward terms.
 //!
-//! `cargo run --release -p unidex-trainer --example policy_trace -- RUN_DIR [task index]`
+//! `cargo run --release -p unidex-trainer --example policy_trace -- RUN_DIR [task index] [lift step]`
+//!
+//! With a lift step, from that control step on the root command is overridden to straight up
+//! (a_z = 1, the other five root channels 0) while the fingers keep the policy's actions: does the
+//! policy's grasp hold the object if the hand rises?
 
 use unidex_sim::objects::Split;
 use unidex_sim::observation::layout;
@@ -14,6 +18,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         args.get(1).ok_or("usage: policy_trace RUN_DIR [task]")?,
     ));
     let k: usize = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(0);
+    let lift_from: Option<usize> = args.get(3).map(|s| s.parse()).transpose()?;
     let (cfg, mut ac, state) = run.load_policy()?;
     let model = load_hand(&cfg)?;
     let set = cfg.tasks.build(Split::Train, "run")?;
@@ -29,7 +34,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     println!(" step  wrist_x  wrist_y  wrist_z  obj_z  Σtip_d   a_x   a_y   a_z  fingers  reach   lift   move");
     for t in 0..cfg.env.episode_length {
-        let a = ac.mean_action(&obs, faer::Par::Seq);
+        let mut a = ac.mean_action(&obs, faer::Par::Seq);
+        if lift_from.is_some_and(|s| t >= s) {
+            a[..6].copy_from_slice(&[0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
+        }
         let (r, o) = env.step(&a)?;
         obs = o;
         if t % 10 == 0 || r.done {

@@ -25,6 +25,7 @@ mod param;
 mod pointnet;
 mod softmax;
 mod tensor;
+mod transformer;
 
 pub use adam::Adam;
 pub use attention::MultiHeadAttention;
@@ -46,3 +47,4 @@ pub use param::{Layer, Param, Parameters};
 pub use pointnet::PointNet;
 pub use softmax::{softmax_backward_in_place, softmax_in_place};
 pub use tensor::Tensor;
+pub use transformer::TransformerBlock;

@@ -26,5 +26,6 @@ pub mod runtime_policy;
 mod safetensors_bytes;
 pub mod tasks;
 pub mod train;
+pub mod vision;
 
 pub use error::{Result, TrainError};

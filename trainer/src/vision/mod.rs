@@ -1,0 +1,16 @@
+//! The vision student of UniDexGrasp++ (sec. 3.4, appendix B.2): a policy on the robot state R_t
+//! and the segmented scene point cloud P_t only.
+//!
+//! - [`input`]: the student's input type ([`VisionInput`]: R_t and P_t, no field for anything
+//!   privileged) and its packing into fixed-size point sets per segment ([`VisionBatch`]).
+//! - [`backbone`]: three PointNets (hand points, object points, whole cloud) and a robot-state MLP
+//!   make four tokens; Transformer blocks, attention pooling and an MLP give the visual feature.
+//! - [`student`]: the policy MLP on `[feature, R̂_t]` ([`VisionActor`]).
+
+pub mod backbone;
+pub mod input;
+pub mod student;
+
+pub use backbone::{BackboneConfig, VisionBackbone};
+pub use input::{PointSetConfig, VisionBatch, VisionInput, POINT_CHANNELS, ROBOT_DIM};
+pub use student::{VisionActor, VisionStudentConfig};

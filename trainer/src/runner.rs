@@ -29,6 +29,10 @@ pub trait BatchPolicy {
     fn act(&mut self, obs: &[f32], actions: &mut [f32]) -> Result<()>;
 }
 
+/// The actions of one [`EnvRunner::step_with`] step: `(envs, raw observations, which envs just
+/// started an episode, actions out)`.
+pub type StepActions<'a> = dyn FnMut(&VecEnv, &[f32], &[bool], &mut [f32]) -> Result<()> + 'a;
+
 /// The deterministic policy of an actor-critic: its clipped mean action.
 pub struct MeanAction<'a> {
     /// The actor-critic.
@@ -485,6 +489,57 @@ impl EnvRunner {
         }
         buf.last_values = vec![0.0; n];
         Ok(stats)
+    }
+
+    /// One control step of every env with actions from `act`, for learners that are not PPO (e.g.
+    /// the vision student's DAgger, one step per update as Table 5): envs between episodes first
+    /// reset to a task drawn uniformly from `set` with `rng` (envs in order); then
+    /// `act(envs, obs, started, actions)` gets the raw observations (`[n, OBS_DIM]`), which envs
+    /// have just started an episode, and writes the actions (`[n, ACTION_DIM]`, in `[-1, 1]`).
+    /// Returns the counts of the episodes that ended with this step and which envs they were.
+    pub fn step_with(
+        &mut self,
+        set: &TaskSet,
+        rng: &mut ChaCha8Rng,
+        act: &mut StepActions<'_>,
+    ) -> Result<(EpisodeStats, Vec<bool>)> {
+        let n = self.len();
+        let started: Vec<bool> = self.state.steps.iter().map(|&s| s == 0).collect();
+        if started.iter().any(|&m| m) {
+            for e in (0..n).filter(|&e| started[e]) {
+                self.state.task_ids[e] = rng.random_range(0..set.tasks.len());
+                self.state.lengths[e] = self.episode_length;
+            }
+            self.state.started = true;
+            self.reset_masked(&started, set)?;
+        }
+        let mut actions = vec![0.0f32; n * ACTION_DIM];
+        act(&self.envs, &self.obs, &started, &mut actions)?;
+        for a in actions.iter_mut() {
+            *a = a.clamp(-1.0, 1.0);
+        }
+        self.envs.step(&actions, &mut self.obs, &mut self.results)?;
+        let mut stats = EpisodeStats {
+            env_steps: n,
+            ..Default::default()
+        };
+        let mut ended = vec![false; n];
+        for e in 0..n {
+            // Kept like `collect` does, so the runner state can rebuild a mid-episode env.
+            self.state.actions[e].extend_from_slice(&actions[e * ACTION_DIM..(e + 1) * ACTION_DIM]);
+            self.episode_reward[e] += self.results[e].reward.total as f64;
+            self.state.steps[e] += 1;
+            if self.state.steps[e] >= self.state.lengths[e] {
+                ended[e] = true;
+                self.state.actions[e].clear();
+                stats.episodes += 1;
+                stats.successes += self.results[e].success as usize;
+                stats.sticky_successes += self.results[e].succeeded as usize;
+                stats.reward_sum += self.episode_reward[e];
+                self.state.steps[e] = 0;
+            }
+        }
+        Ok((stats, ended))
     }
 
     /// Runs every task of `set` once with `policy`, `N` at a time (the last batch padded with repeats

@@ -6,11 +6,14 @@
 //! - [`backbone`]: three PointNets (hand points, object points, whole cloud) and a robot-state MLP
 //!   make four tokens; Transformer blocks, attention pooling and an MLP give the visual feature.
 //! - [`student`]: the policy MLP on `[feature, R̂_t]` ([`VisionActor`]).
+//! - [`dagger`]: cross-modal DAgger from a state teacher ([`VisionDagger`]).
 
 pub mod backbone;
+pub mod dagger;
 pub mod input;
 pub mod student;
 
 pub use backbone::{BackboneConfig, VisionBackbone};
+pub use dagger::{vision_distill_step, VisionDagger, VisionDaggerConfig, VisionDaggerStats};
 pub use input::{PointSetConfig, VisionBatch, VisionInput, POINT_CHANNELS, ROBOT_DIM};
 pub use student::{VisionActor, VisionStudentConfig};

@@ -6,6 +6,7 @@ use std::sync::Arc;
 mod export_cmd;
 mod probe_cmd;
 mod train_cmd;
+mod vision_cmd;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
@@ -80,6 +81,17 @@ enum Command {
         /// Continue from the newest complete checkpoint in --out.
         #[arg(long)]
         resume: bool,
+    },
+    /// Distil a trained state policy (a `unidex train` run folder) into the vision student, which
+    /// sees only the robot state and the rendered point cloud, by cross-modal DAgger; evaluate both
+    /// on the teacher's splits (eval.json / eval.md in --out).
+    Vision {
+        /// Vision config (TOML), e.g. assets/configs/tiny-vision.toml.
+        #[arg(long)]
+        config: PathBuf,
+        /// Run folder.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Run one stage of a pipeline run as its own process (e.g. one GiGSL specialist, on another
     /// machine sharing the run folder), or list the stages that can run now.
@@ -377,6 +389,7 @@ fn main() -> Result<()> {
             out,
             resume,
         } => train_cmd::train(config.as_deref(), &out, resume),
+        Command::Vision { config, out } => vision_cmd::vision(&config, &out),
         Command::Stage { run, config, stage } => {
             train_cmd::stage(&run, config.as_deref(), stage.as_deref())
         }

@@ -549,6 +549,17 @@ impl EnvRunner {
         policy: &mut dyn BatchPolicy,
         set: &TaskSet,
     ) -> Result<EpisodeStats> {
+        self.evaluate_with(set, &mut |_, obs, _, actions| policy.act(obs, actions))
+    }
+
+    /// [`EnvRunner::evaluate`] with a policy that also reads the envs (e.g. to render the point
+    /// cloud a vision policy acts on); `act`'s third argument is `true` for every env at an
+    /// episode's first step.
+    pub fn evaluate_with(
+        &mut self,
+        set: &TaskSet,
+        act: &mut StepActions<'_>,
+    ) -> Result<EpisodeStats> {
         let n = self.len();
         let mut stats = EpisodeStats::default();
         let mut actions = vec![0.0f32; n * ACTION_DIM];
@@ -556,8 +567,9 @@ impl EnvRunner {
         for chunk in all.chunks(n) {
             let ids: Vec<usize> = (0..n).map(|i| chunk[i.min(chunk.len() - 1)]).collect();
             self.reset(&ids, set)?;
-            for _ in 0..self.episode_length {
-                policy.act(&self.obs, &mut actions)?;
+            for t in 0..self.episode_length {
+                let started = vec![t == 0; n];
+                act(&self.envs, &self.obs, &started, &mut actions)?;
                 self.envs.step(&actions, &mut self.obs, &mut self.results)?;
                 for (acc, r) in self.episode_reward.iter_mut().zip(&self.results) {
                     *acc += r.reward.total as f64;

@@ -7,13 +7,16 @@
 //!   make four tokens; Transformer blocks, attention pooling and an MLP give the visual feature.
 //! - [`student`]: the policy MLP on `[feature, R̂_t]` ([`VisionActor`]).
 //! - [`dagger`]: cross-modal DAgger from a state teacher ([`VisionDagger`]).
+//! - [`run`]: `unidex vision`, a distillation run from a trained state policy and its evaluation.
 
 pub mod backbone;
 pub mod dagger;
 pub mod input;
+pub mod run;
 pub mod student;
 
 pub use backbone::{BackboneConfig, VisionBackbone};
 pub use dagger::{vision_distill_step, VisionDagger, VisionDaggerConfig, VisionDaggerStats};
 pub use input::{PointSetConfig, VisionBatch, VisionInput, POINT_CHANNELS, ROBOT_DIM};
+pub use run::{train_vision, VisionEval, VisionRunConfig};
 pub use student::{VisionActor, VisionStudentConfig};

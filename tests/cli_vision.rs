@@ -1,0 +1,74 @@
+//! `unidex vision` end to end on the smoke configs: a tiny state teacher, the vision student
+//! distilled from it, and the evaluation rows of both; the run is bit-reproducible.
+
+use std::path::{Path, PathBuf};
+
+mod common;
+use common::{run_ok, unidex};
+
+fn config(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets/configs")
+        .join(name)
+}
+
+#[test]
+fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
+    let dir = tempfile::tempdir().unwrap();
+    let teacher = dir.path().join("teacher");
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(config("tiny.toml"))
+            .arg("--out")
+            .arg(&teacher),
+    );
+    let text = std::fs::read_to_string(config("tiny-vision.toml")).unwrap();
+    let text = text.replace(
+        "teacher = \"runs/tiny\"",
+        &format!("teacher = {:?}", teacher.display().to_string()),
+    );
+    let cfg = dir.path().join("vision.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let run = |name: &str| {
+        let out = dir.path().join(name);
+        run_ok(
+            unidex()
+                .args(["vision", "--config"])
+                .arg(&cfg)
+                .arg("--out")
+                .arg(&out),
+        );
+        out
+    };
+    let (a, b) = (run("a"), run("b"));
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("eval.json")).unwrap()).unwrap();
+    for who in ["student", "teacher"] {
+        let rows = eval[who].as_array().unwrap();
+        assert_eq!(rows.len(), 3, "{who}: {eval}");
+        assert!(
+            rows.iter().all(|r| r["episodes"].as_u64().unwrap() > 0),
+            "{eval}"
+        );
+    }
+    let lines = std::fs::read_to_string(a.join("metrics.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 16);
+    for f in ["eval.json", "metrics.jsonl", "student.safetensors"] {
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f} differs between two runs"
+        );
+    }
+    // A finished run is not overwritten.
+    let again = unidex()
+        .args(["vision", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&a)
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already holds"));
+}

@@ -1,0 +1,270 @@
+//! `unidex vision`: distil a trained state policy into the vision student by cross-modal DAgger,
+//! then evaluate both on the teacher's splits (the layout of Table 1, vision beside state).
+//!
+//! Run folder:
+//!
+//! ```text
+//! R/config.toml          the vision run's config
+//! R/metrics.jsonl        one line per update: loss, episodes ended, the student's success
+//! R/student.safetensors  the final student (weights, Adam state, config)
+//! R/eval.json, eval.md   the student's and the teacher's rows per split
+//! ```
+//!
+//! Not yet resumable: a killed run starts again (the DAgger buffer and mid-episode envs are not
+//! checkpointed).
+
+use std::path::{Path, PathBuf};
+
+use faer::Par;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use unidex_sim::objects::Split;
+use unidex_sim::observation::OBS_DIM;
+use unidex_sim::vision::{PointCloud, VisionConfig};
+
+use super::dagger::{VisionDagger, VisionDaggerConfig};
+use super::input::VisionInput;
+use super::student::{VisionActor, VisionStudentConfig};
+use crate::nn::save_checkpoint;
+use crate::runner::{EnvRunner, EpisodeStats, MeanAction};
+use crate::tasks::{split_name, EVAL_SPLITS};
+use crate::train::run_dir::write_atomic;
+use crate::train::{eval_markdown, load_hand, with_threads, Progress, RunDir, SplitResult};
+use crate::{Result, TrainError};
+
+/// A vision distillation run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VisionRunConfig {
+    /// The state teacher: a run folder of `unidex train` (its tasks and env are this run's).
+    pub teacher: PathBuf,
+    /// Seed of the student's initialisation and the run's draws. Default 1.
+    #[serde(default = "one")]
+    pub seed: u64,
+    /// Worker threads. Default 2.
+    #[serde(default = "two")]
+    pub threads: usize,
+    /// Envs stepped per update. Default 64.
+    #[serde(default = "sixty_four")]
+    pub num_envs: usize,
+    /// DAgger updates. Default 2,000.
+    #[serde(default = "two_thousand")]
+    pub updates: usize,
+    /// The student's shapes.
+    #[serde(default)]
+    pub student: VisionStudentConfig,
+    /// The DAgger loop.
+    #[serde(default)]
+    pub dagger: VisionDaggerConfig,
+    /// The renderer of P_t (cameras, crop, optional noise and dropout).
+    #[serde(default)]
+    pub render: VisionConfig,
+}
+
+fn one() -> u64 {
+    1
+}
+fn two() -> usize {
+    2
+}
+fn sixty_four() -> usize {
+    64
+}
+fn two_thousand() -> usize {
+    2000
+}
+
+impl VisionRunConfig {
+    /// Parses `text` (named `source` in errors) and checks the counts.
+    pub fn from_toml_str(text: &str, source: &str) -> Result<Self> {
+        let cfg: VisionRunConfig =
+            unidex_sim::config_toml::parse_config(text).map_err(|e| TrainError::Config {
+                source_name: source.into(),
+                field: e.field,
+                message: e.message,
+            })?;
+        let bad = |field: &str, message: &str| {
+            Err(TrainError::Config {
+                source_name: source.into(),
+                field: field.into(),
+                message: message.into(),
+            })
+        };
+        if cfg.num_envs == 0 || cfg.threads == 0 {
+            return bad("num_envs", "expected num_envs >= 1 and threads >= 1");
+        }
+        if cfg.dagger.rollout_steps == 0 || cfg.dagger.epochs == 0 || cfg.dagger.minibatch == 0 {
+            return bad(
+                "dagger.rollout_steps",
+                "expected rollout_steps, epochs and minibatch >= 1",
+            );
+        }
+        if !(0.0..=1.0).contains(&cfg.dagger.beta) {
+            return bad("dagger.beta", "expected a probability in [0, 1]");
+        }
+        Ok(cfg)
+    }
+
+    /// Reads and parses a config file.
+    pub fn from_toml_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| TrainError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+}
+
+/// The rows of a vision run's evaluation: the student's and the teacher's per split.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct VisionEval {
+    /// The vision student (mean action on R_t and P_t).
+    pub student: Vec<SplitResult>,
+    /// The state teacher (mean action on the full observation), same episodes.
+    pub teacher: Vec<SplitResult>,
+}
+
+fn row(split: Split, st: &EpisodeStats) -> SplitResult {
+    SplitResult {
+        split: split_name(split).into(),
+        episodes: st.episodes,
+        successes: st.successes,
+        success_rate: st.success_rate(),
+        sticky_successes: st.sticky_successes,
+        sticky_success_rate: st.sticky_success_rate(),
+        mean_reward: st.mean_reward(),
+    }
+}
+
+/// The student's clipped mean action on R_t and the cloud rendered from every env.
+fn student_actions(
+    student: &mut VisionActor,
+    render: &VisionConfig,
+    envs: &unidex_sim::VecEnv,
+    obs: &[f32],
+    actions: &mut [f32],
+    par: Par,
+) {
+    let mut clouds: Vec<PointCloud> = Vec::new();
+    envs.point_clouds(render, &mut clouds);
+    let inputs: Vec<VisionInput> = clouds
+        .into_iter()
+        .enumerate()
+        .map(|(e, c)| VisionInput::from_observation(&obs[e * OBS_DIM..(e + 1) * OBS_DIM], c))
+        .collect();
+    actions.copy_from_slice(&student.mean_action(&inputs, par));
+}
+
+/// Runs `cfg` into `out` (a new folder): DAgger from the teacher, the final student saved, both
+/// evaluated on the teacher run's splits.
+pub fn train_vision(
+    cfg: &VisionRunConfig,
+    out: &Path,
+    progress: &mut dyn Progress,
+) -> Result<VisionEval> {
+    let cfg = cfg.clone();
+    with_threads(cfg.threads, move |par| {
+        train_inner(&cfg, out, progress, par)
+    })?
+}
+
+fn train_inner(
+    cfg: &VisionRunConfig,
+    out: &Path,
+    progress: &mut dyn Progress,
+    par: Par,
+) -> Result<VisionEval> {
+    let (tcfg, mut teacher, _) = RunDir::new(&cfg.teacher).load_policy()?;
+    if tcfg.geometry.enabled {
+        return Err(TrainError::Config {
+            source_name: cfg.teacher.display().to_string(),
+            field: "geometry.enabled".into(),
+            message: "a geometry-aware teacher (its observation holds z) is not supported by \
+                      `unidex vision` yet; distil a teacher trained without [geometry]"
+                .into(),
+        });
+    }
+    std::fs::create_dir_all(out).map_err(|source| TrainError::Io {
+        path: out.to_path_buf(),
+        source,
+    })?;
+    let text = toml::to_string(cfg).expect("vision config serialises");
+    write_atomic(&out.join("config.toml"), text.as_bytes())?;
+    let model = load_hand(&tcfg)?;
+    let source = cfg.teacher.display().to_string();
+    let train_set = tcfg.tasks.build(Split::Train, &source)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut student = VisionActor::new(&cfg.student, &mut rng)?;
+    let mut runner = EnvRunner::new(cfg.num_envs, &tcfg.env, model.clone());
+    let mut dagger = VisionDagger::new(cfg.dagger.clone(), cfg.render.clone(), cfg.num_envs);
+    let mut metrics = String::new();
+    progress.start(0, cfg.updates);
+    for u in 0..cfg.updates {
+        let st = dagger.update(
+            &mut student,
+            &mut teacher,
+            &mut runner,
+            &train_set,
+            &mut rng,
+            par,
+        )?;
+        let line = serde_json::json!({
+            "update": u + 1,
+            "env_steps": (u + 1) * cfg.num_envs * cfg.dagger.rollout_steps,
+            "loss": st.loss,
+            "episodes": st.episodes.episodes,
+            "success_rate": (st.episodes.episodes > 0).then(|| st.episodes.success_rate()),
+        });
+        metrics.push_str(&line.to_string());
+        metrics.push('\n');
+        if (u + 1) % 50 == 0 || u + 1 == cfg.updates {
+            write_atomic(&out.join("metrics.jsonl"), metrics.as_bytes())?;
+            progress.message(&format!("update {} · loss {:.5}", u + 1, st.loss));
+        }
+    }
+    let tmp = out.join("student.safetensors.tmp");
+    save_checkpoint(&tmp, &student, Some(&dagger.adam), cfg, cfg.threads)?;
+    std::fs::rename(&tmp, out.join("student.safetensors")).map_err(|source| TrainError::Io {
+        path: out.join("student.safetensors"),
+        source,
+    })?;
+    progress.message("evaluating the vision student and its teacher");
+    let n = if tcfg.train.eval_envs == 0 {
+        tcfg.ppo.num_envs
+    } else {
+        tcfg.train.eval_envs
+    };
+    let mut eval = VisionEval {
+        student: Vec::new(),
+        teacher: Vec::new(),
+    };
+    for split in EVAL_SPLITS {
+        let set = tcfg.tasks.eval_set(split, &train_set, &source)?;
+        let mut r = EnvRunner::new(n.min(set.tasks.len()), &tcfg.env, model.clone());
+        let render = &cfg.render;
+        let st = r.evaluate_with(&set, &mut |envs, obs, _, actions| {
+            student_actions(&mut student, render, envs, obs, actions, par);
+            Ok(())
+        })?;
+        eval.student.push(row(split, &st));
+        let st = r.evaluate(
+            &mut MeanAction {
+                ac: &mut teacher,
+                par,
+            },
+            &set,
+        )?;
+        eval.teacher.push(row(split, &st));
+    }
+    let json = serde_json::to_vec_pretty(&eval).expect("eval serialises");
+    write_atomic(&out.join("eval.json"), &json)?;
+    let md = format!(
+        "## Vision student (R_t and P_t)\n\n{}\n## State teacher ({})\n\n{}",
+        eval_markdown(&eval.student),
+        cfg.teacher.display(),
+        eval_markdown(&eval.teacher)
+    );
+    write_atomic(&out.join("eval.md"), md.as_bytes())?;
+    Ok(eval)
+}

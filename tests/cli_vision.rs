@@ -54,7 +54,12 @@ fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
     }
     let lines = std::fs::read_to_string(a.join("metrics.jsonl")).unwrap();
     assert_eq!(lines.lines().count(), 16);
-    for f in ["eval.json", "metrics.jsonl", "student.safetensors"] {
+    for f in [
+        "eval.json",
+        "metrics.jsonl",
+        "student.safetensors",
+        "student_norm.json",
+    ] {
         assert_eq!(
             std::fs::read(a.join(f)).unwrap(),
             std::fs::read(b.join(f)).unwrap(),

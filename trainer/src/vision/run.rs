@@ -7,6 +7,7 @@
 //! R/config.toml          the vision run's config
 //! R/metrics.jsonl        one line per update: loss, episodes ended, the student's success
 //! R/student.safetensors  the final student (weights, Adam state, config)
+//! R/student_norm.json    its running normaliser of R_t
 //! R/eval.json, eval.md   the student's and the teacher's rows per split
 //! ```
 //!
@@ -229,6 +230,8 @@ fn train_inner(
         path: out.join("student.safetensors"),
         source,
     })?;
+    let norm = serde_json::to_vec(&student.norm).expect("normaliser serialises");
+    write_atomic(&out.join("student_norm.json"), &norm)?;
     progress.message("evaluating the vision student and its teacher");
     let n = if tcfg.train.eval_envs == 0 {
         tcfg.ppo.num_envs

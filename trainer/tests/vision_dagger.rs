@@ -41,7 +41,7 @@ fn student_cfg() -> VisionStudentConfig {
 /// `updates` DAgger updates of a fresh student against tiny.toml's fresh (fixed) teacher, whose
 /// output layer is scaled up so that its actions are not all near zero. Returns the losses and the
 /// sha256 of the student's parameters.
-fn run(updates: usize) -> (Vec<f64>, String) {
+fn run(updates: usize, action_noise: f32) -> (Vec<f64>, String) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
     let cfg = TrainConfig::from_toml_file(&path).unwrap();
     let model = load_hand(&cfg).unwrap();
@@ -59,6 +59,7 @@ fn run(updates: usize) -> (Vec<f64>, String) {
         epochs: 4,
         minibatch: 16,
         learning_rate: 1e-3,
+        action_noise,
         ..Default::default()
     };
     let mut dagger = VisionDagger::new(dcfg, VisionConfig::default(), runner.len());
@@ -83,12 +84,23 @@ fn run(updates: usize) -> (Vec<f64>, String) {
 
 #[test]
 fn the_vision_student_learns_the_teacher_and_replays_bit_identically() {
-    let (losses, hash) = run(24);
+    let (losses, hash) = run(24, 0.0);
     let first: f64 = losses[..3].iter().sum::<f64>() / 3.0;
     let last: f64 = losses[losses.len() - 3..].iter().sum::<f64>() / 3.0;
     println!("{losses:?}");
     assert!(last < 0.5 * first, "loss {first} → {last}");
-    let (again, hash2) = run(24);
+    let (again, hash2) = run(24, 0.0);
     assert_eq!(losses, again);
     assert_eq!(hash, hash2);
+}
+
+/// Noise on the executed actions (`dagger.action_noise`) comes from the run's seeded stream: the
+/// run still replays bit-identically, and it visits other states than the noise-free run.
+#[test]
+fn action_noise_is_seeded_and_changes_the_visited_states() {
+    let (a, ha) = run(6, 0.3);
+    let (b, hb) = run(6, 0.3);
+    assert_eq!((a, ha.clone()), (b, hb));
+    let (_, clean) = run(6, 0.0);
+    assert_ne!(ha, clean);
 }

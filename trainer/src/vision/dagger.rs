@@ -11,7 +11,7 @@ use unidex_sim::vision::{PointCloud, VisionConfig};
 
 use super::input::{VisionBatch, VisionInput};
 use super::student::VisionActor;
-use crate::nn::{Adam, Parameters, Tensor};
+use crate::nn::{normal, Adam, Parameters, Tensor};
 use crate::ppo::{permutation, ActorCritic};
 use crate::runner::{EnvRunner, EpisodeStats};
 use crate::tasks::TaskSet;
@@ -36,6 +36,12 @@ pub struct VisionDaggerConfig {
     /// student's clipped mean (DAgger's β, drawn per env and episode). Default 0 (the student
     /// acts, the teacher only labels, as in the paper's distillation).
     pub beta: f64,
+    /// σ of Gaussian noise added to the executed action during collection (the labels stay the
+    /// teacher's clean actions: noise injection, Laskey et al. 2017). On one task without start
+    /// jitter every env of a deterministic sim runs the same episode, so without noise the buffer
+    /// holds one trajectory and a student trained on it fails from a 1 cm different start.
+    /// Default 0.
+    pub action_noise: f32,
 }
 
 impl Default for VisionDaggerConfig {
@@ -47,6 +53,7 @@ impl Default for VisionDaggerConfig {
             minibatch: 500,
             learning_rate: 3e-4,
             beta: 0.0,
+            action_noise: 0.0,
         }
     }
 }
@@ -199,6 +206,14 @@ impl VisionDagger {
             // β draws for the envs that start an episode at this step, taken before the step so
             // that the run's RNG is consumed the same way whichever envs start.
             let draws: Vec<f64> = (0..runner.len()).map(|_| rng.random::<f64>()).collect();
+            let sigma = self.cfg.action_noise;
+            let noise: Vec<f32> = if sigma > 0.0 {
+                (0..runner.len() * ACTION_DIM)
+                    .map(|_| sigma * normal(rng) as f32)
+                    .collect()
+            } else {
+                Vec::new()
+            };
             let teacher_acts = &mut self.teacher_acts;
             let vision = &self.vision;
             let buffer = &mut self.buffer;
@@ -227,6 +242,11 @@ impl VisionDagger {
                     let row = e * ACTION_DIM..(e + 1) * ACTION_DIM;
                     let src = if teacher_acts[e] { &labels } else { &mine };
                     actions[row.clone()].copy_from_slice(&src[row.clone()]);
+                    if !noise.is_empty() {
+                        for (a, z) in actions[row.clone()].iter_mut().zip(&noise[row.clone()]) {
+                            *a += z;
+                        }
+                    }
                     let label: [f32; ACTION_DIM] = labels[row].try_into().expect("24 values");
                     buffer.push(student.batch(&inputs[e..e + 1]), label);
                 }

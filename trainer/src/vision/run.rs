@@ -104,6 +104,9 @@ impl VisionRunConfig {
         if !(0.0..=1.0).contains(&cfg.dagger.beta) {
             return bad("dagger.beta", "expected a probability in [0, 1]");
         }
+        if !(cfg.dagger.action_noise >= 0.0 && cfg.dagger.action_noise.is_finite()) {
+            return bad("dagger.action_noise", "expected a finite σ >= 0");
+        }
         Ok(cfg)
     }
 

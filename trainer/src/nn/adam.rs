@@ -25,6 +25,9 @@ pub struct Adam {
     pub eps: f32,
     /// Global gradient-norm limit (1.0 for PPO); `None` disables clipping.
     pub max_grad_norm: Option<f32>,
+    /// Decoupled weight decay λ (AdamW, Loshchilov & Hutter 2019, as `torch.optim.AdamW`: every value
+    /// is first scaled by `1 − lr·λ`). 0 (plain Adam) unless set.
+    pub weight_decay: f32,
     pub(crate) step: u64,
     /// First and second moments, one pair per parameter in visiting order, with the parameter's name.
     pub(crate) state: Vec<(String, Tensor, Tensor)>,
@@ -39,6 +42,7 @@ impl Adam {
             beta2: 0.999,
             eps: 1e-8,
             max_grad_norm: Some(1.0),
+            weight_decay: 0.0,
             step: 0,
             state: Vec::new(),
         }
@@ -96,6 +100,7 @@ impl Adam {
         let bias2_sqrt = bias2.sqrt() as f32;
         let (b1, b2, eps) = (self.beta1 as f32, self.beta2 as f32, self.eps);
         let (c1, c2) = ((1.0 - self.beta1) as f32, (1.0 - self.beta2) as f32);
+        let decay = 1.0 - self.lr * self.weight_decay;
         let mut index = 0;
         let state = &mut self.state;
         params.visit_params_mut("", &mut |name, p| {
@@ -110,6 +115,9 @@ impl Adam {
             let (m, v) = (m.as_mut_slice(), v.as_mut_slice());
             let (theta, grad) = (p.value.as_mut_slice(), p.grad.as_slice());
             for i in 0..theta.len() {
+                if decay != 1.0 {
+                    theta[i] *= decay;
+                }
                 let g = grad[i];
                 m[i] = b1 * m[i] + c1 * g;
                 v[i] = b2 * v[i] + c2 * g * g;
@@ -184,6 +192,18 @@ mod tests {
             rel(v.get(0, 0), 4.9975e-4) && rel(v.get(0, 1), 9.999e-5),
             "v = {v:?}"
         );
+    }
+
+    /// AdamW: with a zero gradient the Adam step is 0 and only the decay acts, `θ·(1 − lr·λ)`.
+    #[test]
+    fn adamw_decays_the_values_before_the_adam_step() {
+        let mut p = two([2.0, -1.0]);
+        let mut adam = Adam {
+            weight_decay: 0.5,
+            ..Adam::new(0.1)
+        };
+        adam.step(&mut p);
+        assert_eq!(p.0.value.as_slice(), &[2.0 * 0.95, -0.95]);
     }
 
     #[test]

@@ -14,7 +14,10 @@ use rand_chacha::ChaCha8Rng;
 ///
 /// Input and output `[batch · tokens, dim]` (token `t` of sample `b` is row `b·tokens + t`), with
 /// `d_h = dim / heads`. The key bias `b_k` is held at zero and is not a parameter: it adds the same
-/// `q·b_k` to every score in a softmax row, so it can never change the output or get a gradient. No mask and no residual: callers add `x + y` and a [`super::LayerNorm`] as they need.
+/// `q·b_k` to every score in a softmax row, so it can never change the output or get a gradient. No
+/// residual: callers add `x + y` and a [`super::LayerNorm`] as they need. An optional attention mask
+/// ([`MultiHeadAttention::with_mask`]) removes pairs `(i, j)` from token `i`'s softmax (score −∞, so
+/// weight 0 and no gradient through it), e.g. the causal mask of a decoder.
 ///
 /// Backward, per sample and head, with `P` the attention weights and `dA` the gradient at `A_h`:
 /// `dV = Pᵀ dA`, `dP = dA Vᵀ`, `dS = P ⊙ (dP − rowsum(dP ⊙ P))`, `dQ = dS K / √d_h`, `dK = dSᵀ Q / √d_h`.
@@ -32,6 +35,8 @@ pub struct MultiHeadAttention {
     pub heads: usize,
     /// Tokens per sample.
     pub tokens: usize,
+    /// `allowed[i·tokens + j]`: token `i` may attend to token `j`. Empty: every pair is allowed.
+    allowed: Vec<bool>,
     input: Tensor,
     qkv: [Tensor; 3],
     /// Attention weights: `[batch · heads · tokens, tokens]`, row `(b·heads + h)·tokens + i`.
@@ -61,6 +66,7 @@ impl MultiHeadAttention {
             o: lin(),
             heads,
             tokens,
+            allowed: Vec::new(),
             input: z(),
             qkv: [z(), z(), z()],
             probs: z(),
@@ -72,6 +78,29 @@ impl MultiHeadAttention {
         })
     }
 
+    /// The same attention restricted to the pairs where `allowed(i, j)` holds (token `i` attends to
+    /// token `j`). Every token must be allowed at least one token, or its softmax would be empty.
+    pub fn with_mask(mut self, allowed: impl Fn(usize, usize) -> bool) -> Result<Self> {
+        let t = self.tokens;
+        if t > 64 {
+            return Err(TrainError::InvalidNetwork(format!(
+                "a masked attention takes at most 64 tokens, not {t}"
+            )));
+        }
+        let mask: Vec<bool> = (0..t * t).map(|k| allowed(k / t, k % t)).collect();
+        if let Some(i) = (0..t).find(|&i| !mask[i * t..(i + 1) * t].contains(&true)) {
+            return Err(TrainError::InvalidNetwork(format!(
+                "attention mask leaves token {i} of {t} with nothing to attend to"
+            )));
+        }
+        self.allowed = if mask.iter().all(|&m| m) {
+            Vec::new()
+        } else {
+            mask
+        };
+        Ok(self)
+    }
+
     fn dims(&self, rows: usize) -> (usize, usize, usize) {
         let t = self.tokens;
         assert!(
@@ -79,6 +108,29 @@ impl MultiHeadAttention {
             "MultiHeadAttention: {rows} rows is not a whole number of {t}-token sets"
         );
         (rows / t, t, self.q.inputs() / self.heads)
+    }
+}
+
+/// Softmax over the entries where `allowed` holds; the others become exactly 0 (so they neither
+/// contribute to the output nor, through `softmax_backward_in_place`, get a gradient).
+fn masked_softmax_in_place(row: &mut [f32], allowed: &[bool]) {
+    let mut kept = [0.0f32; 64];
+    let mut n = 0;
+    for (s, &ok) in row.iter().zip(allowed) {
+        if ok {
+            kept[n] = *s;
+            n += 1;
+        }
+    }
+    softmax_in_place(&mut kept[..n]);
+    let mut k = 0;
+    for (s, &ok) in row.iter_mut().zip(allowed) {
+        if ok {
+            *s = kept[k];
+            k += 1;
+        } else {
+            *s = 0.0;
+        }
     }
 }
 
@@ -118,8 +170,13 @@ impl Layer for MultiHeadAttention {
                 let vh = v.view().submatrix(r0, c0, t, dh);
                 let s = self.probs.view_mut().submatrix_mut(p0, 0, t, t);
                 matmul(s, Accum::Replace, qh, kh.transpose(), scale, Par::Seq);
-                for i in p0..p0 + t {
-                    softmax_in_place(self.probs.row_mut(i));
+                for i in 0..t {
+                    let row = self.probs.row_mut(p0 + i);
+                    if self.allowed.is_empty() {
+                        softmax_in_place(row);
+                    } else {
+                        masked_softmax_in_place(row, &self.allowed[i * t..(i + 1) * t]);
+                    }
                 }
                 let p = self.probs.view().submatrix(p0, 0, t, t);
                 let a = self.attended.view_mut().submatrix_mut(r0, c0, t, dh);
@@ -280,6 +337,51 @@ mod tests {
         });
         check_layer(&mut mha, 6, 4, 61);
         check_every_param_gets_gradient(&mut mha, 6, 4, 62);
+    }
+
+    #[test]
+    fn masked_attention_gradients_match_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut mha = MultiHeadAttention::new(4, 2, 4, &mut rng)
+            .unwrap()
+            .with_mask(|i, j| j <= i)
+            .unwrap();
+        check_layer(&mut mha, 8, 4, 63);
+        check_every_param_gets_gradient(&mut mha, 8, 4, 64);
+    }
+
+    /// Under the causal mask a token's output depends on itself and the tokens before it only:
+    /// changing the last token leaves every earlier output bit-identical.
+    #[test]
+    fn causal_mask_hides_later_tokens_exactly() {
+        let mut rng = ChaCha8Rng::seed_from_u64(10);
+        let (dim, t) = (4, 4);
+        let mut mha = MultiHeadAttention::new(dim, 2, t, &mut rng)
+            .unwrap()
+            .with_mask(|i, j| j <= i)
+            .unwrap();
+        let x = random(t, dim, &mut rng);
+        let y = mha.forward(&x, Par::Seq).clone();
+        let mut x2 = x.clone();
+        x2.row_mut(t - 1)[1] += 0.5;
+        let y2 = mha.forward(&x2, Par::Seq).clone();
+        assert_eq!(
+            &y2.as_slice()[..(t - 1) * dim],
+            &y.as_slice()[..(t - 1) * dim]
+        );
+        assert_ne!(y2.row(t - 1), y.row(t - 1));
+        // The first token sees only itself: its output is the value of itself, projected.
+        let mut x3 = x.clone();
+        x3.row_mut(0)[0] += 0.5;
+        let y3 = mha.forward(&x3, Par::Seq).clone();
+        assert!((1..t).all(|r| y3.row(r) != y.row(r)));
+    }
+
+    #[test]
+    fn attention_mask_must_leave_every_token_something() {
+        let mha = MultiHeadAttention::new(4, 2, 3, &mut ChaCha8Rng::seed_from_u64(0)).unwrap();
+        let err = mha.with_mask(|i, j| i != 1 && j <= i).unwrap_err();
+        assert!(err.to_string().contains("token 1 of 3"), "{err}");
     }
 
     #[test]

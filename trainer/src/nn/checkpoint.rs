@@ -248,6 +248,8 @@ pub fn load_checkpoint(
             beta2,
             eps,
             max_grad_norm,
+            // A hyper-parameter of the run's config, not optimiser state: kept as the caller set it.
+            weight_decay: adam.weight_decay,
             step,
             state,
         };

@@ -7,7 +7,7 @@ use faer::{MatMut, MatRef};
 /// Batches are `[batch, features]`. Sets of points or tokens, `[batch, tokens, features]`, are stored flat
 /// as `[batch * tokens, features]` (token `t` of sample `b` is row `b * tokens + t`); the layers that need
 /// the grouping take `tokens` as an argument.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Tensor {
     rows: usize,
     cols: usize,

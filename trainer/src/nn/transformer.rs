@@ -55,6 +55,15 @@ impl TransformerBlock {
     }
 }
 
+impl TransformerBlock {
+    /// The same block with its attention restricted by `allowed(i, j)` (token `i` attends to token
+    /// `j`; see [`MultiHeadAttention::with_mask`]).
+    pub fn with_mask(mut self, allowed: impl Fn(usize, usize) -> bool) -> Result<Self> {
+        self.attn = self.attn.with_mask(allowed)?;
+        Ok(self)
+    }
+}
+
 fn add_into(out: &mut Tensor, a: &Tensor, b: &Tensor) {
     out.resize(a.rows(), a.cols());
     for ((o, x), y) in out

@@ -78,6 +78,9 @@ pub fn run_episode_with_points(
         )?),
         None => None,
     };
+    if let Some(rec) = rec.as_mut() {
+        rec.record_initial_observation(env, &obs)?;
+    }
     if let (Some(rec), Some(vision)) = (rec.as_mut(), points) {
         rec.record_points(env, vision.clone())?;
     }

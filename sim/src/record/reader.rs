@@ -5,7 +5,7 @@ use std::path::Path;
 use super::header::{EpisodeHeader, LOG_FORMAT_VERSION};
 use super::record_fields::{OP_CHANNEL, OP_FOOTER, OP_MESSAGE, OP_METADATA};
 use crate::error::{Result, SimError};
-use crate::observation::ACTION_DIM;
+use crate::observation::{ACTION_DIM, OBS_DIM};
 
 /// One recorded control step.
 #[derive(Clone, Debug)]
@@ -27,6 +27,9 @@ pub struct EpisodeLog {
     pub initial_hash: String,
     /// Steps in order.
     pub steps: Vec<LoggedStep>,
+    /// The observations on `/unidex/observation` by control step (0: at reset, `t`: after step
+    /// `t`'s action); logs written before the reset observation was recorded lack step 0.
+    pub observations: std::collections::BTreeMap<usize, Vec<f32>>,
 }
 
 impl EpisodeLog {
@@ -44,6 +47,7 @@ impl EpisodeLog {
         let mut initial_hash = None;
         let mut steps: Vec<LoggedStep> = Vec::new();
         let mut pending_action: Option<(usize, Vec<f32>)> = None;
+        let mut observations = std::collections::BTreeMap::new();
         let fail = |message: String, complete: usize| SimError::Mcap {
             path: path.to_path_buf(),
             message,
@@ -114,8 +118,11 @@ impl EpisodeLog {
                 mcap::records::Record::Message { header: mh, data } => {
                     let topic = topics.get(&mh.channel_id).map(String::as_str).unwrap_or("");
                     let v: serde_json::Value = match topic {
-                        "/unidex/action" | "/unidex/state_hash" => serde_json::from_slice(&data)
-                            .map_err(|e| fail(format!("message on {topic}: {e}"), steps.len()))?,
+                        "/unidex/action" | "/unidex/state_hash" | "/unidex/observation" => {
+                            serde_json::from_slice(&data).map_err(|e| {
+                                fail(format!("message on {topic}: {e}"), steps.len())
+                            })?
+                        }
                         _ => continue,
                     };
                     let step = v["step"].as_u64().ok_or_else(|| {
@@ -124,7 +131,19 @@ impl EpisodeLog {
                             steps.len(),
                         )
                     })? as usize;
-                    if topic == "/unidex/action" {
+                    if topic == "/unidex/observation" {
+                        let o: Vec<f32> =
+                            serde_json::from_value(v["obs"].clone()).map_err(|e| {
+                                fail(
+                                    format!("/unidex/observation step {step}: field `obs`: {e}"),
+                                    steps.len(),
+                                )
+                            })?;
+                        if o.len() != OBS_DIM {
+                            return Err(fail(format!("/unidex/observation step {step}: expected {OBS_DIM} values, got {}", o.len()), steps.len()));
+                        }
+                        observations.insert(step, o);
+                    } else if topic == "/unidex/action" {
                         let a: Vec<f32> =
                             serde_json::from_value(v["action"].clone()).map_err(|e| {
                                 fail(
@@ -186,6 +205,7 @@ impl EpisodeLog {
             header,
             initial_hash,
             steps,
+            observations,
         })
     }
 }

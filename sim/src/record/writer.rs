@@ -139,6 +139,17 @@ impl EpisodeRecorder {
             })
     }
 
+    /// Records the observation at reset (step 0) on `/unidex/observation`, so a log holds every
+    /// observation a policy acted on (a demonstration dataset reads them back).
+    pub fn record_initial_observation(&mut self, env: &GraspEnv, obs: &[f32]) -> Result<()> {
+        let step = env.steps();
+        self.write(
+            "/unidex/observation",
+            step as u64 * step_ns(env),
+            &json!({"step": step, "obs": obs}),
+        )
+    }
+
     /// Records control step `env.steps()`: the applied (clipped) action, then the
     /// resulting observation, reward, transforms and state hash.
     pub fn record_step(

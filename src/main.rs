@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+mod diffusion_cmd;
 mod export_cmd;
 mod probe_cmd;
 mod train_cmd;
@@ -90,6 +91,35 @@ enum Command {
         #[arg(long)]
         config: PathBuf,
         /// Run folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Record a trained state policy's successful mean-action episodes of its training tasks as MCAP
+    /// demonstrations (observation and clipped action on their own channels; each replays).
+    Demos {
+        /// Teacher: a `unidex train` run folder.
+        #[arg(long)]
+        policy: PathBuf,
+        /// Folder for the episode logs.
+        #[arg(long)]
+        out: PathBuf,
+        /// Successful episodes kept per training task.
+        #[arg(long, default_value_t = 5)]
+        per_task: usize,
+        /// Jittered starts tried per training task.
+        #[arg(long, default_value_t = 10)]
+        attempts: usize,
+        /// Seed of the start jitter.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Distil a trained state policy into a diffusion-policy student (DDPM over action sequences)
+    /// and a BC baseline from its demonstrations; evaluate all three on the teacher's splits.
+    Diffusion {
+        /// Diffusion config (TOML), e.g. assets/configs/tiny-diffusion.toml.
+        #[arg(long)]
+        config: PathBuf,
+        /// Run folder (a killed run resumes in the same folder).
         #[arg(long)]
         out: PathBuf,
     },
@@ -390,6 +420,28 @@ fn main() -> Result<()> {
             resume,
         } => train_cmd::train(config.as_deref(), &out, resume),
         Command::Vision { config, out } => vision_cmd::vision(&config, &out),
+        Command::Demos {
+            policy,
+            out,
+            per_task,
+            attempts,
+            seed,
+        } => {
+            if per_task == 0 || attempts == 0 {
+                anyhow::bail!("--per-task and --attempts must be at least 1");
+            }
+            diffusion_cmd::demos(
+                &policy,
+                &out,
+                seed,
+                unidex_trainer::diffusion::DemoConfig {
+                    per_task,
+                    attempts,
+                    ..Default::default()
+                },
+            )
+        }
+        Command::Diffusion { config, out } => diffusion_cmd::diffusion(&config, &out),
         Command::Stage { run, config, stage } => {
             train_cmd::stage(&run, config.as_deref(), stage.as_deref())
         }

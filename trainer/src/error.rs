@@ -71,6 +71,15 @@ pub enum TrainError {
         /// What is wrong with it.
         reason: String,
     },
+    /// A demonstration log cannot be used (unreadable, damaged, or without the channels a dataset
+    /// needs).
+    #[error("{path}: not a usable demonstration: {message}")]
+    Demo {
+        /// The episode log.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
     /// Shapes of inputs do not agree.
     #[error("shape mismatch in {what}: {message}")]
     Shape {

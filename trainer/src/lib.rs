@@ -13,6 +13,7 @@
 
 pub mod cluster;
 pub mod curriculum;
+pub mod diffusion;
 pub mod distill;
 mod error;
 pub mod export;

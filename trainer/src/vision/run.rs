@@ -129,7 +129,8 @@ pub struct VisionEval {
     pub teacher: Vec<SplitResult>,
 }
 
-fn row(split: Split, st: &EpisodeStats) -> SplitResult {
+/// The evaluation row of `split` from its episode counts.
+pub(crate) fn split_row(split: Split, st: &EpisodeStats) -> SplitResult {
     SplitResult {
         split: split_name(split).into(),
         episodes: st.episodes,
@@ -253,7 +254,7 @@ fn train_inner(
             student_actions(&mut student, render, envs, obs, actions, par);
             Ok(())
         })?;
-        eval.student.push(row(split, &st));
+        eval.student.push(split_row(split, &st));
         let st = r.evaluate(
             &mut MeanAction {
                 ac: &mut teacher,
@@ -261,7 +262,7 @@ fn train_inner(
             },
             &set,
         )?;
-        eval.teacher.push(row(split, &st));
+        eval.teacher.push(split_row(split, &st));
     }
     let json = serde_json::to_vec_pretty(&eval).expect("eval serialises");
     write_atomic(&out.join("eval.json"), &json)?;

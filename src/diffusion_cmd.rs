@@ -1,0 +1,77 @@
+//! `unidex demos` and `unidex diffusion`: teacher demonstrations as MCAP logs, and the diffusion
+//! student (with its BC baseline) distilled from them.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use unidex_sim::objects::Split;
+use unidex_trainer::diffusion::{collect_demos, train_diffusion, DemoConfig, DiffusionRunConfig};
+use unidex_trainer::train::{Progress, RunDir};
+
+/// Prints the run's messages.
+struct Lines;
+
+impl Progress for Lines {
+    fn message(&mut self, text: &str) {
+        println!("{text}");
+    }
+}
+
+/// Writes the teacher run `policy`'s successful mean-action episodes of its training tasks into `out`.
+pub fn demos(policy: &Path, out: &Path, seed: u64, demos: DemoConfig) -> Result<()> {
+    if out.join("complete").exists() {
+        bail!(
+            "{}: already holds a finished demo set (complete)",
+            out.display()
+        );
+    }
+    let run = RunDir::new(policy);
+    let (tcfg, teacher, _) = run
+        .load_policy()
+        .with_context(|| format!("--policy {}", policy.display()))?;
+    if tcfg.geometry.enabled {
+        bail!(
+            "--policy {}: a geometry-aware teacher is not supported by `unidex demos` yet",
+            policy.display()
+        );
+    }
+    let train = tcfg
+        .tasks
+        .build(Split::Train, &policy.display().to_string())?;
+    let kept = collect_demos(seed, &demos, &tcfg, &teacher, &train, out, &mut Lines)?;
+    println!("kept {kept} episodes in {}", out.display());
+    Ok(())
+}
+
+/// Runs the diffusion config at `config` into `out` (resuming a run of the same config there).
+pub fn diffusion(config: &Path, out: &Path) -> Result<()> {
+    let cfg = DiffusionRunConfig::from_toml_file(config)?;
+    if out.join("eval.json").exists() {
+        bail!(
+            "{}: already holds a finished diffusion run (eval.json)",
+            out.display()
+        );
+    }
+    let eval = train_diffusion(&cfg, out, &mut Lines)?;
+    println!(
+        "split · diffusion student · BC · state teacher (success at the last step; {} demos)",
+        eval.demos
+    );
+    for (i, t) in eval.teacher.iter().enumerate() {
+        let cell = |rows: &[unidex_trainer::train::SplitResult]| {
+            rows.get(i)
+                .map(|r| format!("{:>6.1}%", 100.0 * r.success_rate))
+                .unwrap_or_else(|| "     —".into())
+        };
+        println!(
+            "{:<34} {} {} {} of {}",
+            t.split,
+            cell(&eval.diffusion),
+            cell(&eval.bc),
+            cell(&eval.teacher),
+            t.episodes
+        );
+    }
+    println!("wrote {}", out.join("eval.md").display());
+    Ok(())
+}

@@ -1,0 +1,156 @@
+//! `unidex demos` and `unidex diffusion` end to end on the smoke configs: demonstrations that
+//! replay bit-exactly, the student and BC trained and evaluated beside the teacher, a run killed
+//! with SIGKILL and resumed that ends bit-identical to an uninterrupted one.
+
+use std::path::{Path, PathBuf};
+
+mod common;
+use common::{kill_when_exists, run_ok, unidex};
+
+fn config(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets/configs")
+        .join(name)
+}
+
+fn teacher(dir: &Path) -> PathBuf {
+    let teacher = dir.join("teacher");
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(config("tiny.toml"))
+            .arg("--out")
+            .arg(&teacher),
+    );
+    teacher
+}
+
+fn diffusion_config(dir: &Path, teacher: &Path, steps: usize) -> PathBuf {
+    let text = std::fs::read_to_string(config("tiny-diffusion.toml")).unwrap();
+    let text = text
+        .replace(
+            "teacher = \"runs/tiny\"",
+            &format!("teacher = {:?}", teacher.display().to_string()),
+        )
+        .replace("steps = 60\n", &format!("steps = {steps}\n"));
+    let cfg = dir.join(format!("diffusion-{steps}.toml"));
+    std::fs::write(&cfg, text).unwrap();
+    cfg
+}
+
+#[test]
+fn diffusion_run_evaluates_three_policies_and_resumes_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let teacher = teacher(dir.path());
+    let cfg = diffusion_config(dir.path(), &teacher, 60);
+    let a = dir.path().join("a");
+    run_ok(
+        unidex()
+            .args(["diffusion", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&a),
+    );
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(eval["demos"].as_u64(), Some(12), "{eval}"); // 6 tasks × 2 kept
+    for who in ["diffusion", "bc", "teacher"] {
+        let rows = eval[who].as_array().unwrap();
+        assert_eq!(rows.len(), 3, "{who}: {eval}");
+        assert!(
+            rows.iter().all(|r| r["episodes"].as_u64().unwrap() > 0),
+            "{eval}"
+        );
+    }
+    // Every demonstration replays bit-exactly.
+    let demo = a.join("demos/task-0000-00.mcap");
+    let out = run_ok(unidex().arg("replay").arg(&demo));
+    assert!(out.contains("replayed bit-exactly"), "{out}");
+    // A finished run is not overwritten.
+    let again = unidex()
+        .args(["diffusion", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&a)
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already holds"));
+
+    // Killed after its first student checkpoint and resumed, a longer run ends with the same bits
+    // as an uninterrupted one.
+    let long = diffusion_config(dir.path(), &teacher, 3000);
+    let (b, c) = (dir.path().join("b"), dir.path().join("c"));
+    run_ok(
+        unidex()
+            .args(["diffusion", "--config"])
+            .arg(&long)
+            .arg("--out")
+            .arg(&b),
+    );
+    let child = unidex()
+        .args(["diffusion", "--config"])
+        .arg(&long)
+        .arg("--out")
+        .arg(&c)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    kill_when_exists(
+        child,
+        &c.join("student.safetensors"),
+        "no student checkpoint appeared",
+    );
+    assert!(
+        !c.join("eval.json").exists(),
+        "the kill landed after the run had finished"
+    );
+    run_ok(
+        unidex()
+            .args(["diffusion", "--config"])
+            .arg(&long)
+            .arg("--out")
+            .arg(&c),
+    );
+    for f in [
+        "eval.json",
+        "metrics.jsonl",
+        "student.safetensors",
+        "student_ema.safetensors",
+        "bc.safetensors",
+        "obs_norm.json",
+    ] {
+        assert_eq!(
+            std::fs::read(b.join(f)).unwrap(),
+            std::fs::read(c.join(f)).unwrap(),
+            "{f} differs between the resumed and the uninterrupted run"
+        );
+    }
+}
+
+#[test]
+fn demos_command_writes_replayable_logs_and_refuses_a_finished_set() {
+    let dir = tempfile::tempdir().unwrap();
+    let teacher = teacher(dir.path());
+    let out = dir.path().join("demos");
+    let text = run_ok(
+        unidex()
+            .args(["demos", "--policy"])
+            .arg(&teacher)
+            .arg("--out")
+            .arg(&out)
+            .args(["--per-task", "1", "--attempts", "1"]),
+    );
+    // The tiny teacher never succeeds in 16 steps: no episode is kept, and it says so.
+    assert!(text.contains("kept 0 episodes"), "{text}");
+    assert!(out.join("complete").exists());
+    let again = unidex()
+        .args(["demos", "--policy"])
+        .arg(&teacher)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already holds"));
+}

@@ -1,0 +1,23 @@
+//! Diffusion-policy distillation (UniDexFPM sec. IV-B, eqs. 9-10; Chi et al. 2023): a DDPM over
+//! short action sequences, conditioned on the last observation frames, trained on a teacher's
+//! successful episodes.
+//!
+//! - [`schedule`]: the squared-cosine noise schedule, forward noising and the reverse step.
+//! - [`denoiser`]: the transformer noise predictor `ε_θ(A_k, k, O)` with causal action tokens.
+//! - [`policy`]: the ε-prediction loss, seeded sampling and the EMA of the weights.
+//! - [`dataset`]: demonstrations read back from MCAP logs and their `(T_o, T_p)` windows.
+//! - [`run`]: `unidex diffusion`, demos → student (+ BC baseline) → evaluation.
+
+pub mod dataset;
+pub mod denoiser;
+pub mod policy;
+pub mod run;
+pub mod schedule;
+
+pub use dataset::{read_demos, window, DemoEpisode, ObsNormalizer};
+pub use denoiser::{step_embedding, Denoiser, DenoiserConfig};
+pub use policy::{ema_decay, ema_update, DiffusionPolicy};
+pub use run::{
+    collect_demos, cosine_lr, train_diffusion, DemoConfig, DiffusionEval, DiffusionRunConfig,
+};
+pub use schedule::NoiseSchedule;

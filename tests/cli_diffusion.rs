@@ -154,3 +154,41 @@ fn demos_command_writes_replayable_logs_and_refuses_a_finished_set() {
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("already holds"));
 }
+
+/// Demos with noise injection: the executed (noisy) actions replay bit-exactly, and each step's label
+/// on `/unidex/teacher_action` is the teacher's clean action, which differs from the executed one.
+#[test]
+fn noisy_demos_replay_and_carry_the_clean_teacher_labels() {
+    let dir = tempfile::tempdir().unwrap();
+    let teacher = teacher(dir.path());
+    let cfg = diffusion_config(dir.path(), &teacher, 20);
+    let text = std::fs::read_to_string(&cfg).unwrap().replace(
+        "keep_failures = true",
+        "keep_failures = true\naction_noise = 0.3",
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let out = dir.path().join("noisy");
+    run_ok(
+        unidex()
+            .args(["diffusion", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out),
+    );
+    let demo = out.join("demos/task-0000-00.mcap");
+    let replay = run_ok(unidex().arg("replay").arg(&demo));
+    assert!(replay.contains("replayed bit-exactly"), "{replay}");
+    let log = unidex_sim::record::EpisodeLog::read(&demo).unwrap();
+    assert_eq!(log.teacher_actions.len(), log.steps.len());
+    assert_eq!(log.observations.len(), log.steps.len() + 1);
+    let differs = log
+        .steps
+        .iter()
+        .filter(|s| log.teacher_actions[&s.step] != s.action)
+        .count();
+    assert!(
+        differs > log.steps.len() / 2,
+        "{differs} of {}",
+        log.steps.len()
+    );
+}

@@ -30,6 +30,9 @@ pub struct EpisodeLog {
     /// The observations on `/unidex/observation` by control step (0: at reset, `t`: after step
     /// `t`'s action); logs written before the reset observation was recorded lack step 0.
     pub observations: std::collections::BTreeMap<usize, Vec<f32>>,
+    /// The teacher's clean actions on `/unidex/teacher_action` by control step (1-based, like
+    /// [`LoggedStep::step`]); empty unless the episode was recorded with noise injection.
+    pub teacher_actions: std::collections::BTreeMap<usize, Vec<f32>>,
 }
 
 impl EpisodeLog {
@@ -48,6 +51,7 @@ impl EpisodeLog {
         let mut steps: Vec<LoggedStep> = Vec::new();
         let mut pending_action: Option<(usize, Vec<f32>)> = None;
         let mut observations = std::collections::BTreeMap::new();
+        let mut teacher_actions = std::collections::BTreeMap::new();
         let fail = |message: String, complete: usize| SimError::Mcap {
             path: path.to_path_buf(),
             message,
@@ -118,11 +122,11 @@ impl EpisodeLog {
                 mcap::records::Record::Message { header: mh, data } => {
                     let topic = topics.get(&mh.channel_id).map(String::as_str).unwrap_or("");
                     let v: serde_json::Value = match topic {
-                        "/unidex/action" | "/unidex/state_hash" | "/unidex/observation" => {
-                            serde_json::from_slice(&data).map_err(|e| {
-                                fail(format!("message on {topic}: {e}"), steps.len())
-                            })?
-                        }
+                        "/unidex/action"
+                        | "/unidex/state_hash"
+                        | "/unidex/observation"
+                        | "/unidex/teacher_action" => serde_json::from_slice(&data)
+                            .map_err(|e| fail(format!("message on {topic}: {e}"), steps.len()))?,
                         _ => continue,
                     };
                     let step = v["step"].as_u64().ok_or_else(|| {
@@ -143,6 +147,20 @@ impl EpisodeLog {
                             return Err(fail(format!("/unidex/observation step {step}: expected {OBS_DIM} values, got {}", o.len()), steps.len()));
                         }
                         observations.insert(step, o);
+                    } else if topic == "/unidex/teacher_action" {
+                        let a: Vec<f32> =
+                            serde_json::from_value(v["action"].clone()).map_err(|e| {
+                                fail(
+                                    format!(
+                                        "/unidex/teacher_action step {step}: field `action`: {e}"
+                                    ),
+                                    steps.len(),
+                                )
+                            })?;
+                        if a.len() != ACTION_DIM {
+                            return Err(fail(format!("/unidex/teacher_action step {step}: expected {ACTION_DIM} values, got {}", a.len()), steps.len()));
+                        }
+                        teacher_actions.insert(step, a);
                     } else if topic == "/unidex/action" {
                         let a: Vec<f32> =
                             serde_json::from_value(v["action"].clone()).map_err(|e| {
@@ -206,6 +224,7 @@ impl EpisodeLog {
             initial_hash,
             steps,
             observations,
+            teacher_actions,
         })
     }
 }

@@ -47,6 +47,7 @@ impl EpisodeRecorder {
         let mut ch = BTreeMap::new();
         for (topic, schema) in [
             ("/unidex/action", "unidex.Action"),
+            ("/unidex/teacher_action", "unidex.Action"),
             ("/unidex/observation", "unidex.Observation"),
             ("/unidex/reward", "unidex.Reward"),
             ("/unidex/state_hash", "unidex.StateHash"),
@@ -147,6 +148,19 @@ impl EpisodeRecorder {
             "/unidex/observation",
             step as u64 * step_ns(env),
             &json!({"step": step, "obs": obs}),
+        )
+    }
+
+    /// Records the label of the coming control step `env.steps() + 1` on `/unidex/teacher_action`:
+    /// the teacher's clean (clipped) action where the executed one on `/unidex/action` carries
+    /// exploration noise (demonstrations with noise injection, Laskey et al. 2017).
+    pub fn record_teacher_action(&mut self, env: &GraspEnv, action: &[f32]) -> Result<()> {
+        let step = env.steps() + 1;
+        let clipped: Vec<f32> = action.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
+        self.write(
+            "/unidex/teacher_action",
+            step as u64 * step_ns(env),
+            &json!({"step": step, "action": clipped}),
         )
     }
 

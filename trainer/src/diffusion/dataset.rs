@@ -16,7 +16,9 @@ pub struct DemoEpisode {
     pub path: PathBuf,
     /// Observations before each action.
     pub obs: Vec<f32>,
-    /// The executed (clipped) actions.
+    /// The action labels: the teacher's clean actions where the log has them
+    /// (`/unidex/teacher_action`, demos recorded with noise injection), else the executed (clipped)
+    /// actions.
     pub actions: Vec<f32>,
 }
 
@@ -58,7 +60,22 @@ impl DemoEpisode {
                 ),
             })?;
             obs.extend_from_slice(o);
-            actions.extend_from_slice(&step.action);
+            if log.teacher_actions.is_empty() {
+                actions.extend_from_slice(&step.action);
+            } else {
+                let label =
+                    log.teacher_actions
+                        .get(&step.step)
+                        .ok_or_else(|| TrainError::Demo {
+                            path: path.to_path_buf(),
+                            message: format!(
+                        "/unidex/teacher_action has no label for step {} (the log has labels for \
+                         other steps)",
+                        step.step
+                    ),
+                        })?;
+                actions.extend_from_slice(label);
+            }
         }
         Ok(Self {
             path: path.to_path_buf(),

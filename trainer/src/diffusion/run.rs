@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 use unidex_sim::env::GraspEnv;
 use unidex_sim::objects::Split;
 use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
+use unidex_sim::record::{header_for, EpisodeRecorder};
 use unidex_sim::rollout::run_episode;
 
 use super::dataset::{read_demos, window, DemoEpisode, ObsNormalizer};
@@ -61,6 +62,12 @@ pub struct DemoConfig {
     /// configs whose teacher cannot succeed; a distillation result never uses it. Default false.
     #[serde(default)]
     pub keep_failures: bool,
+    /// σ of seeded Gaussian noise added to the executed actions (noise injection, DART: Laskey et
+    /// al. 2017); the logs then carry the teacher's clean action on `/unidex/teacher_action`, the
+    /// label the student learns, so it sees the states off the teacher's own path together with
+    /// the corrections. 0 records the plain mean-action rollout. Default 0.
+    #[serde(default)]
+    pub action_noise: f32,
 }
 
 /// The student's optimiser (Diffusion Policy's transformer recipe, smaller by default).
@@ -193,6 +200,7 @@ impl Default for DemoConfig {
             attempts: ten(),
             start_jitter: jitter(),
             keep_failures: false,
+            action_noise: 0.0,
         }
     }
 }
@@ -247,6 +255,9 @@ impl DiffusionRunConfig {
         }
         if cfg.demos.per_task == 0 || cfg.demos.attempts == 0 {
             return bad("demos.per_task", "expected per_task and attempts >= 1");
+        }
+        if !(cfg.demos.action_noise >= 0.0 && cfg.demos.action_noise.is_finite()) {
+            return bad("demos.action_noise", "expected a finite σ >= 0");
         }
         if cfg
             .demos
@@ -351,10 +362,9 @@ pub fn collect_demos(
     let urdf_text = std::fs::read_to_string(&urdf).map_err(io(&urdf))?;
     let model = load_hand(tcfg)?;
     let mut env = GraspEnv::new(tcfg.env.clone(), model);
-    let mut policy = CheckpointPolicy {
-        ac: teacher.clone(),
-    };
+    let mut ac = teacher.clone();
     let [shift, angle] = demos.start_jitter;
+    let sigma = demos.action_noise;
     let mut kept = 0;
     for (i, &task) in train_set.tasks.iter().enumerate() {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xDE30_5EED);
@@ -367,15 +377,24 @@ pub fn collect_demos(
             let t = task.with_start_jitter(shift, angle.to_radians(), &mut rng);
             let path = dir.join(format!("task-{i:04}-{a:02}.mcap"));
             let object = &train_set.objects[t.object];
-            let out = run_episode(
-                &mut env,
-                t,
-                object,
-                &mut policy,
-                seed,
-                Some((&path, &urdf_text)),
-            )?;
-            if out.success || demos.keep_failures {
+            let success = if sigma > 0.0 {
+                let mut noise = ChaCha8Rng::seed_from_u64(seed ^ 0x4E01_5E00);
+                noise.set_stream((i * demos.attempts + a) as u64);
+                let rec = (path.as_path(), urdf_text.as_str(), seed);
+                noisy_episode(&mut env, t, object, &mut ac, sigma, &mut noise, rec)?
+            } else {
+                let mut policy = CheckpointPolicy { ac: ac.clone() };
+                run_episode(
+                    &mut env,
+                    t,
+                    object,
+                    &mut policy,
+                    seed,
+                    Some((&path, &urdf_text)),
+                )?
+                .success
+            };
+            if success || demos.keep_failures {
                 ok += 1;
             } else {
                 std::fs::remove_file(&path).map_err(io(&path))?;
@@ -390,6 +409,44 @@ pub fn collect_demos(
     }
     write_atomic(&dir.join("complete"), kept.to_string().as_bytes())?;
     Ok(kept)
+}
+
+/// One recorded episode of the teacher's mean action plus `N(0, σ²)` noise (clipped), with the clean
+/// action as each step's label; `rec` is (log path, hand URDF text, header seed). Returns whether it
+/// succeeded at the last step.
+fn noisy_episode(
+    env: &mut GraspEnv,
+    task: unidex_sim::task::Task,
+    object: &unidex_sim::task::TaskObject,
+    teacher: &mut crate::ppo::ActorCritic,
+    sigma: f32,
+    noise: &mut ChaCha8Rng,
+    rec: (&Path, &str, u64),
+) -> Result<bool> {
+    let (path, urdf_text, seed) = rec;
+    let mut obs = env.reset(task, object);
+    let policy = format!("teacher mean + N(0, {sigma}^2)");
+    let header = header_for(env, seed, object, urdf_text, &policy);
+    let mut rec = EpisodeRecorder::create(path, &header, env)?;
+    rec.record_initial_observation(env, &obs)?;
+    let mut success = false;
+    for _ in 0..env.config().episode_length {
+        let clean = teacher.mean_action(&obs, Par::Seq);
+        let exec: Vec<f32> = clean
+            .iter()
+            .map(|a| (a + sigma * crate::nn::normal(noise) as f32).clamp(-1.0, 1.0))
+            .collect();
+        rec.record_teacher_action(env, &clean)?;
+        let (r, o) = env.step(&exec)?;
+        rec.record_step(env, &exec, &r, &o)?;
+        obs = o;
+        success = r.success;
+        if r.done {
+            break;
+        }
+    }
+    rec.finish()?;
+    Ok(success)
 }
 
 /// Every `(episode, step)` window of the demonstrations.

@@ -26,15 +26,9 @@ pub fn demos(policy: &Path, out: &Path, seed: u64, demos: DemoConfig) -> Result<
         );
     }
     let run = RunDir::new(policy);
-    let (tcfg, teacher, _) = run
-        .load_policy()
+    let (tcfg, teacher) = run
+        .load_plain_teacher("unidex demos")
         .with_context(|| format!("--policy {}", policy.display()))?;
-    if tcfg.geometry.enabled {
-        bail!(
-            "--policy {}: a geometry-aware teacher is not supported by `unidex demos` yet",
-            policy.display()
-        );
-    }
     let train = tcfg
         .tasks
         .build(Split::Train, &policy.display().to_string())?;

@@ -135,44 +135,32 @@ impl EpisodeLog {
                             steps.len(),
                         )
                     })? as usize;
+                    // A float array `field` of `len` values in this message.
+                    let floats = |field: &str, len: usize| -> Result<Vec<f32>> {
+                        let x: Vec<f32> =
+                            serde_json::from_value(v[field].clone()).map_err(|e| {
+                                fail(
+                                    format!("{topic} step {step}: field `{field}`: {e}"),
+                                    steps.len(),
+                                )
+                            })?;
+                        if x.len() != len {
+                            return Err(fail(
+                                format!(
+                                    "{topic} step {step}: expected {len} values, got {}",
+                                    x.len()
+                                ),
+                                steps.len(),
+                            ));
+                        }
+                        Ok(x)
+                    };
                     if topic == "/unidex/observation" {
-                        let o: Vec<f32> =
-                            serde_json::from_value(v["obs"].clone()).map_err(|e| {
-                                fail(
-                                    format!("/unidex/observation step {step}: field `obs`: {e}"),
-                                    steps.len(),
-                                )
-                            })?;
-                        if o.len() != OBS_DIM {
-                            return Err(fail(format!("/unidex/observation step {step}: expected {OBS_DIM} values, got {}", o.len()), steps.len()));
-                        }
-                        observations.insert(step, o);
+                        observations.insert(step, floats("obs", OBS_DIM)?);
                     } else if topic == "/unidex/teacher_action" {
-                        let a: Vec<f32> =
-                            serde_json::from_value(v["action"].clone()).map_err(|e| {
-                                fail(
-                                    format!(
-                                        "/unidex/teacher_action step {step}: field `action`: {e}"
-                                    ),
-                                    steps.len(),
-                                )
-                            })?;
-                        if a.len() != ACTION_DIM {
-                            return Err(fail(format!("/unidex/teacher_action step {step}: expected {ACTION_DIM} values, got {}", a.len()), steps.len()));
-                        }
-                        teacher_actions.insert(step, a);
+                        teacher_actions.insert(step, floats("action", ACTION_DIM)?);
                     } else if topic == "/unidex/action" {
-                        let a: Vec<f32> =
-                            serde_json::from_value(v["action"].clone()).map_err(|e| {
-                                fail(
-                                    format!("/unidex/action step {step}: field `action`: {e}"),
-                                    steps.len(),
-                                )
-                            })?;
-                        if a.len() != ACTION_DIM {
-                            return Err(fail(format!("/unidex/action step {step}: expected {ACTION_DIM} values, got {}", a.len()), steps.len()));
-                        }
-                        pending_action = Some((step, a));
+                        pending_action = Some((step, floats("action", ACTION_DIM)?));
                     } else {
                         let hash = v["hash"].as_str().ok_or_else(|| {
                             fail(

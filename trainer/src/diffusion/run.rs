@@ -458,6 +458,13 @@ fn windows_of(demos: &[DemoEpisode]) -> Vec<(usize, usize)> {
         .collect()
 }
 
+/// `batch` windows drawn uniformly with replacement.
+fn pick(windows: &[(usize, usize)], batch: usize, rng: &mut ChaCha8Rng) -> Vec<(usize, usize)> {
+    (0..batch)
+        .map(|_| windows[rng.random_range(0..windows.len())])
+        .collect()
+}
+
 /// A minibatch of windows (normalised observation frames, clean action sequences).
 fn gather(
     demos: &[DemoEpisode],
@@ -567,9 +574,7 @@ fn train_student(
     let (mut window_loss, mut window_steps) = (0.0f64, 0usize);
     for step in adam.steps() as usize..total {
         let mut rng = step_rng(cfg.seed, 0xD1FF_0510, step);
-        let picks: Vec<(usize, usize)> = (0..cfg.optim.batch)
-            .map(|_| windows[rng.random_range(0..windows.len())])
-            .collect();
+        let picks = pick(&windows, cfg.optim.batch, &mut rng);
         let (obs, act) = gather(demos, norm, &picks, d.obs_frames, d.horizon);
         policy.denoiser.zero_grad();
         let loss = policy.loss_and_backward(&act, &obs, &mut rng, par);
@@ -640,9 +645,7 @@ fn train_bc(
     let windows = windows_of(demos);
     for step in 0..cfg.bc.steps {
         let mut rng = step_rng(cfg.seed, 0x0B0C_0510, step);
-        let picks: Vec<(usize, usize)> = (0..cfg.bc.batch)
-            .map(|_| windows[rng.random_range(0..windows.len())])
-            .collect();
+        let picks = pick(&windows, cfg.bc.batch, &mut rng);
         let (obs, act) = gather(demos, norm, &picks, 1, 1);
         bc.zero_grad();
         let pred = bc.forward(&obs, par).clone();
@@ -723,16 +726,7 @@ fn train_inner(
     progress: &mut dyn Progress,
     par: Par,
 ) -> Result<DiffusionEval> {
-    let (tcfg, mut teacher, _) = RunDir::new(&cfg.teacher).load_policy()?;
-    if tcfg.geometry.enabled {
-        return Err(TrainError::Config {
-            source_name: cfg.teacher.display().to_string(),
-            field: "geometry.enabled".into(),
-            message: "a geometry-aware teacher (its observation holds z) is not supported by \
-                      `unidex diffusion` yet; distil a teacher trained without [geometry]"
-                .into(),
-        });
-    }
+    let (tcfg, mut teacher) = RunDir::new(&cfg.teacher).load_plain_teacher("unidex diffusion")?;
     std::fs::create_dir_all(out).map_err(io(out))?;
     let text = toml::to_string(cfg).expect("diffusion config serialises");
     let cfg_path = out.join("config.toml");

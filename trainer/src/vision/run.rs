@@ -180,16 +180,7 @@ fn train_inner(
     progress: &mut dyn Progress,
     par: Par,
 ) -> Result<VisionEval> {
-    let (tcfg, mut teacher, _) = RunDir::new(&cfg.teacher).load_policy()?;
-    if tcfg.geometry.enabled {
-        return Err(TrainError::Config {
-            source_name: cfg.teacher.display().to_string(),
-            field: "geometry.enabled".into(),
-            message: "a geometry-aware teacher (its observation holds z) is not supported by \
-                      `unidex vision` yet; distil a teacher trained without [geometry]"
-                .into(),
-        });
-    }
+    let (tcfg, mut teacher) = RunDir::new(&cfg.teacher).load_plain_teacher("unidex vision")?;
     std::fs::create_dir_all(out).map_err(|source| TrainError::Io {
         path: out.to_path_buf(),
         source,

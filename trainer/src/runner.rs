@@ -125,7 +125,7 @@ pub struct RunnerState {
     /// The clipped actions each env executed since its reset, `steps[e] × ACTION_DIM` values each.
     pub actions: Vec<Vec<f32>>,
     /// The exploration noise `ε` of each env's last step (`[n, ACTION_DIM]` row-major) with
-    /// `PpoConfig::noise_correlation`; empty otherwise.
+    /// `PpoConfig::noise_correlation` or `root_noise_correlation`; empty otherwise.
     pub noise: Vec<f32>,
 }
 
@@ -247,18 +247,25 @@ impl EnvRunner {
         Ok(())
     }
 
-    /// Advances every env's exploration noise by one step: `ε ← ρ ε + √(1 − ρ²) ξ` on the finger
-    /// channels, `ε ← ξ` on the six root channels, `ξ ~ N(0, 1)` drawn from `rng` env by env; an env at
-    /// its episode's first step takes `ε = ξ` everywhere.
-    fn correlate_noise(&mut self, rho: f32, rng: &mut ChaCha8Rng) {
+    /// Advances every env's exploration noise by one step: `ε ← ρ ε + √(1 − ρ²) ξ` with
+    /// `ρ = finger_rho` on the finger channels and `ρ = root_rho` on the six root channels (white,
+    /// `ε ← ξ`, where that ρ is 0), `ξ ~ N(0, 1)` drawn from `rng` env by env; an env at its episode's
+    /// first step takes `ε = ξ` everywhere.
+    fn correlate_noise(&mut self, finger_rho: f32, root_rho: f32, rng: &mut ChaCha8Rng) {
         let n = self.len();
         self.state.noise.resize(n * ACTION_DIM, 0.0);
-        let keep = (1.0 - rho * rho).sqrt();
+        let keep = |rho: f32| (1.0 - rho * rho).sqrt();
+        let (keep_finger, keep_root) = (keep(finger_rho), keep(root_rho));
         for (e, eps) in self.state.noise.chunks_exact_mut(ACTION_DIM).enumerate() {
             let fresh = self.state.steps[e] == 0;
             for (j, v) in eps.iter_mut().enumerate() {
                 let xi = crate::nn::normal(rng) as f32;
-                *v = if fresh || j < ROOT_CHANNELS {
+                let (rho, keep) = if j < ROOT_CHANNELS {
+                    (root_rho, keep_root)
+                } else {
+                    (finger_rho, keep_finger)
+                };
+                *v = if fresh || rho == 0.0 {
                     xi
                 } else {
                     rho * *v + keep * xi
@@ -346,10 +353,10 @@ impl EnvRunner {
             let x = ac.normalized(&self.obs);
             let mu = ac.mean(&x, par);
             let v = ac.value(&x, par);
-            let (a, lp) = match cfg.noise_correlation {
-                None => ac.sample(&mu, rng),
-                Some(rho) => {
-                    self.correlate_noise(rho, rng);
+            let (a, lp) = match (cfg.noise_correlation, cfg.root_noise_correlation) {
+                (None, None) => ac.sample(&mu, rng),
+                (finger, root) => {
+                    self.correlate_noise(finger.unwrap_or(0.0), root.unwrap_or(0.0), rng);
                     ac.actions_from_noise(&mu, &self.state.noise)
                 }
             };

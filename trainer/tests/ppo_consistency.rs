@@ -156,3 +156,71 @@ fn dagger_in_the_envs_moves_the_student_toward_the_teacher() {
     println!("action loss peak {peak:.4} → {end:.4}");
     assert!(end < 0.4 * peak, "{losses:?}");
 }
+
+/// Lag-1 autocorrelation of the standardised exploration noise `ε = (a − μ)/σ` of the channels
+/// `channels`, over consecutive steps of the same env within one rollout.
+fn lag1_correlation(buf: &RolloutBuffer, n: usize, channels: std::ops::Range<usize>) -> f64 {
+    let std: Vec<f32> = buf.log_std.iter().map(|l| l.exp()).collect();
+    let eps = |i: usize, j: usize| {
+        ((buf.actions[i * ACTION_DIM + j] - buf.mean[i * ACTION_DIM + j]) / std[j]) as f64
+    };
+    let (mut xy, mut xx, mut yy) = (0.0, 0.0, 0.0);
+    for t in 1..buf.steps {
+        for e in 0..n {
+            for j in channels.clone() {
+                let (x, y) = (eps((t - 1) * n + e, j), eps(t * n + e, j));
+                xy += x * y;
+                xx += x * x;
+                yy += y * y;
+            }
+        }
+    }
+    xy / (xx * yy).sqrt()
+}
+
+/// `ppo.root_noise_correlation` correlates the six root channels' noise from step to step and leaves
+/// the fingers white; `ppo.noise_correlation` does the opposite. The collected noise shows it.
+#[test]
+fn root_and_finger_noise_correlations_act_on_their_own_channels() {
+    use unidex_trainer::ppo::ROOT_CHANNELS;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
+    let mut cfg = TrainConfig::from_toml_file(&path).unwrap();
+    cfg.env.episode_length = 64;
+    cfg.ppo.num_envs = 8;
+    cfg.ppo.rollout_steps = 32;
+    let model = load_hand(&cfg).unwrap();
+    let set = cfg.tasks.build(Split::Train, "tiny").unwrap();
+    let (root, fingers) = (0..ROOT_CHANNELS, ROOT_CHANNELS..ACTION_DIM);
+    for (finger_rho, root_rho) in [(None, Some(0.9)), (Some(0.9), None), (None, None)] {
+        cfg.ppo.noise_correlation = finger_rho;
+        cfg.ppo.root_noise_correlation = root_rho;
+        cfg.validate("noise").unwrap();
+        let (mut ac, _) = fresh_model(&cfg);
+        let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, model.clone());
+        let mut buf =
+            RolloutBuffer::new(cfg.ppo.rollout_steps, cfg.ppo.num_envs, OBS_DIM, ACTION_DIM);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        runner
+            .collect(&mut ac, &set, &mut buf, &mut rng, &cfg.ppo, faer::Par::Seq)
+            .unwrap();
+        let n = cfg.ppo.num_envs;
+        let (cr, cf) = (
+            lag1_correlation(&buf, n, root.clone()),
+            lag1_correlation(&buf, n, fingers.clone()),
+        );
+        let expect = |rho: Option<f32>, c: f64| match rho {
+            Some(r) => (c - r as f64).abs() < 0.1,
+            None => c.abs() < 0.1,
+        };
+        assert!(
+            expect(root_rho, cr) && expect(finger_rho, cf),
+            "finger ρ {finger_rho:?}, root ρ {root_rho:?}: measured root {cr:.3}, fingers {cf:.3}"
+        );
+    }
+    cfg.ppo.root_noise_correlation = Some(1.0);
+    let e = cfg.validate("bad.toml").unwrap_err().to_string();
+    assert!(
+        e.contains("ppo.root_noise_correlation") && e.contains("bad.toml"),
+        "{e}"
+    );
+}

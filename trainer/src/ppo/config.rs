@@ -67,11 +67,20 @@ pub struct PpoConfig {
     /// `a = μ + σ ε` follows `ε_t = ρ ε_{t−1} + √(1 − ρ²) ξ_t`, `ξ_t ~ N(0, 1)` (a fresh `ε` at each
     /// episode start), so each `ε_t` is still N(0, 1) and the stored log-probabilities are those of
     /// the Gaussian policy; a finger then explores by sustained closings over about `1/(1 − ρ)`
-    /// control steps instead of white-noise chatter. The six root channels keep white noise (the
-    /// root integrates force, so correlated force noise would carry the wrist away). Not in the paper
+    /// control steps instead of white-noise chatter. The six root channels keep white noise unless
+    /// `root_noise_correlation` is set (on the default rig the root integrates force, so correlated
+    /// force noise would carry the wrist away). Not in the paper
     /// or the released code (their noise is white, as unset here). Expected `0 ≤ ρ < 1`. Default unset.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub noise_correlation: Option<f32>,
+    /// Temporally correlated exploration of the six root channels, `ε_t = ρ ε_{t−1} + √(1 − ρ²) ξ_t`
+    /// as for the fingers above, with its own ρ. Meant for the damped, velocity-like root
+    /// (`[env.physics.actuators] root_linear_damping = 100`): there a root action is close to a
+    /// wrist velocity, so correlated noise explores by sustained moves of a few centimetres (e.g. a
+    /// rise while the fingers hold) instead of white-noise jitter that averages out. Not in the paper
+    /// or the released code. Expected `0 ≤ ρ < 1`. Default unset (white root noise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub root_noise_correlation: Option<f32>,
     /// Keep a running mean and variance of the observations and normalise with them; `false`
     /// feeds the raw observations (only clipped), as the released code does. Default true.
     pub normalize_observations: bool,
@@ -111,6 +120,7 @@ impl Default for PpoConfig {
             init_std: 0.8,
             root_init_std: None,
             noise_correlation: None,
+            root_noise_correlation: None,
             normalize_observations: true,
             clip_observations: 5.0,
             clip_actions: 1.0,
@@ -169,6 +179,12 @@ impl PpoConfig {
             .is_some_and(|r| !(0.0..1.0).contains(&r))
         {
             return bad("noise_correlation", "expected 0 <= ρ < 1");
+        }
+        if self
+            .root_noise_correlation
+            .is_some_and(|r| !(0.0..1.0).contains(&r))
+        {
+            return bad("root_noise_correlation", "expected 0 <= ρ < 1");
         }
         if !(self.learning_rate > 0.0) || !(self.init_std > 0.0) || !(self.clip_range > 0.0) {
             return bad(

@@ -157,6 +157,15 @@ fn norm_count(checkpoint: &Path) -> f64 {
     st["norm"]["count"].as_f64().unwrap()
 }
 
+/// The Adam step count stored in a checkpoint's `model.safetensors` metadata.
+fn adam_step(checkpoint: &Path) -> u64 {
+    let bytes = std::fs::read(checkpoint.join("model.safetensors")).unwrap();
+    let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
+    let adam: serde_json::Value =
+        serde_json::from_str(&meta.metadata().as_ref().unwrap()["adam"]).unwrap();
+    adam["step"].as_u64().unwrap()
+}
+
 #[test]
 fn the_tiny_pipeline_runs_every_stage() {
     let root = reference();
@@ -246,6 +255,18 @@ fn the_tiny_pipeline_runs_every_stage() {
         base + per_iteration * l1.iterations as f64
     );
 
+    // `level_carry_optimizer`: level 1 continues level 0's Adam (its step count adds up); a
+    // specialist starts a fresh one.
+    assert!(
+        p.level_carry_optimizer,
+        "tiny-pipeline.toml carries the optimiser"
+    );
+    let steps_per_iteration = (cfg.ppo.epochs * cfg.ppo.minibatches) as u64;
+    assert_eq!(
+        adam_step(&ckpt("005-level-1", l1.iterations)),
+        adam_step(&ckpt("004-level-0", l0.iterations)) + steps_per_iteration * l1.iterations as u64
+    );
+
     // Specialists: each fine-tunes SG_i on exactly the tasks nearest to its centre.
     for (i, sg) in [
         (1, ckpt("005-level-1", l1.iterations)),
@@ -263,6 +284,11 @@ fn the_tiny_pipeline_runs_every_stage() {
                 norm_count(&ckpt(&name, r.iterations)),
                 norm_count(&sg) + per_iteration * r.iterations as f64,
                 "{name} does not start from SG_{i}"
+            );
+            assert_eq!(
+                adam_step(&ckpt(&name, r.iterations)),
+                steps_per_iteration * r.iterations as u64,
+                "{name} starts a fresh Adam"
             );
         }
     }

@@ -72,6 +72,13 @@ pub struct PipelineConfig {
     /// by less than this (success as a fraction). Default 0.005 (Table 5's saturation threshold);
     /// a negative value never stops a level early.
     pub level_saturation: f64,
+    /// Each curriculum level after the first continues the previous level's Adam (its moments,
+    /// step count and KL-adapted learning rate) instead of a fresh one at `ppo.learning_rate`. A
+    /// fresh Adam's first steps move every weight by about the learning rate, which took the
+    /// first update's KL to 8.2 at a level start of `ppo-box.toml` (the target is 0.016). Not in
+    /// the paper. PPO learner only (DAgger levels set their own learning rate). Default false (a
+    /// fresh Adam per level, as before).
+    pub level_carry_optimizer: bool,
     /// What trains the curriculum levels and the specialists: `"ppo"` (the paper) or `"dagger"`
     /// (from the scripted grasp, with `[warm_start]`'s settings). The distillations into the
     /// generalist are eq. 1 DAgger from the specialists either way. Default `"ppo"`.
@@ -115,6 +122,7 @@ impl Default for PipelineConfig {
             level_min_iterations: 500,
             level_window: 50,
             level_saturation: crate::curriculum::SATURATION_THRESHOLD,
+            level_carry_optimizer: false,
             learner: Learner::Ppo,
             gigsl_iterations: 5,
             gigsl_saturation: crate::curriculum::SATURATION_THRESHOLD,

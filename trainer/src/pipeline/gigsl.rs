@@ -126,6 +126,7 @@ pub(crate) fn walk(d: &mut Driver, base: &Shared) -> Flow<Walked> {
         threshold: p.level_saturation,
     };
     let level_iterations = p.level_iterations;
+    let carry = p.level_carry_optimizer;
     let mut policy: Option<(PathBuf, String)> = None;
     for (l, tasks) in levels.iter().enumerate() {
         let init = policy.as_ref().map(|(dir, _)| dir.clone());
@@ -136,6 +137,7 @@ pub(crate) fn walk(d: &mut Driver, base: &Shared) -> Flow<Walked> {
                 let spec = PpoStage {
                     tasks,
                     init: init.as_deref(),
+                    carry_optimizer: carry,
                     iterations: level_iterations,
                     rule: Some(rule),
                 };
@@ -174,6 +176,7 @@ pub(crate) fn walk(d: &mut Driver, base: &Shared) -> Flow<Walked> {
                     let spec = PpoStage {
                         tasks,
                         init: Some(from),
+                        carry_optimizer: false,
                         iterations: specialist_iterations,
                         rule: None,
                     };

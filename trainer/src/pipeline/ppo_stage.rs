@@ -30,8 +30,11 @@ pub(crate) struct PpoStage<'a> {
     /// Its training tasks (indices into the run's training tasks).
     pub tasks: &'a [usize],
     /// The checkpoint folder of the policy it starts from (actor, critic, `log σ`, normaliser; Adam
-    /// starts afresh); `None`: a fresh network from the stage's seed.
+    /// starts afresh unless `carry_optimizer`); `None`: a fresh network from the stage's seed.
     pub init: Option<&'a Path>,
+    /// Also continue `init`'s Adam (moments, step, learning rate): a curriculum level after the
+    /// first with `pipeline.level_carry_optimizer`.
+    pub carry_optimizer: bool,
     /// Most PPO iterations.
     pub iterations: usize,
     /// Ends the stage when its success saturates (curriculum levels); `None`: runs `iterations`.
@@ -64,7 +67,8 @@ pub(crate) fn run(env: &mut StageEnv, spec: &PpoStage, par: Par) -> Result<Ran> 
         }
         None => {
             if let Some(init) = spec.init {
-                RunDir::load_from(init, &mut ac, None)?;
+                let carried = (spec.carry_optimizer && !dagger).then_some(&mut adam);
+                RunDir::load_from(init, &mut ac, carried)?;
             }
             if dagger {
                 // DAgger trains the mean and the critic only; σ is set to the warm start's

@@ -160,7 +160,9 @@ enum Command {
         /// Episodes.
         #[arg(long, default_value_t = 16)]
         episodes: usize,
-        /// Standard deviation of every action entry (PPO's initial σ is 0.8).
+        /// Standard deviation of every action entry (PPO's initial σ is 0.8); the noise is
+        /// correlated from step to step as the config's `ppo.root_noise_correlation` and
+        /// `ppo.noise_correlation` say (white when unset).
         #[arg(long, default_value_t = 0.8)]
         sigma: f32,
         /// Seed of the action noise.

@@ -1,11 +1,12 @@
-//! `unidex probe`: the exploration probe (what N(0, σ²) actions do to the hand root) on the first
+//! `unidex probe`: the exploration probe (what N(0, σ²) actions, correlated as the config's
+//! `ppo.root_noise_correlation` / `ppo.noise_correlation` say, do to the hand root) on the first
 //! training task of a config.
 
 use std::path::Path;
 
 use anyhow::{Context, Result};
 use unidex_sim::objects::Split;
-use unidex_sim::probe::{exploration_probe, Spread};
+use unidex_sim::probe::{exploration_probe, ProbeNoise, Spread};
 use unidex_sim::GraspEnv;
 use unidex_trainer::train::{load_hand, TrainConfig};
 
@@ -27,11 +28,18 @@ pub fn probe(config: Option<&Path>, episodes: usize, sigma: f32, seed: u64) -> R
     let task = set.tasks[0];
     let object = &set.objects[task.object];
     let mut env = GraspEnv::new(cfg.env.clone(), load_hand(&cfg)?);
-    let r = exploration_probe(&mut env, task, object, episodes, sigma, seed)?;
+    let noise = ProbeNoise {
+        sigma,
+        root_rho: cfg.ppo.root_noise_correlation.unwrap_or(0.0),
+        finger_rho: cfg.ppo.noise_correlation.unwrap_or(0.0),
+    };
+    let r = exploration_probe(&mut env, task, object, episodes, noise, seed)?;
     println!(
-        "{} episodes of {} steps of N(0, {sigma}²) actions on {} (root force {} N, torque {} N m, palm damping {} / {} 1/s):",
+        "{} episodes of {} steps of N(0, {sigma}²) actions (step-to-step correlation: root {}, fingers {}) on {} (root force {} N, torque {} N m, palm damping {} / {} 1/s):",
         r.episodes,
         cfg.env.episode_length,
+        noise.root_rho,
+        noise.finger_rho,
         object.name,
         cfg.env.physics.actuators.root_max_force,
         cfg.env.physics.actuators.root_max_torque,

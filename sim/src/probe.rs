@@ -53,16 +53,31 @@ pub struct ProbeReport {
     pub max_drift: Spread,
 }
 
-/// Runs `episodes` episodes of `task` on `env`, every action entry drawn from N(0, σ²) (clipped
-/// to [-1, 1] by the env, as PPO's sampled actions are), seeded by `seed`.
+/// The probe's action noise: every entry `σ ε_t` with `ε_t = ρ ε_{t−1} + √(1 − ρ²) ξ_t`,
+/// `ξ_t ~ N(0, 1)` (fresh at each episode start), `ρ = root_rho` on the six root channels and
+/// `finger_rho` on the fingers — PPO's exploration at its initial σ, white with both ρ = 0
+/// (`ppo.root_noise_correlation` and `ppo.noise_correlation` of the trainer).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProbeNoise {
+    /// Standard deviation of every entry (PPO's initial σ is 0.8).
+    pub sigma: f32,
+    /// Step-to-step correlation of the root channels' noise, in `[0, 1)`.
+    pub root_rho: f32,
+    /// Step-to-step correlation of the finger channels' noise, in `[0, 1)`.
+    pub finger_rho: f32,
+}
+
+/// Runs `episodes` episodes of `task` on `env` under the actions of `noise` (clipped to [-1, 1]
+/// by the env, as PPO's sampled actions are), seeded by `seed`.
 pub fn exploration_probe(
     env: &mut GraspEnv,
     task: Task,
     object: &TaskObject,
     episodes: usize,
-    sigma: f32,
+    noise: ProbeNoise,
     seed: u64,
 ) -> Result<ProbeReport> {
+    let root_channels = ACTION_DIM - crate::observation::NUM_FINGER_JOINTS;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let normal = |rng: &mut ChaCha8Rng| {
         // Box-Muller.
@@ -75,8 +90,22 @@ pub fn exploration_probe(
         env.reset(task, object);
         let start = palm(env).0;
         let (mut ep_tilt, mut ep_drift) = (0.0f32, 0.0f32);
-        for _ in 0..env.config().episode_length {
-            let a: [f32; ACTION_DIM] = std::array::from_fn(|_| sigma * normal(&mut rng));
+        let mut eps = [0.0f32; ACTION_DIM];
+        for t in 0..env.config().episode_length {
+            for (j, e) in eps.iter_mut().enumerate() {
+                let rho = if j < root_channels {
+                    noise.root_rho
+                } else {
+                    noise.finger_rho
+                };
+                let xi = normal(&mut rng);
+                *e = if t == 0 || rho == 0.0 {
+                    xi
+                } else {
+                    rho * *e + (1.0 - rho * rho).sqrt() * xi
+                };
+            }
+            let a: [f32; ACTION_DIM] = std::array::from_fn(|j| noise.sigma * eps[j]);
             env.step(&a)?;
             let (p, down, w) = palm(env);
             let t = down

@@ -11,6 +11,8 @@
 // Numeric kernels index several arrays with one counter; iterator chains would obscure them.
 #![allow(clippy::needless_range_loop)]
 
+#[cfg(feature = "arm")]
+pub mod arm;
 pub mod blob;
 #[cfg(feature = "capi")]
 pub mod capi;

@@ -12,7 +12,8 @@ fn c_example_builds_and_runs() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("capi_c_example");
     std::fs::create_dir_all(&out).unwrap();
-    // The library has no dependencies, so rustc can build the staticlib directly.
+    // Without its `arm` feature (the C ABI does not use it) the library has no dependencies, so
+    // rustc can build the staticlib directly.
     let rustc = std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into());
     let lib = out.join("libunidex_runtime.a");
     let built = Command::new(&rustc)

@@ -227,6 +227,7 @@ fn the_tiny_pipeline_runs_every_stage() {
         min_iterations: p.level_min_iterations,
         window: p.level_window,
         threshold: p.level_saturation,
+        floor: p.level_success_floor,
     };
     assert_eq!(tasks_of(root, "004-level-0").len(), 1);
     assert_eq!(tasks_of(root, "005-level-1"), (0..8).collect::<Vec<_>>());

@@ -72,6 +72,10 @@ pub struct PipelineConfig {
     /// by less than this (success as a fraction). Default 0.005 (Table 5's saturation threshold);
     /// a negative value never stops a level early.
     pub level_saturation: f64,
+    /// A level's saturation rule stops it only once its last window's training success is at
+    /// least this (a fraction): a PPO level that has not lifted yet is flat at 0%, not saturated.
+    /// Not in the paper. Default 0 (any success).
+    pub level_success_floor: f64,
     /// Each curriculum level after the first continues the previous level's Adam (its moments,
     /// step count and KL-adapted learning rate) instead of a fresh one at `ppo.learning_rate`. A
     /// fresh Adam's first steps move every weight by about the learning rate, which took the
@@ -122,6 +126,7 @@ impl Default for PipelineConfig {
             level_min_iterations: 500,
             level_window: 50,
             level_saturation: crate::curriculum::SATURATION_THRESHOLD,
+            level_success_floor: 0.0,
             level_carry_optimizer: false,
             learner: Learner::Ppo,
             gigsl_iterations: 5,
@@ -213,6 +218,15 @@ impl PipelineConfig {
                 return bad(field, format!("{v} is not a finite number"));
             }
         }
+        if !(0.0..=1.0).contains(&self.level_success_floor) {
+            return bad(
+                "level_success_floor",
+                format!(
+                    "{} must be a success fraction in [0, 1]",
+                    self.level_success_floor
+                ),
+            );
+        }
         let (len, t) = (cfg.env.episode_length, self.dagger_rollout_steps);
         if t == 0 || !len.is_multiple_of(t) {
             return bad(
@@ -288,6 +302,11 @@ mod tests {
         let e = err("level_iterations = 3\n");
         assert!(
             e.contains("pipeline.level_iterations") && e.contains("2 iterations"),
+            "{e}"
+        );
+        let e = err("level_success_floor = 1.5\n");
+        assert!(
+            e.contains("p.toml") && e.contains("pipeline.level_success_floor"),
             "{e}"
         );
         let e = err("dagger_rollout_steps = 5\n");

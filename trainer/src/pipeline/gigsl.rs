@@ -124,6 +124,7 @@ pub(crate) fn walk(d: &mut Driver, base: &Shared) -> Flow<Walked> {
         min_iterations: p.level_min_iterations,
         window: p.level_window,
         threshold: p.level_saturation,
+        floor: p.level_success_floor,
     };
     let level_iterations = p.level_iterations;
     let carry = p.level_carry_optimizer;

@@ -12,6 +12,9 @@ pub struct LevelRule {
     pub window: usize,
     /// Stop when a window's success improves on the previous window's by less than this.
     pub threshold: f64,
+    /// ... and the last window's success is at least this (a fraction; 0: any). A PPO level
+    /// that has not lifted yet is flat at 0%, which has not saturated but not started.
+    pub floor: f64,
 }
 
 /// Mean of the per-iteration success rates in `s` that saw episodes end (each such iteration
@@ -25,7 +28,8 @@ impl LevelRule {
     /// True when, after `success.len()` iterations (one entry per iteration, `None` where no
     /// episode ended), the level is saturated: at a window boundary, at least `min_iterations` and
     /// two windows in, the last window's success improves on the one before by less than the
-    /// threshold. It depends only on the recorded successes, so a resumed level decides the same.
+    /// threshold and is at least the floor. It depends only on the recorded successes, so a
+    /// resumed level decides the same.
     pub fn saturated(&self, success: &[Option<f64>]) -> bool {
         let (n, w) = (success.len(), self.window);
         if w == 0 || n < self.min_iterations.max(2 * w) || !n.is_multiple_of(w) {
@@ -34,7 +38,7 @@ impl LevelRule {
         let last = window_success(&success[n - w..]);
         let before = window_success(&success[n - 2 * w..n - w]);
         match (before, last) {
-            (Some(a), Some(b)) => saturated(&[a, b], self.threshold),
+            (Some(a), Some(b)) => b >= self.floor && saturated(&[a, b], self.threshold),
             _ => false,
         }
     }
@@ -50,6 +54,7 @@ mod tests {
             min_iterations: 4,
             window: 2,
             threshold: 0.005,
+            floor: 0.0,
         };
         // Windows (pairs): 0.1, 0.3, 0.5, 0.502 → stops after the 4th window (8 iterations).
         let s: Vec<Option<f64>> = [0.1, 0.1, 0.2, 0.4, 0.5, 0.5, 0.5, 0.504]
@@ -75,5 +80,9 @@ mod tests {
             ..rule
         };
         assert!(!never.saturated(&flat));
+        // A floor: flat at 0% does not stop; flat at the floor does.
+        let floored = LevelRule { floor: 0.5, ..rule };
+        assert!(!floored.saturated(&flat));
+        assert!(floored.saturated(&[Some(0.5); 6]) && !floored.saturated(&[Some(0.49); 6]));
     }
 }

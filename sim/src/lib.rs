@@ -7,6 +7,7 @@
 // `!(x > 0.0)` is deliberate throughout: it rejects NaN as well as non-positive values.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod arm;
 mod error;
 pub mod hand;
 pub mod objects;

@@ -26,6 +26,7 @@ pub mod scripted;
 pub mod task;
 pub mod vec_env;
 pub mod vision;
+pub mod wrench;
 
 pub use config::EnvConfig;
 pub use env::{GraspEnv, StepResult};

@@ -77,3 +77,57 @@ fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("already holds"));
 }
+
+/// A geometry-aware teacher (its observation holds z = E(P_0)) is distilled with its own frozen
+/// encoder: the vision run's teacher rows are exactly the teacher run's own evaluation, which they
+/// would not be if its tasks lacked z.
+#[test]
+fn a_geometry_aware_teacher_is_evaluated_with_its_own_z() {
+    let dir = tempfile::tempdir().unwrap();
+    let teacher = dir.path().join("teacher");
+    let tiny = std::fs::read_to_string(config("tiny.toml")).unwrap();
+    let geo = "\n[geometry]\nenabled = true\nsamples = 8\n\n[geometry.ae]\npoints = 32\n\
+               encoder = [16, 64]\ndecoder = [32]\nepochs = 3\nbatch = 4\nseed = 1\n";
+    let tcfg = dir.path().join("teacher.toml");
+    std::fs::write(&tcfg, format!("{tiny}{geo}")).unwrap();
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(&tcfg)
+            .arg("--out")
+            .arg(&teacher),
+    );
+    let text = std::fs::read_to_string(config("tiny-vision.toml"))
+        .unwrap()
+        .replace(
+            "teacher = \"runs/tiny\"",
+            &format!("teacher = {:?}", teacher.display().to_string()),
+        );
+    let cfg = dir.path().join("vision.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let out = dir.path().join("student");
+    run_ok(
+        unidex()
+            .args(["vision", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out),
+    );
+    let read = |p: PathBuf| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+    };
+    let (own, vision) = (read(teacher.join("eval.json")), read(out.join("eval.json")));
+    let rows = vision["teacher"].as_array().unwrap();
+    assert_eq!(rows.len(), 3);
+    for (mine, theirs) in own.as_array().unwrap().iter().zip(rows) {
+        for key in [
+            "split",
+            "episodes",
+            "successes",
+            "sticky_successes",
+            "mean_reward",
+        ] {
+            assert_eq!(mine[key], theirs[key], "{key}: {mine} vs {theirs}");
+        }
+    }
+}

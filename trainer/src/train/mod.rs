@@ -5,6 +5,7 @@ mod geometry_stage;
 mod ppo_run;
 pub mod run_dir;
 pub mod runner_file;
+mod teacher;
 mod warm_start;
 
 pub use config::{LoopConfig, TrainConfig};
@@ -18,6 +19,7 @@ pub use ppo_run::{
     SplitResult, TrainSummary,
 };
 pub use run_dir::{RunDir, TrainState};
+pub use teacher::Teacher;
 pub use warm_start::{
     save_warm_checkpoint, warm_start_round, warm_start_step, RoundReport, WarmStart,
     WarmStartConfig, WarmTeacher, WARM_DATA_FILE,

@@ -287,9 +287,10 @@ impl RunDir {
             .map(|&i| self.checkpoint_path(i)))
     }
 
-    /// [`RunDir::load_policy`] for a teacher that students distil (`command` names the student's
-    /// command in the error): a geometry-aware run, whose observation holds the task's z, is
-    /// refused, since the students' demos and labels do not carry z yet.
+    /// [`RunDir::load_policy`] for a teacher whose episodes are recorded as demonstrations
+    /// (`command` names the student's command in the error): a geometry-aware run, whose
+    /// observation holds the task's z, is refused, since episode logs do not carry z yet (the
+    /// vision student takes such teachers through [`RunDir::load_teacher`]).
     pub fn load_plain_teacher(&self, command: &str) -> Result<(TrainConfig, ActorCritic)> {
         let (cfg, ac, _) = self.load_policy()?;
         if cfg.geometry.enabled {

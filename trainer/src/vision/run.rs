@@ -180,7 +180,11 @@ fn train_inner(
     progress: &mut dyn Progress,
     par: Par,
 ) -> Result<VisionEval> {
-    let (tcfg, mut teacher) = RunDir::new(&cfg.teacher).load_plain_teacher("unidex vision")?;
+    // A geometry-aware teacher reads z from its observation: every task set below gets its z
+    // (the student never sees it: `VisionInput` holds R_t and P_t only).
+    let mut tdir = RunDir::new(&cfg.teacher).load_teacher()?;
+    let tcfg = tdir.cfg.clone();
+    let mut teacher = tdir.ac.clone();
     std::fs::create_dir_all(out).map_err(|source| TrainError::Io {
         path: out.to_path_buf(),
         source,
@@ -189,7 +193,8 @@ fn train_inner(
     write_atomic(&out.join("config.toml"), text.as_bytes())?;
     let model = load_hand(&tcfg)?;
     let source = cfg.teacher.display().to_string();
-    let train_set = tcfg.tasks.build(Split::Train, &source)?;
+    let train_set =
+        tdir.with_features(tcfg.tasks.build(Split::Train, &source)?, model.clone(), par)?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut student = VisionActor::new(&cfg.student, &mut rng)?;
     let mut runner = EnvRunner::new(cfg.num_envs, &tcfg.env, model.clone());
@@ -239,6 +244,7 @@ fn train_inner(
     };
     for split in EVAL_SPLITS {
         let set = tcfg.tasks.eval_set(split, &train_set, &source)?;
+        let set = tdir.with_features(set, model.clone(), par)?;
         let mut r = EnvRunner::new(n.min(set.tasks.len()), &tcfg.env, model.clone());
         let render = &cfg.render;
         let st = r.evaluate_with(&set, &mut |envs, obs, _, actions| {

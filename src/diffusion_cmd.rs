@@ -6,7 +6,7 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use unidex_sim::objects::Split;
 use unidex_trainer::diffusion::{collect_demos, train_diffusion, DemoConfig, DiffusionRunConfig};
-use unidex_trainer::train::{Progress, RunDir};
+use unidex_trainer::train::{load_hand, Progress, RunDir};
 
 /// Prints the run's messages.
 struct Lines;
@@ -26,13 +26,16 @@ pub fn demos(policy: &Path, out: &Path, seed: u64, demos: DemoConfig) -> Result<
         );
     }
     let run = RunDir::new(policy);
-    let (tcfg, teacher) = run
-        .load_plain_teacher("unidex demos")
+    let mut teacher = run
+        .load_teacher()
         .with_context(|| format!("--policy {}", policy.display()))?;
+    let tcfg = teacher.cfg.clone();
     let train = tcfg
         .tasks
         .build(Split::Train, &policy.display().to_string())?;
-    let kept = collect_demos(seed, &demos, &tcfg, &teacher, &train, out, &mut Lines)?;
+    // A geometry-aware teacher acts on each task's z (the logs keep zeros in its slot).
+    let train = teacher.with_features(train, load_hand(&tcfg)?, unidex_trainer::nn::Par::Seq)?;
+    let kept = collect_demos(seed, &demos, &tcfg, &teacher.ac, &train, out, &mut Lines)?;
     println!("kept {kept} episodes in {}", out.display());
     Ok(())
 }

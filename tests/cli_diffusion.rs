@@ -5,7 +5,9 @@
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{kill_when_exists, run_ok, unidex};
+use common::{
+    assert_teacher_rows_are_its_own, kill_when_exists, run_ok, tiny_geometry_teacher, unidex,
+};
 
 fn config(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -191,4 +193,32 @@ fn noisy_demos_replay_and_carry_the_clean_teacher_labels() {
         "{differs} of {}",
         log.steps.len()
     );
+}
+
+/// A geometry-aware teacher: its demos are taken with its tasks' z fed to it (the logs keep zeros in
+/// the geometry slot, as every episode log does, and replay bit-exactly), the students learn
+/// without z, and the teacher rows are exactly its own evaluation.
+#[test]
+fn a_geometry_aware_teacher_gives_demos_and_is_evaluated_with_its_own_z() {
+    let dir = tempfile::tempdir().unwrap();
+    let teacher = tiny_geometry_teacher(dir.path());
+    let cfg = diffusion_config(dir.path(), &teacher, 20);
+    let out = dir.path().join("geo");
+    run_ok(
+        unidex()
+            .args(["diffusion", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out),
+    );
+    assert_teacher_rows_are_its_own(&teacher, &out.join("eval.json"));
+    let demo = out.join("demos/task-0000-00.mcap");
+    let replay = run_ok(unidex().arg("replay").arg(&demo));
+    assert!(replay.contains("replayed bit-exactly"), "{replay}");
+    let log = unidex_sim::record::EpisodeLog::read(&demo).unwrap();
+    let geometry = unidex_sim::observation::layout::GEOMETRY;
+    assert!(log
+        .observations
+        .values()
+        .all(|o| o[geometry.clone()].iter().all(|&v| v == 0.0)));
 }

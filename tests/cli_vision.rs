@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{run_ok, unidex};
+use common::{assert_teacher_rows_are_its_own, run_ok, tiny_geometry_teacher, unidex};
 
 fn config(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -84,19 +84,7 @@ fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
 #[test]
 fn a_geometry_aware_teacher_is_evaluated_with_its_own_z() {
     let dir = tempfile::tempdir().unwrap();
-    let teacher = dir.path().join("teacher");
-    let tiny = std::fs::read_to_string(config("tiny.toml")).unwrap();
-    let geo = "\n[geometry]\nenabled = true\nsamples = 8\n\n[geometry.ae]\npoints = 32\n\
-               encoder = [16, 64]\ndecoder = [32]\nepochs = 3\nbatch = 4\nseed = 1\n";
-    let tcfg = dir.path().join("teacher.toml");
-    std::fs::write(&tcfg, format!("{tiny}{geo}")).unwrap();
-    run_ok(
-        unidex()
-            .args(["train", "--config"])
-            .arg(&tcfg)
-            .arg("--out")
-            .arg(&teacher),
-    );
+    let teacher = tiny_geometry_teacher(dir.path());
     let text = std::fs::read_to_string(config("tiny-vision.toml"))
         .unwrap()
         .replace(
@@ -113,21 +101,5 @@ fn a_geometry_aware_teacher_is_evaluated_with_its_own_z() {
             .arg("--out")
             .arg(&out),
     );
-    let read = |p: PathBuf| -> serde_json::Value {
-        serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
-    };
-    let (own, vision) = (read(teacher.join("eval.json")), read(out.join("eval.json")));
-    let rows = vision["teacher"].as_array().unwrap();
-    assert_eq!(rows.len(), 3);
-    for (mine, theirs) in own.as_array().unwrap().iter().zip(rows) {
-        for key in [
-            "split",
-            "episodes",
-            "successes",
-            "sticky_successes",
-            "mean_reward",
-        ] {
-            assert_eq!(mine[key], theirs[key], "{key}: {mine} vs {theirs}");
-        }
-    }
+    assert_teacher_rows_are_its_own(&teacher, &out.join("eval.json"));
 }

@@ -35,3 +35,46 @@ pub fn kill_when_exists(mut child: Child, path: &Path, what: &str) {
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
 }
+
+/// Trains `assets/configs/tiny.toml` with a tiny `[geometry]` section (a geometry-aware teacher,
+/// whose observation holds z = E(P_0)) into `dir/teacher-geo`; returns the run folder.
+pub fn tiny_geometry_teacher(dir: &Path) -> std::path::PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let tiny = std::fs::read_to_string(root.join("assets/configs/tiny.toml")).unwrap();
+    let geo = "\n[geometry]\nenabled = true\nsamples = 8\n\n[geometry.ae]\npoints = 32\n\
+               encoder = [16, 64]\ndecoder = [32]\nepochs = 3\nbatch = 4\nseed = 1\n";
+    let cfg = dir.join("teacher-geo.toml");
+    std::fs::write(&cfg, format!("{tiny}{geo}")).unwrap();
+    let out = dir.join("teacher-geo");
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out),
+    );
+    out
+}
+
+/// Asserts that the `teacher` rows of a student run's `eval.json` are exactly the teacher run's
+/// own evaluation (same splits, episodes, successes and mean rewards).
+pub fn assert_teacher_rows_are_its_own(teacher: &Path, student_eval: &Path) {
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+    };
+    let (own, student) = (read(&teacher.join("eval.json")), read(student_eval));
+    let rows = student["teacher"].as_array().unwrap();
+    let own = own.as_array().unwrap();
+    assert_eq!(rows.len(), own.len());
+    for (mine, theirs) in own.iter().zip(rows) {
+        for key in [
+            "split",
+            "episodes",
+            "successes",
+            "sticky_successes",
+            "mean_reward",
+        ] {
+            assert_eq!(mine[key], theirs[key], "{key}: {mine} vs {theirs}");
+        }
+    }
+}

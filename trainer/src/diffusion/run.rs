@@ -26,7 +26,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use unidex_sim::env::GraspEnv;
 use unidex_sim::objects::Split;
-use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
+use unidex_sim::observation::{layout, ACTION_DIM, GEOMETRY_DIM, OBS_DIM};
 use unidex_sim::record::{header_for, EpisodeRecorder};
 use unidex_sim::rollout::run_episode;
 
@@ -36,7 +36,7 @@ use super::policy::{ema_decay, ema_update, DiffusionPolicy};
 use super::schedule::NoiseSchedule;
 use crate::nn::{load_checkpoint, save_checkpoint, Adam, Init, Layer, Mlp, Parameters, Tensor};
 use crate::runner::{EnvRunner, MeanAction};
-use crate::runtime_policy::CheckpointPolicy;
+use crate::runtime_policy::{CheckpointPolicy, WithGeometry};
 use crate::tasks::EVAL_SPLITS;
 use crate::train::run_dir::write_atomic;
 use crate::train::{eval_markdown, load_hand, with_threads, Progress, RunDir, SplitResult};
@@ -367,6 +367,13 @@ pub fn collect_demos(
     let sigma = demos.action_noise;
     let mut kept = 0;
     for (i, &task) in train_set.tasks.iter().enumerate() {
+        // A geometry-aware teacher acts on its task's z; the recorded observations keep zeros in
+        // the geometry slot (as every episode log does), so the student learns without z.
+        let z: Option<[f32; GEOMETRY_DIM]> = train_set.features.as_ref().map(|f| {
+            f[i * GEOMETRY_DIM..(i + 1) * GEOMETRY_DIM]
+                .try_into()
+                .expect("GEOMETRY_DIM values")
+        });
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xDE30_5EED);
         rng.set_stream(i as u64);
         let mut ok = 0;
@@ -381,9 +388,12 @@ pub fn collect_demos(
                 let mut noise = ChaCha8Rng::seed_from_u64(seed ^ 0x4E01_5E00);
                 noise.set_stream((i * demos.attempts + a) as u64);
                 let rec = (path.as_path(), urdf_text.as_str(), seed);
-                noisy_episode(&mut env, t, object, &mut ac, sigma, &mut noise, rec)?
+                noisy_episode(&mut env, t, object, &mut ac, z, sigma, &mut noise, rec)?
             } else {
-                let mut policy = CheckpointPolicy { ac: ac.clone() };
+                let mut policy = WithGeometry {
+                    inner: Box::new(CheckpointPolicy { ac: ac.clone() }),
+                    z,
+                };
                 run_episode(
                     &mut env,
                     t,
@@ -414,11 +424,13 @@ pub fn collect_demos(
 /// One recorded episode of the teacher's mean action plus `N(0, σ²)` noise (clipped), with the clean
 /// action as each step's label; `rec` is (log path, hand URDF text, header seed). Returns whether it
 /// succeeded at the last step.
+#[allow(clippy::too_many_arguments)]
 fn noisy_episode(
     env: &mut GraspEnv,
     task: unidex_sim::task::Task,
     object: &unidex_sim::task::TaskObject,
     teacher: &mut crate::ppo::ActorCritic,
+    z: Option<[f32; GEOMETRY_DIM]>,
     sigma: f32,
     noise: &mut ChaCha8Rng,
     rec: (&Path, &str, u64),
@@ -431,7 +443,11 @@ fn noisy_episode(
     rec.record_initial_observation(env, &obs)?;
     let mut success = false;
     for _ in 0..env.config().episode_length {
-        let clean = teacher.mean_action(&obs, Par::Seq);
+        let mut seen = obs;
+        if let Some(z) = &z {
+            seen[layout::GEOMETRY].copy_from_slice(z);
+        }
+        let clean = teacher.mean_action(&seen, Par::Seq);
         let exec: Vec<f32> = clean
             .iter()
             .map(|a| (a + sigma * crate::nn::normal(noise) as f32).clamp(-1.0, 1.0))
@@ -726,7 +742,9 @@ fn train_inner(
     progress: &mut dyn Progress,
     par: Par,
 ) -> Result<DiffusionEval> {
-    let (tcfg, mut teacher) = RunDir::new(&cfg.teacher).load_plain_teacher("unidex diffusion")?;
+    let mut tdir = RunDir::new(&cfg.teacher).load_teacher()?;
+    let tcfg = tdir.cfg.clone();
+    let mut teacher = tdir.ac.clone();
     std::fs::create_dir_all(out).map_err(io(out))?;
     let text = toml::to_string(cfg).expect("diffusion config serialises");
     let cfg_path = out.join("config.toml");
@@ -746,8 +764,10 @@ fn train_inner(
     let train_set = tcfg.tasks.build(Split::Train, &source)?;
     let demo_dir = out.join("demos");
     if !demo_dir.join("complete").exists() {
+        let model = load_hand(&tcfg)?;
+        let with_z = tdir.with_features(train_set.clone(), model, par)?;
         collect_demos(
-            cfg.seed, &cfg.demos, &tcfg, &teacher, &train_set, &demo_dir, progress,
+            cfg.seed, &cfg.demos, &tcfg, &teacher, &with_z, &demo_dir, progress,
         )?;
     }
     let demos = read_demos(&demo_dir)?;
@@ -810,12 +830,14 @@ fn train_inner(
             })?;
             eval.bc.push(split_row(split, &st));
         }
+        // The students saw no z; a geometry-aware teacher acts on its tasks' z.
+        let teacher_set = tdir.with_features(set, model.clone(), par)?;
         let st = r.evaluate(
             &mut MeanAction {
                 ac: &mut teacher,
                 par,
             },
-            &set,
+            &teacher_set,
         )?;
         eval.teacher.push(split_row(split, &st));
     }

@@ -287,25 +287,6 @@ impl RunDir {
             .map(|&i| self.checkpoint_path(i)))
     }
 
-    /// [`RunDir::load_policy`] for a teacher whose episodes are recorded as demonstrations
-    /// (`command` names the student's command in the error): a geometry-aware run, whose
-    /// observation holds the task's z, is refused, since episode logs do not carry z yet (the
-    /// vision student takes such teachers through [`RunDir::load_teacher`]).
-    pub fn load_plain_teacher(&self, command: &str) -> Result<(TrainConfig, ActorCritic)> {
-        let (cfg, ac, _) = self.load_policy()?;
-        if cfg.geometry.enabled {
-            return Err(TrainError::Config {
-                source_name: self.root.display().to_string(),
-                field: "geometry.enabled".into(),
-                message: format!(
-                    "a geometry-aware teacher (its observation holds z) is not supported by \
-                     `{command}` yet; distil a teacher trained without [geometry]"
-                ),
-            });
-        }
-        Ok((cfg, ac))
-    }
-
     /// The run's config and the policy of its newest complete checkpoint (normaliser included).
     pub fn load_policy(&self) -> Result<(TrainConfig, ActorCritic, TrainState)> {
         let cfg = self.load_config()?;

@@ -6,7 +6,7 @@
 //! non-finite input gives a zero step (never a panic), and the joint targets it returns are
 //! always inside the arm's limits.
 //!
-//! The UniDexFPM action (`../shared/reference/unidexfpm-released.md`): a wrist translation
+//! The UniDexFPM action (the paper's public release): a wrist translation
 //! `Δp = a · 1.0 m/s · dt` and a rotation `a · π · dt` as Euler-XYZ angles, turned into arm joint
 //! deltas by damped least squares with `λ = 0.05` and added to the previous joint targets.
 

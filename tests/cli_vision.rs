@@ -12,6 +12,19 @@ fn config(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// `tiny-vision.toml` with its teacher set to `teacher`, written into `dir`.
+fn vision_config(dir: &Path, teacher: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(config("tiny-vision.toml"))
+        .unwrap()
+        .replace(
+            "teacher = \"runs/tiny\"",
+            &format!("teacher = {:?}", teacher.display().to_string()),
+        );
+    let cfg = dir.join("vision.toml");
+    std::fs::write(&cfg, text).unwrap();
+    cfg
+}
+
 #[test]
 fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
     let dir = tempfile::tempdir().unwrap();
@@ -23,13 +36,7 @@ fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
             .arg("--out")
             .arg(&teacher),
     );
-    let text = std::fs::read_to_string(config("tiny-vision.toml")).unwrap();
-    let text = text.replace(
-        "teacher = \"runs/tiny\"",
-        &format!("teacher = {:?}", teacher.display().to_string()),
-    );
-    let cfg = dir.path().join("vision.toml");
-    std::fs::write(&cfg, text).unwrap();
+    let cfg = vision_config(dir.path(), &teacher);
     let run = |name: &str| {
         let out = dir.path().join(name);
         run_ok(
@@ -85,14 +92,7 @@ fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
 fn a_geometry_aware_teacher_is_evaluated_with_its_own_z() {
     let dir = tempfile::tempdir().unwrap();
     let teacher = tiny_geometry_teacher(dir.path());
-    let text = std::fs::read_to_string(config("tiny-vision.toml"))
-        .unwrap()
-        .replace(
-            "teacher = \"runs/tiny\"",
-            &format!("teacher = {:?}", teacher.display().to_string()),
-        );
-    let cfg = dir.path().join("vision.toml");
-    std::fs::write(&cfg, text).unwrap();
+    let cfg = vision_config(dir.path(), &teacher);
     let out = dir.path().join("student");
     run_ok(
         unidex()

@@ -142,10 +142,7 @@ impl ArmKinematics {
     ) -> [f64; ARM_JOINTS] {
         let mut base = *q;
         self.clamp(&mut base);
-        let r = Rotation3::from_axis_angle(&Vector3::x_axis(), drot.x)
-            * Rotation3::from_axis_angle(&Vector3::y_axis(), drot.y)
-            * Rotation3::from_axis_angle(&Vector3::z_axis(), drot.z);
-        let w = r.scaled_axis();
+        let w = euler_xyz_rotation_vector(drot);
         let e = Vector6::new(dp.x, dp.y, dp.z, w.x, w.y, w.z);
         let dq = self.dls_step(&base, &e, lambda);
         let mut out = base;
@@ -155,6 +152,15 @@ impl ArmKinematics {
         self.clamp(&mut out);
         out
     }
+}
+
+/// The rotation vector (axis × angle, rad) of `Rx(e.x) · Ry(e.y) · Rz(e.z)`, the UniDexFPM
+/// action's Euler-XYZ rotation delta.
+pub fn euler_xyz_rotation_vector(e: &Vector3<f64>) -> Vector3<f64> {
+    (Rotation3::from_axis_angle(&Vector3::x_axis(), e.x)
+        * Rotation3::from_axis_angle(&Vector3::y_axis(), e.y)
+        * Rotation3::from_axis_angle(&Vector3::z_axis(), e.z))
+    .scaled_axis()
 }
 
 /// The pose error `(p_target − p, ω)` from `from` to `to`, both in the base frame, with `ω` the
@@ -260,10 +266,7 @@ mod tests {
         );
         let q1 = k.pose_delta_targets(&q, &dp, &drot, 0.05);
         let moved = pose_error(&k.forward(&q), &k.forward(&q1));
-        let want_w = (Rotation3::from_axis_angle(&Vector3::x_axis(), drot.x)
-            * Rotation3::from_axis_angle(&Vector3::y_axis(), drot.y)
-            * Rotation3::from_axis_angle(&Vector3::z_axis(), drot.z))
-        .scaled_axis();
+        let want_w = euler_xyz_rotation_vector(&drot);
         assert!((moved.fixed_rows::<3>(0) - dp).norm() < 2e-3, "{moved:?}");
         assert!(
             (moved.fixed_rows::<3>(3) - want_w).norm() < 1e-2,

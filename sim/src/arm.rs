@@ -61,10 +61,7 @@ impl ArmModel {
     /// the link that is no joint's child to the link named `flange`; every movable joint on it
     /// must be revolute with a finite, non-zero axis and limits.
     pub fn from_urdf_str(text: &str, path: &Path) -> Result<Self> {
-        let robot = urdf_rs::read_from_string(text).map_err(|e| SimError::UrdfParse {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let robot = crate::hand::parse_urdf(text, path)?;
         let err = |element: String, message: &str| SimError::Urdf {
             path: PathBuf::from(path),
             element,

@@ -6,10 +6,10 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Rotation3, Vector3, Vector6};
+use nalgebra::{Vector3, Vector6};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use unidex_runtime::arm::{pose_error, ArmKinematics, ARM_JOINTS};
+use unidex_runtime::arm::{euler_xyz_rotation_vector, pose_error, ArmKinematics, ARM_JOINTS};
 use unidex_sim::arm::ArmModel;
 
 fn urdf() -> PathBuf {
@@ -35,10 +35,7 @@ fn urdf_and_dh_kinematics_agree_and_so_do_their_ik_steps() {
         // One UniDexFPM action: at most 3.33 cm and pi/30 rad per Euler angle in a step.
         let dp = Vector3::from_fn(|_, _| rng.random_range(-0.0333..0.0333));
         let dr = Vector3::from_fn(|_, _| rng.random_range(-0.105..0.105));
-        let w = (Rotation3::from_axis_angle(&Vector3::x_axis(), dr.x)
-            * Rotation3::from_axis_angle(&Vector3::y_axis(), dr.y)
-            * Rotation3::from_axis_angle(&Vector3::z_axis(), dr.z))
-        .scaled_axis();
+        let w = euler_xyz_rotation_vector(&dr);
         let err = Vector6::new(dp.x, dp.y, dp.z, w.x, w.y, w.z);
         let (a, b) = (rt.dls_step(&q, &err, 0.05), sim.dls_step(&q, &err, 0.05));
         worst_dq = worst_dq.max((a - b).amax());

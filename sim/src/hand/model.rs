@@ -105,6 +105,14 @@ fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
+/// Parses URDF text into `urdf_rs`'s robot; `path` names the file in the error.
+pub(crate) fn parse_urdf(text: &str, path: &Path) -> Result<urdf_rs::Robot> {
+    urdf_rs::read_from_string(text).map_err(|e| SimError::UrdfParse {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
 impl HandModel {
     /// Loads a hand from a URDF file. Errors name the file and the element at fault.
     pub fn from_urdf_file(path: &Path) -> Result<Self> {
@@ -114,10 +122,7 @@ impl HandModel {
 
     /// Parses a hand from URDF text; `path` is only used in error messages.
     pub fn from_urdf_str(text: &str, path: &Path) -> Result<Self> {
-        let robot = urdf_rs::read_from_string(text).map_err(|e| SimError::UrdfParse {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let robot = parse_urdf(text, path)?;
         let err = |element: String, message: String| SimError::Urdf {
             path: path.to_path_buf(),
             element,

@@ -90,7 +90,7 @@ enum Command {
         /// Vision config (TOML), e.g. assets/configs/tiny-vision.toml.
         #[arg(long)]
         config: PathBuf,
-        /// Run folder.
+        /// Run folder (a killed run resumes in the same folder, from its newest checkpoint).
         #[arg(long)]
         out: PathBuf,
     },

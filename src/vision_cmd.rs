@@ -16,12 +16,13 @@ impl Progress for Lines {
     }
 }
 
-/// Runs the config at `config` into `out` (which must not hold a vision run yet).
+/// Runs the config at `config` into `out`; a folder holding a killed run of the same config
+/// resumes it from its newest checkpoint.
 pub fn vision(config: &Path, out: &Path) -> Result<()> {
     let cfg = VisionRunConfig::from_toml_file(config)?;
-    if out.join("student.safetensors").exists() {
+    if out.join("eval.json").exists() {
         bail!(
-            "{}: already holds a finished vision run (student.safetensors)",
+            "{}: already holds a finished vision run (eval.json)",
             out.display()
         );
     }

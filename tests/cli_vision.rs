@@ -4,7 +4,9 @@
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{assert_teacher_rows_are_its_own, run_ok, tiny_geometry_teacher, unidex};
+use common::{
+    assert_teacher_rows_are_its_own, kill_when_exists, run_ok, tiny_geometry_teacher, unidex,
+};
 
 fn config(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -14,13 +16,22 @@ fn config(name: &str) -> PathBuf {
 
 /// `tiny-vision.toml` with its teacher set to `teacher`, written into `dir`.
 fn vision_config(dir: &Path, teacher: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(config("tiny-vision.toml"))
+    vision_config_with(dir, teacher, "vision.toml", &[])
+}
+
+/// The same with lines of `replace` (`(from, to)`) replaced, written as `dir/name`.
+fn vision_config_with(dir: &Path, teacher: &Path, name: &str, replace: &[(&str, &str)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(config("tiny-vision.toml"))
         .unwrap()
         .replace(
             "teacher = \"runs/tiny\"",
             &format!("teacher = {:?}", teacher.display().to_string()),
         );
-    let cfg = dir.join("vision.toml");
+    for (from, to) in replace {
+        assert!(text.contains(from), "tiny-vision.toml has no {from:?}");
+        text = text.replace(from, to);
+    }
+    let cfg = dir.join(name);
     std::fs::write(&cfg, text).unwrap();
     cfg
 }
@@ -102,4 +113,82 @@ fn a_geometry_aware_teacher_is_evaluated_with_its_own_z() {
             .arg(&out),
     );
     assert_teacher_rows_are_its_own(&teacher, &out.join("eval.json"));
+}
+
+/// A vision run killed (SIGKILL) after a checkpoint and run again with the same config and folder
+/// resumes from it (student, Adam, normaliser, DAgger buffer, mid-episode envs, RNG) and ends with
+/// the same bits as an uninterrupted run; another config in that folder is refused.
+#[test]
+fn a_killed_vision_run_resumes_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let teacher = dir.path().join("teacher");
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(config("tiny.toml"))
+            .arg("--out")
+            .arg(&teacher),
+    );
+    // Checkpoints at updates 7, 14, ... fall inside episodes (tiny.toml's are longer than 7 steps).
+    let cfg = vision_config_with(
+        dir.path(),
+        &teacher,
+        "long.toml",
+        &[("updates = 16", "updates = 60\ncheckpoint_every = 7")],
+    );
+    let vision = |out: &Path| {
+        let mut c = unidex();
+        c.args(["vision", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(out);
+        c
+    };
+    let (full, killed) = (dir.path().join("full"), dir.path().join("killed"));
+    run_ok(&mut vision(&full));
+    let child = vision(&killed)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    kill_when_exists(
+        child,
+        &killed.join("checkpoints/update-000014"),
+        "no second checkpoint appeared",
+    );
+    assert!(
+        !killed.join("eval.json").exists(),
+        "the kill landed after the run had finished"
+    );
+    let other = vision_config(dir.path(), &teacher);
+    let refused = unidex()
+        .args(["vision", "--config"])
+        .arg(&other)
+        .arg("--out")
+        .arg(&killed)
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("config.toml differs"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    let resumed = vision(&killed).output().unwrap();
+    assert!(resumed.status.success(), "{resumed:?}");
+    assert!(
+        String::from_utf8_lossy(&resumed.stdout).contains("resumed at update"),
+        "the second run did not resume"
+    );
+    for f in [
+        "eval.json",
+        "metrics.jsonl",
+        "student.safetensors",
+        "student_norm.json",
+    ] {
+        assert_eq!(
+            std::fs::read(full.join(f)).unwrap(),
+            std::fs::read(killed.join(f)).unwrap(),
+            "{f} differs between the resumed and the uninterrupted run"
+        );
+    }
 }

@@ -118,6 +118,59 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&tmp, path).map_err(io(path))
 }
 
+/// The numbers `N` of the folders `parent/{prefix}N` (complete checkpoints; a `.tmp-` folder
+/// does not count), ascending; none when `parent` does not exist.
+pub fn numbered_folders(parent: &Path, prefix: &str) -> Result<Vec<usize>> {
+    if !parent.exists() {
+        return Ok(Vec::new());
+    }
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(parent).map_err(io(parent))? {
+        let e = e.map_err(io(parent))?;
+        let name = e.file_name().to_string_lossy().into_owned();
+        if let Some(n) = name.strip_prefix(prefix).and_then(|n| n.parse().ok()) {
+            out.push(n);
+        }
+    }
+    out.sort_unstable();
+    Ok(out)
+}
+
+/// Writes the checkpoint folder `parent/name` complete-or-absent: `fill` writes its files into a
+/// temporary folder, which is renamed into place (replacing an older folder of that name) once
+/// every file is on disk. Then keeps only the newest `keep` folders of the same prefix (the name
+/// up to its last `-`, followed by a number). Returns the folder.
+pub fn commit_folder(
+    parent: &Path,
+    name: &str,
+    keep: usize,
+    fill: &dyn Fn(&Path) -> Result<()>,
+) -> Result<PathBuf> {
+    std::fs::create_dir_all(parent).map_err(io(parent))?;
+    let fin = parent.join(name);
+    let tmp = parent.join(format!(".tmp-{name}"));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    fill(&tmp)?;
+    if fin.exists() {
+        std::fs::remove_dir_all(&fin).map_err(io(&fin))?;
+    }
+    std::fs::rename(&tmp, &fin).map_err(io(&fin))?;
+    if let Ok(f) = std::fs::File::open(parent) {
+        let _ = f.sync_all();
+    }
+    let prefix = &name[..name.rfind('-').map_or(0, |i| i + 1)];
+    let all = numbered_folders(parent, prefix)?;
+    for &old in all.iter().take(all.len().saturating_sub(keep)) {
+        let width = name.len() - prefix.len();
+        let p = parent.join(format!("{prefix}{old:0width$}"));
+        std::fs::remove_dir_all(&p).map_err(io(&p))?;
+    }
+    Ok(fin)
+}
+
 impl RunDir {
     /// The run folder at `root` (not created).
     pub fn new(root: &Path) -> Self {
@@ -147,20 +200,7 @@ impl RunDir {
 
     /// Iterations of every complete checkpoint, ascending.
     pub fn checkpoint_iterations(&self) -> Result<Vec<usize>> {
-        let dir = self.checkpoints();
-        if !dir.exists() {
-            return Ok(Vec::new());
-        }
-        let mut out = Vec::new();
-        for e in std::fs::read_dir(&dir).map_err(io(&dir))? {
-            let e = e.map_err(io(&dir))?;
-            let name = e.file_name().to_string_lossy().into_owned();
-            if let Some(n) = name.strip_prefix("iter-").and_then(|n| n.parse().ok()) {
-                out.push(n);
-            }
-        }
-        out.sort_unstable();
-        Ok(out)
+        numbered_folders(&self.checkpoints(), "iter-")
     }
 
     /// The config the run was started with.
@@ -198,32 +238,14 @@ impl RunDir {
         keep: usize,
         extra: &dyn Fn(&Path) -> Result<()>,
     ) -> Result<PathBuf> {
-        let dir = self.checkpoints();
-        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
-        let fin = self.checkpoint_path(state.iteration);
-        let tmp = dir.join(format!(".tmp-iter-{:06}", state.iteration));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
-        }
-        std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
         let threads = rayon::current_num_threads();
-        save_checkpoint(&tmp.join("model.safetensors"), ac, Some(adam), cfg, threads)?;
-        let json = serde_json::to_vec_pretty(state).expect("state serialises");
-        write_atomic(&tmp.join("state.json"), &json)?;
-        extra(&tmp)?;
-        if fin.exists() {
-            std::fs::remove_dir_all(&fin).map_err(io(&fin))?;
-        }
-        std::fs::rename(&tmp, &fin).map_err(io(&fin))?;
-        if let Ok(f) = std::fs::File::open(&dir) {
-            let _ = f.sync_all();
-        }
-        let all = self.checkpoint_iterations()?;
-        for &old in all.iter().take(all.len().saturating_sub(keep)) {
-            let p = self.checkpoint_path(old);
-            std::fs::remove_dir_all(&p).map_err(io(&p))?;
-        }
-        Ok(fin)
+        let name = format!("iter-{:06}", state.iteration);
+        commit_folder(&self.checkpoints(), &name, keep, &|tmp| {
+            save_checkpoint(&tmp.join("model.safetensors"), ac, Some(adam), cfg, threads)?;
+            let json = serde_json::to_vec_pretty(state).expect("state serialises");
+            write_atomic(&tmp.join("state.json"), &json)?;
+            extra(tmp)
+        })
     }
 
     /// Loads the checkpoint folder `dir` into `ac` (and `adam`); returns its state.

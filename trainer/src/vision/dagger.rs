@@ -61,9 +61,9 @@ impl Default for VisionDaggerConfig {
 /// The newest `capacity` (student input, teacher action) pairs, the inputs already packed into
 /// point sets (a packed sample is a few KB, a raw 1,024-point cloud more).
 pub struct VisionDaggerBuffer {
-    capacity: usize,
-    samples: Vec<(VisionBatch, [f32; ACTION_DIM])>,
-    next: usize,
+    pub(super) capacity: usize,
+    pub(super) samples: Vec<(VisionBatch, [f32; ACTION_DIM])>,
+    pub(super) next: usize,
 }
 
 impl VisionDaggerBuffer {
@@ -172,7 +172,8 @@ pub struct VisionDagger {
     pub buffer: VisionDaggerBuffer,
     /// The student's optimiser.
     pub adam: Adam,
-    teacher_acts: Vec<bool>,
+    /// Whether each env's current episode executes the teacher's actions (β).
+    pub(super) teacher_acts: Vec<bool>,
 }
 
 impl VisionDagger {

@@ -7,9 +7,13 @@
 //!   make four tokens; Transformer blocks, attention pooling and an MLP give the visual feature.
 //! - [`student`]: the policy MLP on `[feature, R̂_t]` ([`VisionActor`]).
 //! - [`dagger`]: cross-modal DAgger from a state teacher ([`VisionDagger`]).
+//! - [`checkpoint`], [`buffer_file`]: a run's checkpoint (student, Adam, buffer, envs, RNG), so a
+//!   killed run resumes bit-identically.
 //! - [`run`]: `unidex vision`, a distillation run from a trained state policy and its evaluation.
 
 pub mod backbone;
+pub mod buffer_file;
+pub mod checkpoint;
 pub mod dagger;
 pub mod input;
 pub mod run;

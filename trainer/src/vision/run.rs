@@ -9,10 +9,12 @@
 //! R/student.safetensors  the final student (weights, Adam state, config)
 //! R/student_norm.json    its running normaliser of R_t
 //! R/eval.json, eval.md   the student's and the teacher's rows per split
+//! R/checkpoints/update-NNNNNN/   every `checkpoint_every` updates (checkpoint.rs)
 //! ```
 //!
-//! Not yet resumable: a killed run starts again (the DAgger buffer and mid-episode envs are not
-//! checkpointed).
+//! Resumable: run again with the same config and `--out`, a killed run continues from its newest
+//! checkpoint (student, Adam, normaliser, DAgger buffer, mid-episode envs, RNG position) and ends
+//! bit-identical to an uninterrupted run on the same thread count.
 
 use std::path::{Path, PathBuf};
 
@@ -24,6 +26,7 @@ use unidex_sim::objects::Split;
 use unidex_sim::observation::OBS_DIM;
 use unidex_sim::vision::{PointCloud, VisionConfig};
 
+use super::checkpoint::{restore_vision_checkpoint, save_vision_checkpoint, VisionProgress};
 use super::dagger::{VisionDagger, VisionDaggerConfig};
 use super::input::VisionInput;
 use super::student::{VisionActor, VisionStudentConfig};
@@ -52,6 +55,9 @@ pub struct VisionRunConfig {
     /// DAgger updates. Default 2,000.
     #[serde(default = "two_thousand")]
     pub updates: usize,
+    /// Updates between checkpoints (a killed run resumes from the newest). Default 100.
+    #[serde(default = "hundred")]
+    pub checkpoint_every: usize,
     /// The student's shapes.
     #[serde(default)]
     pub student: VisionStudentConfig,
@@ -75,6 +81,9 @@ fn sixty_four() -> usize {
 fn two_thousand() -> usize {
     2000
 }
+fn hundred() -> usize {
+    100
+}
 
 impl VisionRunConfig {
     /// Parses `text` (named `source` in errors) and checks the counts.
@@ -94,6 +103,9 @@ impl VisionRunConfig {
         };
         if cfg.num_envs == 0 || cfg.threads == 0 {
             return bad("num_envs", "expected num_envs >= 1 and threads >= 1");
+        }
+        if cfg.checkpoint_every == 0 {
+            return bad("checkpoint_every", "expected checkpoint_every >= 1");
         }
         if cfg.dagger.rollout_steps == 0 || cfg.dagger.epochs == 0 || cfg.dagger.minibatch == 0 {
             return bad(
@@ -190,7 +202,22 @@ fn train_inner(
         source,
     })?;
     let text = toml::to_string(cfg).expect("vision config serialises");
-    write_atomic(&out.join("config.toml"), text.as_bytes())?;
+    let cfg_path = out.join("config.toml");
+    if cfg_path.exists() {
+        let old = std::fs::read_to_string(&cfg_path).map_err(|source| TrainError::Io {
+            path: cfg_path.clone(),
+            source,
+        })?;
+        if old != text {
+            return Err(TrainError::RunDir {
+                path: out.to_path_buf(),
+                message: "holds a vision run of another config (config.toml differs); use a new \
+                          --out"
+                    .into(),
+            });
+        }
+    }
+    write_atomic(&cfg_path, text.as_bytes())?;
     let model = load_hand(&tcfg)?;
     let source = cfg.teacher.display().to_string();
     let train_set =
@@ -199,17 +226,35 @@ fn train_inner(
     let mut student = VisionActor::new(&cfg.student, &mut rng)?;
     let mut runner = EnvRunner::new(cfg.num_envs, &tcfg.env, model.clone());
     let mut dagger = VisionDagger::new(cfg.dagger.clone(), cfg.render.clone(), cfg.num_envs);
+    let mut at = VisionProgress {
+        student: &mut student,
+        dagger: &mut dagger,
+        runner: &mut runner,
+        rng: &mut rng,
+    };
+    let done = restore_vision_checkpoint(out, &mut at, &train_set, cfg)?.unwrap_or(0);
+    // The metrics lines of the updates the checkpoint holds (lines are written before it).
     let mut metrics = String::new();
-    progress.start(0, cfg.updates);
-    for u in 0..cfg.updates {
-        let st = dagger.update(
-            &mut student,
-            &mut teacher,
-            &mut runner,
-            &train_set,
-            &mut rng,
-            par,
-        )?;
+    let mp = out.join("metrics.jsonl");
+    if done > 0 && mp.exists() {
+        let text = std::fs::read_to_string(&mp).map_err(|source| TrainError::Io {
+            path: mp.clone(),
+            source,
+        })?;
+        for line in text.lines() {
+            let v: serde_json::Value = serde_json::from_str(line).unwrap_or_default();
+            if v["update"].as_u64().is_some_and(|u| u as usize <= done) {
+                metrics.push_str(line);
+                metrics.push('\n');
+            }
+        }
+        progress.message(&format!("resumed at update {done}"));
+    }
+    progress.start(done, cfg.updates);
+    for u in done..cfg.updates {
+        let st = at
+            .dagger
+            .update(at.student, &mut teacher, at.runner, &train_set, at.rng, par)?;
         let line = serde_json::json!({
             "update": u + 1,
             "env_steps": (u + 1) * cfg.num_envs * cfg.dagger.rollout_steps,
@@ -219,9 +264,13 @@ fn train_inner(
         });
         metrics.push_str(&line.to_string());
         metrics.push('\n');
-        if (u + 1) % 50 == 0 || u + 1 == cfg.updates {
-            write_atomic(&out.join("metrics.jsonl"), metrics.as_bytes())?;
+        let at_checkpoint = (u + 1) % cfg.checkpoint_every == 0;
+        if (u + 1) % 50 == 0 || u + 1 == cfg.updates || at_checkpoint {
+            write_atomic(&mp, metrics.as_bytes())?;
             progress.message(&format!("update {} · loss {:.5}", u + 1, st.loss));
+        }
+        if at_checkpoint && u + 1 < cfg.updates {
+            save_vision_checkpoint(out, u + 1, &at, cfg)?;
         }
     }
     let tmp = out.join("student.safetensors.tmp");

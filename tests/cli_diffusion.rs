@@ -41,7 +41,7 @@ fn diffusion_config(dir: &Path, teacher: &Path, steps: usize) -> PathBuf {
 }
 
 #[test]
-fn diffusion_run_evaluates_three_policies_and_resumes_bit_identically() {
+fn diffusion_run_evaluates_four_policies_and_resumes_bit_identically() {
     let dir = tempfile::tempdir().unwrap();
     let teacher = teacher(dir.path());
     let cfg = diffusion_config(dir.path(), &teacher, 60);
@@ -56,7 +56,7 @@ fn diffusion_run_evaluates_three_policies_and_resumes_bit_identically() {
     let eval: serde_json::Value =
         serde_json::from_slice(&std::fs::read(a.join("eval.json")).unwrap()).unwrap();
     assert_eq!(eval["demos"].as_u64(), Some(12), "{eval}"); // 6 tasks × 2 kept
-    for who in ["diffusion", "bc", "teacher"] {
+    for who in ["diffusion", "bc", "dagger", "teacher"] {
         let rows = eval[who].as_array().unwrap();
         assert_eq!(rows.len(), 3, "{who}: {eval}");
         assert!(
@@ -120,6 +120,7 @@ fn diffusion_run_evaluates_three_policies_and_resumes_bit_identically() {
         "student.safetensors",
         "student_ema.safetensors",
         "bc.safetensors",
+        "dagger.safetensors",
         "obs_norm.json",
     ] {
         assert_eq!(

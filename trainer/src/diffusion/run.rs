@@ -10,6 +10,7 @@
 //! R/student.safetensors          the denoiser (live weights + AdamW state), every checkpoint_every
 //! R/student_ema.safetensors      its EMA weights (the evaluated student)
 //! R/bc.safetensors               the BC baseline
+//! R/dagger.safetensors           the DAgger baseline (with `[dagger] enabled = true`)
 //! R/metrics.jsonl                one line per student checkpoint (mean ε loss since the last one)
 //! R/eval.json, eval.md           the diffusion student, BC and the teacher per split
 //! ```
@@ -30,11 +31,12 @@ use unidex_sim::observation::{layout, ACTION_DIM, GEOMETRY_DIM, OBS_DIM};
 use unidex_sim::record::{header_for, EpisodeRecorder};
 use unidex_sim::rollout::run_episode;
 
+use super::dagger_baseline::{mlp_actions, mse_step, train_dagger_baseline, DaggerBaselineConfig};
 use super::dataset::{read_demos, window, DemoEpisode, ObsNormalizer};
 use super::denoiser::{Denoiser, DenoiserConfig};
 use super::policy::{ema_decay, ema_update, DiffusionPolicy};
 use super::schedule::NoiseSchedule;
-use crate::nn::{load_checkpoint, save_checkpoint, Adam, Init, Layer, Mlp, Parameters, Tensor};
+use crate::nn::{load_checkpoint, save_checkpoint, Adam, Init, Mlp, Parameters, Tensor};
 use crate::runner::{EnvRunner, MeanAction};
 use crate::runtime_policy::{CheckpointPolicy, WithGeometry};
 use crate::tasks::EVAL_SPLITS;
@@ -145,6 +147,9 @@ pub struct DiffusionRunConfig {
     /// The BC baseline.
     #[serde(default)]
     pub bc: BcConfig,
+    /// The DAgger baseline (off by default).
+    #[serde(default)]
+    pub dagger: DaggerBaselineConfig,
 }
 
 fn one() -> u64 {
@@ -300,6 +305,9 @@ impl DiffusionRunConfig {
         if cfg.bc.enabled && (cfg.bc.batch == 0 || !(cfg.bc.lr > 0.0 && cfg.bc.lr.is_finite())) {
             return bad("bc.batch", "expected batch >= 1 and a finite lr > 0");
         }
+        if let Some((field, message)) = cfg.dagger.problem() {
+            return bad(field, message);
+        }
         Ok(cfg)
     }
 
@@ -322,6 +330,9 @@ pub struct DiffusionEval {
     pub diffusion: Vec<SplitResult>,
     /// The BC baseline (empty when disabled).
     pub bc: Vec<SplitResult>,
+    /// The DAgger baseline (empty when disabled).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub dagger: Vec<SplitResult>,
     /// The state teacher (mean action), same episodes.
     pub teacher: Vec<SplitResult>,
 }
@@ -663,23 +674,12 @@ fn train_bc(
         let mut rng = step_rng(cfg.seed, 0x0B0C_0510, step);
         let picks = pick(&windows, cfg.bc.batch, &mut rng);
         let (obs, act) = gather(demos, norm, &picks, 1, 1);
-        bc.zero_grad();
-        let pred = bc.forward(&obs, par).clone();
-        let n = pred.as_slice().len() as f64;
-        let mut loss = 0.0;
-        let d = Tensor::from_fn(pred.rows(), pred.cols(), |r, c| {
-            let diff = pred.get(r, c) - act.get(r, c);
-            loss += diff as f64 * diff as f64;
-            (2.0 * diff as f64 / n) as f32
-        });
-        bc.backward(&d, par);
-        adam.step(&mut bc);
+        let loss = mse_step(&mut bc, &mut adam, &obs, &act, par);
         if (step + 1) % 500 == 0 {
             progress.message(&format!(
-                "BC step {}/{} · MSE {:.4}",
+                "BC step {}/{} · MSE {loss:.4}",
                 step + 1,
                 cfg.bc.steps,
-                loss / n
             ));
         }
     }
@@ -791,8 +791,28 @@ fn train_inner(
     } else {
         None
     };
-    progress.message("evaluating the diffusion student, BC and the teacher");
     let model = load_hand(&tcfg)?;
+    let mut dagger = if cfg.dagger.enabled {
+        progress.message("training the DAgger baseline");
+        let with_z = tdir.with_features(train_set.clone(), model.clone(), par)?;
+        Some(train_dagger_baseline(
+            &cfg.dagger,
+            cfg.seed,
+            &out.join("dagger.safetensors"),
+            &tcfg,
+            &mut teacher,
+            &with_z,
+            &norm,
+            model.clone(),
+            cfg,
+            cfg.threads,
+            progress,
+            par,
+        )?)
+    } else {
+        None
+    };
+    progress.message("evaluating the diffusion student, the baselines and the teacher");
     let n = if tcfg.train.eval_envs == 0 {
         tcfg.ppo.num_envs
     } else {
@@ -802,6 +822,7 @@ fn train_inner(
         demos: demos.len(),
         diffusion: Vec::new(),
         bc: Vec::new(),
+        dagger: Vec::new(),
         teacher: Vec::new(),
     };
     for (si, split) in EVAL_SPLITS.into_iter().enumerate() {
@@ -820,15 +841,17 @@ fn train_inner(
         eval.diffusion.push(split_row(split, &st));
         if let Some(bc) = bc.as_mut() {
             let st = r.evaluate_with(&set, &mut |_, obs, _, actions| {
-                let mut x = Tensor::from_vec(obs.len() / OBS_DIM, OBS_DIM, obs.to_vec());
-                norm.apply(x.as_mut_slice());
-                let y = bc.forward(&x, par);
-                for (a, v) in actions.iter_mut().zip(y.as_slice()) {
-                    *a = v.clamp(-1.0, 1.0);
-                }
+                mlp_actions(bc, &norm, obs, actions, par);
                 Ok(())
             })?;
             eval.bc.push(split_row(split, &st));
+        }
+        if let Some(dagger) = dagger.as_mut() {
+            let st = r.evaluate_with(&set, &mut |_, obs, _, actions| {
+                mlp_actions(dagger, &norm, obs, actions, par);
+                Ok(())
+            })?;
+            eval.dagger.push(split_row(split, &st));
         }
         // The students saw no z; a geometry-aware teacher acts on its tasks' z.
         let teacher_set = tdir.with_features(set, model.clone(), par)?;
@@ -851,6 +874,12 @@ fn train_inner(
     );
     if !eval.bc.is_empty() {
         md.push_str(&format!("\n## BC baseline\n\n{}", eval_markdown(&eval.bc)));
+    }
+    if !eval.dagger.is_empty() {
+        md.push_str(&format!(
+            "\n## DAgger baseline\n\n{}",
+            eval_markdown(&eval.dagger)
+        ));
     }
     md.push_str(&format!(
         "\n## State teacher ({})\n\n{}",

@@ -67,6 +67,21 @@ impl DaggerBuffer {
         self.next = (self.next + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
     }
+
+    /// The samples `idx` (slot indices below [`DaggerBuffer::len`]) as `([idx.len(), obs_dim]`
+    /// observations, `[idx.len(), act_dim]` teacher actions).
+    pub fn gather(&self, idx: &[usize]) -> (Tensor, Tensor) {
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let rows = |v: &[f32], w: usize| -> Vec<f32> {
+            idx.iter()
+                .flat_map(|&i| v[i * w..(i + 1) * w].iter().copied())
+                .collect()
+        };
+        (
+            Tensor::from_vec(idx.len(), od, rows(&self.obs, od)),
+            Tensor::from_vec(idx.len(), ad, rows(&self.actions, ad)),
+        )
+    }
 }
 
 /// The two terms of eq. 1 on one minibatch (means over samples; the action term also over action

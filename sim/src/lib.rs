@@ -24,6 +24,7 @@ pub mod reward;
 pub mod rollout;
 pub mod scripted;
 pub mod task;
+pub mod tasks;
 pub mod vec_env;
 pub mod vision;
 pub mod wrench;

@@ -310,6 +310,10 @@ fn the_tiny_pipeline_runs_every_stage() {
         );
         let buf = tensors(&end.join("dagger.safetensors"));
         assert_eq!(buf.len(), 3, "{buf:?}");
+        // The distillation's minibatches are its own, not the PPO levels'.
+        let stage_cfg = RunDir::new(&end.join("../..")).load_config().unwrap();
+        assert_eq!(stage_cfg.ppo.minibatches, p.distill_minibatches, "{name}");
+        assert_ne!(p.distill_minibatches, cfg.ppo.minibatches);
         match &m.get(name).unwrap().result {
             StageResult::Distill(d) => {
                 assert_eq!((d.teachers, d.iterations), (2, p.distill_iterations));
@@ -606,5 +610,43 @@ fn the_ablation_config_is_valid_and_its_variants_differ_only_in_the_curriculum()
         let q = c.pipeline.as_ref().unwrap();
         assert_eq!(format!("{:?}", q.curriculum).to_lowercase(), variant);
         assert_eq!(q.gigsl_iterations, 0);
+    }
+}
+
+/// The PPO ablation (scripts/ablation-ppo.sh): the base config is valid, learns with PPO, and the
+/// script's replacements give OCL and no-curriculum variants with the same total cap on env steps
+/// and no GiGSL; the GeoCurriculum run has one GiGSL cycle whose distillations use their own
+/// minibatches; every split is evaluated on >= 500 episodes.
+#[test]
+fn the_ppo_ablation_configs_share_one_budget_and_differ_in_the_curriculum() {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/ablation-ppo-box.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let cfg = TrainConfig::from_toml_str(&text, "ablation-ppo-box.toml").unwrap();
+    let p = cfg.pipeline.as_ref().unwrap();
+    assert_eq!(p.learner, Learner::Ppo);
+    assert_eq!((p.gigsl_iterations, p.n_clusters), (1, 4));
+    assert!(p.distill_minibatches > cfg.ppo.minibatches);
+    let tasks = cfg.tasks.max_objects * cfg.tasks.rotations;
+    assert_eq!(tasks, 80);
+    assert!(tasks * cfg.tasks.eval_repeats >= 500);
+    let levels = p.curriculum_sizes.len() + 1;
+    let cap = levels * p.level_iterations;
+    for (variant, n_levels, per_level) in [("ocl", 3, "6500"), ("none", 1, "19500")] {
+        let v = text
+            .replace(
+                "curriculum = \"geo\"",
+                &format!("curriculum = \"{variant}\""),
+            )
+            .replace(
+                "level_iterations = 4875 ",
+                &format!("level_iterations = {per_level} "),
+            )
+            .replace("gigsl_iterations = 1 ", "gigsl_iterations = 0 ");
+        let c = TrainConfig::from_toml_str(&v, "variant.toml").unwrap();
+        let q = c.pipeline.as_ref().unwrap();
+        assert_eq!(format!("{:?}", q.curriculum).to_lowercase(), variant);
+        assert_eq!(q.gigsl_iterations, 0);
+        assert_eq!(n_levels * q.level_iterations, cap, "{variant}");
     }
 }

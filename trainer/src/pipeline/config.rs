@@ -105,6 +105,10 @@ pub struct PipelineConfig {
     /// Passes over the DAgger buffer per iteration, each in `ppo.minibatches` minibatches.
     /// Default 5 (Table 5's learning epochs).
     pub distill_epochs: usize,
+    /// Minibatches of each of those passes; 0 (the default) uses `ppo.minibatches`. A PPO learner's
+    /// minibatches (Table 5: 4 per 1,024-sample rollout) would make a 100,000-sample buffer's
+    /// minibatches 25,000 samples wide, a handful of Adam steps per DAgger iteration.
+    pub distill_minibatches: usize,
     /// DAgger iterations between distillation checkpoints (a multiple of `env.episode_length /
     /// dagger_rollout_steps`, since checkpoints are taken between episodes). Default 200.
     pub distill_checkpoint_every: usize,
@@ -136,6 +140,7 @@ impl Default for PipelineConfig {
             dagger_rollout_steps: 1,
             dagger_buffer: 2000,
             distill_epochs: 5,
+            distill_minibatches: 0,
             distill_checkpoint_every: 200,
             workers: 0,
         }
@@ -246,6 +251,18 @@ impl PipelineConfig {
                 ),
             );
         }
+        if self.distill_minibatches > 0
+            && !batch.is_some_and(|b| b.is_multiple_of(self.distill_minibatches))
+        {
+            return bad(
+                "distill_minibatches",
+                format!(
+                    "{} must divide ppo.num_envs × dagger_rollout_steps ({})",
+                    self.distill_minibatches,
+                    batch.unwrap_or(0)
+                ),
+            );
+        }
         let d = len / t;
         for (field, v) in [
             ("distill_iterations", self.distill_iterations),
@@ -313,6 +330,12 @@ mod tests {
         assert!(e.contains("pipeline.dagger_rollout_steps"), "{e}");
         let e = err("dagger_rollout_steps = 2\ndistill_iterations = 12\n");
         assert!(e.contains("pipeline.distill_iterations"), "{e}");
+        let e = err(&format!("{SIZES}distill_minibatches = 3\n"));
+        assert!(
+            e.contains("pipeline.distill_minibatches") && e.contains("(4)"),
+            "{e}"
+        );
+        assert!(parse(&format!("{SIZES}distill_minibatches = 4\n")).is_ok());
         let e = TrainConfig::from_toml_str(
             &format!(
                 "{}[pipeline]\n",

@@ -46,6 +46,9 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
     let mut cfg = env.stage_config(p.distill_iterations);
     cfg.ppo.rollout_steps = p.dagger_rollout_steps;
     cfg.ppo.epochs = p.distill_epochs;
+    if p.distill_minibatches > 0 {
+        cfg.ppo.minibatches = p.distill_minibatches;
+    }
     cfg.train.checkpoint_every = p.distill_checkpoint_every;
     let run = RunDir::new(&env.dir);
     run.init(&cfg)?;

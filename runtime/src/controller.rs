@@ -131,6 +131,8 @@ pub struct Controller<'b, const N: usize, const MAX_W: usize> {
     hold_target: [f32; N],
     ticks: u64,
     policy_steps: u64,
+    #[cfg(feature = "arm")]
+    wrist: Option<crate::arm_safety::WristWorkspace>,
 }
 
 /// Largest |measured joint position| or |velocity| accepted (rad, m, rad/s, m/s).
@@ -173,6 +175,8 @@ impl<'b, const N: usize, const MAX_W: usize> Controller<'b, N, MAX_W> {
             hold_target: limits.safe_position,
             ticks: 0,
             policy_steps: 0,
+            #[cfg(feature = "arm")]
+            wrist: None,
         }
     }
 
@@ -324,6 +328,23 @@ impl<'b, const N: usize, const MAX_W: usize> Controller<'b, N, MAX_W> {
     #[must_use]
     pub fn policy_steps(&self) -> u64 {
         self.policy_steps
+    }
+
+    /// Keeps the arm's wrist inside a box of the arm's base frame (UniDexFPM's arm + hand rig):
+    /// after the per-joint safety filter, each tick's step of the arm joints is shortened so that
+    /// the wrist stays inside (or, from outside, gets no farther out); a shortened step sets
+    /// [`LimitFlags::WORKSPACE`]. `None` removes it. Refused (and nothing changed) when the joint
+    /// indices or the box are invalid.
+    #[cfg(feature = "arm")]
+    pub fn set_wrist_workspace(
+        &mut self,
+        wrist: Option<crate::arm_safety::WristWorkspace>,
+    ) -> Result<(), crate::arm_safety::WristWorkspaceError> {
+        if let Some(w) = &wrist {
+            w.validate(N)?;
+        }
+        self.wrist = wrist;
+        Ok(())
     }
 
     /// The safety limits.
@@ -505,7 +526,10 @@ impl<'b, const N: usize, const MAX_W: usize> Controller<'b, N, MAX_W> {
         } else {
             None
         };
-        let limited = self.safety.step(
+        #[cfg(feature = "arm")]
+        let before = self.safety;
+        #[allow(unused_mut)]
+        let mut limited = self.safety.step(
             &self.limits,
             &self.pos_lo,
             &self.pos_hi,
@@ -514,6 +538,19 @@ impl<'b, const N: usize, const MAX_W: usize> Controller<'b, N, MAX_W> {
             dt,
             self.config.projection_iterations,
         );
+        #[cfg(feature = "arm")]
+        if let Some(w) = &self.wrist {
+            let (from, to) = (
+                w.arm_joints(before.position()),
+                w.arm_joints(self.safety.position()),
+            );
+            let alpha = w.admissible_fraction(&from, &to);
+            if alpha < 1.0 {
+                self.safety
+                    .shorten_step(&before, &w.joints, alpha as f32, dt);
+                limited.insert(LimitFlags::WORKSPACE);
+            }
+        }
         Command {
             stamp: now,
             position: *self.safety.position(),

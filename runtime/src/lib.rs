@@ -13,6 +13,8 @@
 
 #[cfg(feature = "arm")]
 pub mod arm;
+#[cfg(feature = "arm")]
+pub mod arm_safety;
 pub mod blob;
 #[cfg(feature = "capi")]
 pub mod capi;

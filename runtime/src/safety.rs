@@ -203,4 +203,27 @@ impl<const N: usize> SafetyState<N> {
         }
         flags
     }
+
+    /// Shortens the last step of the joints `joints` to the fraction `alpha ∈ [0, 1]` of it,
+    /// from `before` (the state the step started at), for a constraint on several joints at once
+    /// applied after [`SafetyState::step`] (the wrist workspace of an arm). A convex combination of
+    /// the two commands keeps every per-joint position and velocity limit; the velocity becomes
+    /// the shortened step over `dt`.
+    pub fn shorten_step(&mut self, before: &SafetyState<N>, joints: &[u16], alpha: f32, dt: f32) {
+        let alpha = if alpha.is_finite() {
+            alpha.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        for &j in joints {
+            if let (Some(p), Some(&p0)) = (
+                self.position.get_mut(j as usize),
+                before.position.get(j as usize),
+            ) {
+                let q = p0 + alpha * (*p - p0);
+                self.velocity[j as usize] = (q - p0) / dt;
+                *p = q;
+            }
+        }
+    }
 }

@@ -285,3 +285,84 @@ fn a_controller_can_live_in_a_static() {
     let cmd = c.tick(Instant::from_nanos(MS), &obs(MS, &[]));
     assert_eq!(cmd.position, [0.0; 4]); // the default safe pose, mid-range
 }
+
+/// The arm's wrist workspace (UniDexFPM rig): joints 0..6 of the command are a UR10e-class arm.
+/// The controller starts with the wrist inside the box and its safe pose outside it; the watchdog
+/// ramps to the safe pose. With the wrist limit every command keeps the wrist inside and the
+/// ramp stops at the wall with `WORKSPACE` set; without it the ramp reaches the safe pose.
+#[cfg(feature = "arm")]
+#[test]
+fn the_wrist_workspace_stops_the_arm_at_the_wall_of_its_box() {
+    use unidex_runtime::arm::ArmKinematics;
+    use unidex_runtime::arm_safety::{WristWorkspace, WristWorkspaceError};
+    use unidex_runtime::LimitFlags;
+    let inside = [0.0f32, -1.2, 1.6, -1.9, -1.57, 0.0];
+    let kinematics = ArmKinematics::ur10e();
+    let p = kinematics
+        .forward(&inside.map(f64::from))
+        .translation
+        .vector;
+    // A 0.5 m box around the start's wrist.
+    let ws = WristWorkspace {
+        kinematics,
+        joints: [0, 1, 2, 3, 4, 5],
+        min: [p[0] - 0.25, p[1] - 0.25, p[2] - 0.25],
+        max: [p[0] + 0.25, p[1] + 0.25, p[2] + 0.25],
+        bisection_steps: 16,
+    };
+    let mut start = [0.0f32; N_ACT];
+    start[..6].copy_from_slice(&inside);
+    let mut safe = start;
+    safe[1] += 1.5; // the shoulder lifted: the wrist far outside the box
+    let limits = loose_limits().with_safe_pose(safe, [1.0; N_ACT]);
+    let outside = |cmd: &[f32; N_ACT]| ws.outside(&ws.arm_joints(cmd));
+    assert_eq!(outside(&start), 0.0);
+    assert!(outside(&safe) > 0.1);
+    let run = |wrist: Option<WristWorkspace>| {
+        let rig = Rig::new();
+        let blob = PolicyBlob::parse(&rig.bytes).unwrap();
+        let cfg = ControllerConfig::new(1000, 100).with_watchdog(5, 5);
+        let mut c = Box::new(Controller::<N_ACT, 64>::new(cfg, limits));
+        c.load_policy(blob).unwrap();
+        c.set_wrist_workspace(wrist).unwrap();
+        c.start(Instant::from_nanos(0), &start).unwrap();
+        let x = rig.policy.observation(&mut Rng(5));
+        let mut cmds = Vec::new();
+        for t in 1..3000u64 {
+            // One fresh observation, then a frozen sensor: hold, then the ramp to the safe pose.
+            cmds.push(c.tick(Instant::from_nanos(t * MS), &obs(MS, &x)));
+        }
+        cmds
+    };
+    let limited = run(Some(ws));
+    assert!(limited.iter().any(|c| c.mode == Mode::SafeRamp));
+    assert!(limited.iter().all(|c| outside(&c.position) == 0.0));
+    let last = limited.last().unwrap();
+    assert!(last.limited.contains(LimitFlags::WORKSPACE));
+    assert!(
+        (last.position[1] - safe[1]).abs() > 0.1,
+        "the arm stopped short of the safe pose"
+    );
+    // It got to the wall: a step 1 mrad further along the ramp leaves the box.
+    let mut further = last.position;
+    further[1] += 1e-3 * (safe[1] - further[1]).signum();
+    assert!(outside(&further) > 0.0);
+    // The hand's joints still reach their safe pose (the limit shortens the arm's step only).
+    assert_eq!(last.position[6..], safe[6..]);
+    let free = run(None);
+    assert!(outside(&free.last().unwrap().position) > 0.1);
+    assert_eq!(free.last().unwrap().position, safe);
+    // A box with indices outside the command is refused.
+    let mut c = Box::new(Controller::<N_ACT, 64>::new(
+        ControllerConfig::new(1000, 100),
+        limits,
+    ));
+    let bad = WristWorkspace {
+        joints: [0, 1, 2, 3, 4, N_ACT as u16],
+        ..ws
+    };
+    assert_eq!(
+        c.set_wrist_workspace(Some(bad)),
+        Err(WristWorkspaceError::Joints)
+    );
+}

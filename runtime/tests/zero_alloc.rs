@@ -58,6 +58,25 @@ fn run<const W: usize>(bytes: &[u8], policy: &Policy, kernel: Kernel, ticks: usi
     ));
     c.load_policy(blob).unwrap();
     c.set_kernel(kernel).unwrap();
+    // Joints 0..6 also drive a UR10e-class arm's wrist, kept in a 10 cm box around its start, so
+    // the Cartesian limit (forward kinematics, bisection) runs on every one of these ticks too.
+    #[cfg(feature = "arm")]
+    {
+        use unidex_runtime::arm::ArmKinematics;
+        use unidex_runtime::arm_safety::WristWorkspace;
+        let kinematics = ArmKinematics::ur10e();
+        let q0 = c.safety_position()[..6].iter().map(|&v| f64::from(v));
+        let q0: [f64; 6] = q0.collect::<Vec<_>>().try_into().unwrap();
+        let p = kinematics.forward(&q0).translation.vector;
+        let ws = WristWorkspace {
+            kinematics,
+            joints: [0, 1, 2, 3, 4, 5],
+            min: [p[0] - 0.05, p[1] - 0.05, p[2] - 0.05],
+            max: [p[0] + 0.05, p[1] + 0.05, p[2] + 0.05],
+            bisection_steps: 16,
+        };
+        c.set_wrist_workspace(Some(ws)).unwrap();
+    }
     let mut rng = Rng(9);
     let observations: Vec<Vec<f32>> = (0..64).map(|_| policy.observation(&mut rng)).collect();
     let jp = [0.1f32; N_ACT];

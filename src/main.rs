@@ -290,9 +290,11 @@ fn rollout(
         }
         _ => None,
     };
+    // The env the policy was trained in (a run folder's config, or the one `unidex export` wrote
+    // beside the blob), unless --config names another.
     let cfg = match (&config, &run_cfg) {
         (Some(p), _) => EnvConfig::from_toml_file(p)?,
-        (None, Some(r)) if is_run => r.env.clone(),
+        (None, Some(r)) => r.env.clone(),
         _ => EnvConfig::default(),
     };
     let inner: Box<dyn Policy> = match policy {

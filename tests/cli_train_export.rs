@@ -291,6 +291,28 @@ fn an_exported_geometry_policy_deploys_from_its_folder_alone() {
         b.replace("/b-", "/x-"),
         "deterministic"
     );
+    // The blob runs in the env it was trained in (the [env] of policy.run.toml: tiny.toml's
+    // 16-step episodes), not in the defaults, unless --config names another.
+    let with_env = |name: &str, text: &str| {
+        let cfg = deploy.join(format!("{name}.toml"));
+        std::fs::write(&cfg, text).unwrap();
+        let out = run_ok(
+            unidex()
+                .args(["rollout", "--policy"])
+                .arg(&blob)
+                .args(["--categories", "box", "--episodes", "2", "--seed", "3"])
+                .arg("--config")
+                .arg(&cfg)
+                .arg("--record")
+                .arg(deploy.join(format!("{name}.mcap"))),
+        );
+        out.replace(&format!("/{name}-"), "/x-")
+    };
+    assert_eq!(
+        a.replace("/a-", "/x-"),
+        with_env("trained", "episode_length = 16\n")
+    );
+    assert_ne!(a.replace("/a-", "/x-"), with_env("defaults", ""));
     for k in 0..2 {
         run_ok(
             unidex()

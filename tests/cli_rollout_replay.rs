@@ -1,5 +1,6 @@
-//! The README's main job end to end: `unidex rollout --record` then `unidex replay`,
-//! and a damaged log makes `replay` fail with a message naming the file.
+//! The scripted rollout end to end: `unidex rollout --record` then `unidex replay`, and a damaged
+//! log makes `replay` fail with a message naming the file. (The README's main job, the shipped
+//! policy, is `tests/shipped_policies.rs`.)
 
 mod common;
 use common::unidex;

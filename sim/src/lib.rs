@@ -17,14 +17,12 @@ pub mod world;
 pub use error::{Result, SimError};
 pub mod config;
 pub mod config_toml;
-pub mod env;
-pub mod observation;
 pub mod probe;
-pub mod reward;
 pub mod rollout;
-pub mod scripted;
 pub mod task;
 pub mod tasks;
+// The grasp task's modules under their paths from before `tasks/` (one module per task).
+pub use tasks::grasp::{env, observation, reward, scripted};
 pub mod vec_env;
 pub mod vision;
 pub mod wrench;

@@ -1,10 +1,12 @@
-//! `unidex`: the command-line entry point (rollout, replay, train, stage, eval, plot, export, probe).
+//! `unidex`: the command-line entry point (demo, rollout, replay, train, stage, eval, plot, export, probe).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+mod demo_cmd;
 mod diffusion_cmd;
 mod export_cmd;
+mod policy_load;
 mod probe_cmd;
 mod train_cmd;
 mod vision_cmd;
@@ -15,12 +17,9 @@ use rand::{Rng, SeedableRng};
 use unidex_sim::config::asset_path;
 use unidex_sim::hand::HandModel;
 use unidex_sim::objects::{Category, LibraryConfig, ObjectLibrary, Split, UserMesh};
-use unidex_sim::observation::GEOMETRY_DIM;
-use unidex_sim::rollout::{run_episode_with_points, Policy};
-use unidex_sim::scripted::ScriptedGrasp;
+use unidex_sim::rollout::run_episode_with_points;
 use unidex_sim::task::{Task, TaskObject};
-use unidex_sim::{EnvConfig, GraspEnv, VisionConfig};
-use unidex_trainer::runtime_policy::{CheckpointPolicy, RuntimePolicy, WithGeometry};
+use unidex_sim::{GraspEnv, VisionConfig};
 
 #[derive(Parser)]
 #[command(
@@ -35,6 +34,20 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The shipped policy (or another exported blob) through the runtime on a few tasks of each
+    /// split of the run that made it: a success table and one recorded episode per split.
+    Demo {
+        /// The blob (`policy.udx` with the files `unidex export` writes beside it); default the
+        /// shipped `assets/policies/ppo-box/policy.udx`.
+        #[arg(long)]
+        policy: Option<PathBuf>,
+        /// Episodes per split.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// Folder for the recorded episodes.
+        #[arg(long, default_value = "runs/demo")]
+        out: PathBuf,
+    },
     /// Run a policy in the grasping env and optionally record MCAP episodes.
     Rollout {
         /// Policy: `scripted` (privileged top-down grasp), an exported blob (`policy.udx`, run
@@ -251,67 +264,8 @@ fn rollout(
     meshes: Vec<UserMesh>,
     record_points: bool,
 ) -> Result<()> {
-    let is_run = policy != "scripted" && Path::new(policy).is_dir();
-    let blob_cfg = export_cmd::run_config_path(Path::new(policy));
-    let run_cfg = if is_run {
-        Some(
-            unidex_trainer::train::RunDir::new(Path::new(policy))
-                .load_config()
-                .with_context(|| format!("--policy {policy}"))?,
-        )
-    } else if policy != "scripted" && blob_cfg.exists() {
-        // An exported blob with the run's config beside it (`unidex export` writes both).
-        Some(
-            unidex_trainer::train::TrainConfig::from_toml_file(&blob_cfg)
-                .with_context(|| format!("--policy {policy}: reading {}", blob_cfg.display()))?,
-        )
-    } else {
-        None
-    };
-    // A geometry-conditioned policy: its frozen encoder gives every episode's task its z (from
-    // the run folder, or from the file `unidex export` wrote beside the blob).
-    let mut encoder = match &run_cfg {
-        Some(c) if is_run => unidex_trainer::train::load_encoder(
-            c,
-            &unidex_trainer::train::RunDir::new(Path::new(policy)),
-        )
-        .with_context(|| format!("--policy {policy}: loading the run's point-cloud encoder"))?,
-        Some(c) if c.geometry.enabled => {
-            let path = export_cmd::encoder_path(Path::new(policy));
-            Some(
-                unidex_trainer::train::load_encoder_file(c, &path).with_context(|| {
-                    format!(
-                        "--policy {policy}: {} says the policy needs the geometry feature; loading its encoder {}",
-                        blob_cfg.display(),
-                        path.display()
-                    )
-                })?,
-            )
-        }
-        _ => None,
-    };
-    // The env the policy was trained in (a run folder's config, or the one `unidex export` wrote
-    // beside the blob), unless --config names another.
-    let cfg = match (&config, &run_cfg) {
-        (Some(p), _) => EnvConfig::from_toml_file(p)?,
-        (None, Some(r)) => r.env.clone(),
-        _ => EnvConfig::default(),
-    };
-    let inner: Box<dyn Policy> = match policy {
-        "scripted" => Box::new(ScriptedGrasp::default()),
-        p if is_run => {
-            let (_, ac, _) = unidex_trainer::train::RunDir::new(Path::new(p))
-                .load_policy()
-                .with_context(|| format!("--policy {p}"))?;
-            Box::new(CheckpointPolicy { ac })
-        }
-        p => {
-            let bytes =
-                std::fs::read(p).with_context(|| format!("--policy {p}: reading the blob"))?;
-            Box::new(RuntimePolicy::new(bytes, p, cfg.control_hz)?)
-        }
-    };
-    let mut policy_impl = WithGeometry { inner, z: None };
+    let mut loaded = policy_load::LoadedPolicy::load(policy, config.as_deref())?;
+    let cfg = loaded.env.clone();
     let urdf = asset_path(&cfg.hand_urdf);
     let urdf_text = std::fs::read_to_string(&urdf)
         .with_context(|| format!("reading hand URDF {}", urdf.display()))?;
@@ -352,26 +306,12 @@ fn rollout(
         let object = TaskObject::from_spec(spec, Some(&cache))?;
         let task = Task::random(0, &mut rng);
         let path = record.as_ref().map(|r| episode_path(r, k, episodes));
-        if let (Some(ae), Some(run)) = (encoder.as_mut(), &run_cfg) {
-            let one = unidex_trainer::tasks::TaskSet {
-                objects: vec![object.clone()],
-                tasks: vec![Task { object: 0, ..task }],
-                features: None,
-            };
-            let z = unidex_trainer::train::task_features(
-                ae,
-                run,
-                model.clone(),
-                &one,
-                unidex_trainer::train::par_for(1),
-            )?;
-            policy_impl.z = Some(z[..GEOMETRY_DIM].try_into().expect("GEOMETRY_DIM values"));
-        }
+        loaded.set_task(&object, task, model.clone())?;
         let out = run_episode_with_points(
             &mut env,
             task,
             &object,
-            &mut policy_impl,
+            &mut loaded.policy,
             seed,
             path.as_deref().map(|p| (p, urdf_text.as_str())),
             vision.as_ref(),
@@ -394,6 +334,20 @@ fn rollout(
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Demo {
+            policy,
+            episodes,
+            out,
+        } => {
+            if episodes == 0 {
+                bail!("--episodes must be at least 1");
+            }
+            demo_cmd::demo(
+                &policy.unwrap_or_else(demo_cmd::default_policy),
+                episodes,
+                &out,
+            )
+        }
         Command::Rollout {
             policy,
             episodes,

@@ -1,5 +1,6 @@
 //! Every policy shipped in `assets/policies/` is intact (its `SHA256SUMS`), runs through the
-//! runtime in one recorded episode, and that recording replays bit-exactly.
+//! runtime in one recorded episode, and that recording replays bit-exactly; `unidex demo` (the
+//! README's main job) runs the default one on every split.
 
 use std::path::{Path, PathBuf};
 
@@ -76,6 +77,34 @@ fn every_shipped_policy_matches_its_checksums_rolls_out_and_replays() {
         );
         assert!(out.contains("success "), "{out}");
         let replay = run_ok(unidex().arg("replay").arg(&rec));
+        assert!(replay.contains("replayed bit-exactly"), "{replay}");
+    }
+}
+
+/// The README's main job: `unidex demo` runs the shipped policy on each split of its run, prints
+/// the success table and records one episode per split, each replaying bit-exactly.
+#[test]
+fn the_demo_prints_a_table_per_split_and_its_episodes_replay() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("runs").join("demo");
+    let text = run_ok(
+        unidex()
+            .args(["demo", "--episodes", "2", "--out"])
+            .arg(&out),
+    );
+    for split in ["train", "unseen objects", "unseen categories"] {
+        assert!(
+            text.lines()
+                .any(|l| l.starts_with(&format!("| {split}")) && l.contains("| 2 |")),
+            "{split}: {text}"
+        );
+    }
+    for f in ["train", "unseen-objects", "unseen-categories"] {
+        let replay = run_ok(
+            unidex()
+                .arg("replay")
+                .arg(out.join(format!("demo-{f}.mcap"))),
+        );
         assert!(replay.contains("replayed bit-exactly"), "{replay}");
     }
 }

@@ -184,7 +184,7 @@ enum Command {
     },
     /// Redraw a run's learning curve (RUN/learning_curve.png) from its metrics, also while it trains.
     Plot {
-        /// Run folder of `unidex train`.
+        /// Run folder of `unidex train` (or of `unidex vision`: its distillation curve).
         #[arg(long)]
         run: PathBuf,
     },

@@ -202,6 +202,12 @@ pub fn plot(run: &Path) -> Result<()> {
         dir.metrics_path().display()
     );
     let out = run.join("learning_curve.png");
+    // A vision distillation run logs updates (its loss and the student's episodes), not iterations.
+    if metrics[0].get("update").is_some() {
+        unidex_trainer::plot::distillation_curve(&out, "vision student", &metrics)?;
+        println!("{}: {} updates plotted", out.display(), metrics.len());
+        return Ok(());
+    }
     unidex_trainer::plot::learning_curve(&out, "PPO", &metrics, 4)?;
     println!("{}: {} iterations plotted", out.display(), metrics.len());
     Ok(())

@@ -192,3 +192,13 @@ fn a_killed_vision_run_resumes_bit_identically() {
         );
     }
 }
+
+/// The committed vision configs parse (the must-show run's `vision-ppo-box.toml` and the smoke one).
+#[test]
+fn the_committed_vision_configs_parse() {
+    for name in ["tiny-vision.toml", "vision-ppo-box.toml"] {
+        let cfg = unidex_trainer::vision::VisionRunConfig::from_toml_file(&config(name))
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(cfg.updates > 0, "{name}");
+    }
+}

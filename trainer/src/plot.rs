@@ -84,7 +84,14 @@ pub fn plot_panels(path: &Path, x_label: &str, panels: &[Panel<'_>]) -> Result<(
                 format!("{v:.0}")
             }
         };
-        let y_fmt = |v: &f64| format!("{v:.0}");
+        // Whole numbers for wide ranges (success %, rewards), one decimal for narrow ones (log10 loss).
+        let y_fmt = |v: &f64| {
+            if (y1 - y0).abs() < 10.0 {
+                format!("{v:.1}")
+            } else {
+                format!("{v:.0}")
+            }
+        };
         if text {
             mesh.x_desc(x_label)
                 .y_desc(*y_label)
@@ -185,6 +192,58 @@ pub fn learning_curve(
                     name: name.into(),
                     points: rewards,
                     markers: false,
+                }],
+            ),
+        ],
+    )
+}
+
+/// The curve of a distillation run (`unidex vision`) from its `metrics.jsonl` lines: the action loss
+/// (log10) of every update and the success of the student-executed training episodes that ended
+/// (each logged point over the episodes since the previous one), against env steps.
+pub fn distillation_curve(path: &Path, name: &str, metrics: &[serde_json::Value]) -> Result<()> {
+    let loss: Vec<(f64, f64)> = metrics
+        .iter()
+        .filter_map(|m| {
+            let (x, l) = (m["env_steps"].as_f64()?, m["loss"].as_f64()?);
+            (l > 0.0).then(|| (x, l.log10()))
+        })
+        .collect();
+    let success: Vec<(f64, f64)> = metrics
+        .iter()
+        .filter_map(|m| {
+            Some((
+                m["env_steps"].as_f64()?,
+                100.0 * m["success_rate"].as_f64()?,
+            ))
+        })
+        .collect();
+    let (l0, l1) = loss
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let (l0, l1) = if l0 < l1 { (l0, l1) } else { (-6.0, 0.0) };
+    plot_panels(
+        path,
+        "env steps",
+        &[
+            (
+                "action loss (log10 of the mean squared error to the teacher)",
+                "log10 loss",
+                (l0, l1),
+                vec![Series {
+                    name: name.into(),
+                    points: loss,
+                    markers: false,
+                }],
+            ),
+            (
+                "student-executed training episodes",
+                "success (%)",
+                (0.0, 100.0),
+                vec![Series {
+                    name: name.into(),
+                    points: success,
+                    markers: true,
                 }],
             ),
         ],

@@ -8,6 +8,7 @@
 //! R/metrics.jsonl        one line per update: loss, episodes ended, the student's success
 //! R/student.safetensors  the final student (weights, Adam state, config)
 //! R/student_norm.json    its running normaliser of R_t
+//! R/learning_curve.png   the action loss and the student's training success against env steps
 //! R/eval.json, eval.md   the student's and the teacher's rows per split
 //! R/checkpoints/update-NNNNNN/   every `checkpoint_every` updates (checkpoint.rs)
 //! ```
@@ -281,6 +282,11 @@ fn train_inner(
     })?;
     let norm = serde_json::to_vec(&student.norm).expect("normaliser serialises");
     write_atomic(&out.join("student_norm.json"), &norm)?;
+    let lines: Vec<serde_json::Value> = metrics
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    crate::plot::distillation_curve(&out.join("learning_curve.png"), "vision student", &lines)?;
     progress.message("evaluating the vision student and its teacher");
     let n = if tcfg.train.eval_envs == 0 {
         tcfg.ppo.num_envs

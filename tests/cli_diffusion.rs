@@ -223,3 +223,14 @@ fn a_geometry_aware_teacher_gives_demos_and_is_evaluated_with_its_own_z() {
         .values()
         .all(|o| o[geometry.clone()].iter().all(|&v| v == 0.0)));
 }
+
+/// The committed diffusion configs parse (the must-show run's `diffusion-ppo-box.toml`, with its
+/// DAgger baseline on, and the smoke one).
+#[test]
+fn the_committed_diffusion_configs_parse() {
+    for name in ["tiny-diffusion.toml", "diffusion-ppo-box.toml"] {
+        let cfg = unidex_trainer::diffusion::DiffusionRunConfig::from_toml_file(&config(name))
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(cfg.dagger.enabled, "{name}");
+    }
+}

@@ -7,11 +7,10 @@ Prints the median and mean step time in milliseconds.
 """
 
 import argparse
-import statistics
-import time
-
 import torch
 from torch import nn
+
+from torch_timing import report
 
 
 def main() -> None:
@@ -39,17 +38,7 @@ def main() -> None:
         nn.utils.clip_grad_norm_(net.parameters(), 1.0)
         opt.step()
 
-    for _ in range(5):
-        step()
-    times = []
-    for _ in range(args.steps):
-        t0 = time.perf_counter()
-        step()
-        times.append((time.perf_counter() - t0) * 1e3)
-    print(
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads: "
-        f"median {statistics.median(times):.1f} ms, mean {statistics.mean(times):.1f} ms over {args.steps} steps"
-    )
+    report(step, net, args.steps)
 
 
 if __name__ == "__main__":

@@ -6,25 +6,14 @@ use std::path::{Path, PathBuf};
 
 mod common;
 use common::{
-    assert_teacher_rows_are_its_own, kill_when_exists, run_ok, tiny_geometry_teacher, unidex,
+    assert_same_files, assert_teacher_rows_are_its_own, kill_when_exists, run_ok,
+    tiny_geometry_teacher, tiny_teacher, unidex,
 };
 
 fn config(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("assets/configs")
         .join(name)
-}
-
-fn teacher(dir: &Path) -> PathBuf {
-    let teacher = dir.join("teacher");
-    run_ok(
-        unidex()
-            .args(["train", "--config"])
-            .arg(config("tiny.toml"))
-            .arg("--out")
-            .arg(&teacher),
-    );
-    teacher
 }
 
 fn diffusion_config(dir: &Path, teacher: &Path, steps: usize) -> PathBuf {
@@ -43,7 +32,7 @@ fn diffusion_config(dir: &Path, teacher: &Path, steps: usize) -> PathBuf {
 #[test]
 fn diffusion_run_evaluates_four_policies_and_resumes_bit_identically() {
     let dir = tempfile::tempdir().unwrap();
-    let teacher = teacher(dir.path());
+    let teacher = tiny_teacher(dir.path());
     let cfg = diffusion_config(dir.path(), &teacher, 60);
     let a = dir.path().join("a");
     run_ok(
@@ -114,27 +103,26 @@ fn diffusion_run_evaluates_four_policies_and_resumes_bit_identically() {
             .arg("--out")
             .arg(&c),
     );
-    for f in [
-        "eval.json",
-        "metrics.jsonl",
-        "student.safetensors",
-        "student_ema.safetensors",
-        "bc.safetensors",
-        "dagger.safetensors",
-        "obs_norm.json",
-    ] {
-        assert_eq!(
-            std::fs::read(b.join(f)).unwrap(),
-            std::fs::read(c.join(f)).unwrap(),
-            "{f} differs between the resumed and the uninterrupted run"
-        );
-    }
+    assert_same_files(
+        &b,
+        &c,
+        &[
+            "eval.json",
+            "metrics.jsonl",
+            "student.safetensors",
+            "student_ema.safetensors",
+            "bc.safetensors",
+            "dagger.safetensors",
+            "obs_norm.json",
+        ],
+        "the resumed and the uninterrupted run",
+    );
 }
 
 #[test]
 fn demos_command_writes_replayable_logs_and_refuses_a_finished_set() {
     let dir = tempfile::tempdir().unwrap();
-    let teacher = teacher(dir.path());
+    let teacher = tiny_teacher(dir.path());
     let out = dir.path().join("demos");
     let text = run_ok(
         unidex()
@@ -163,7 +151,7 @@ fn demos_command_writes_replayable_logs_and_refuses_a_finished_set() {
 #[test]
 fn noisy_demos_replay_and_carry_the_clean_teacher_labels() {
     let dir = tempfile::tempdir().unwrap();
-    let teacher = teacher(dir.path());
+    let teacher = tiny_teacher(dir.path());
     let cfg = diffusion_config(dir.path(), &teacher, 20);
     let text = std::fs::read_to_string(&cfg).unwrap().replace(
         "keep_failures = true",

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 
 mod common;
 use common::{
-    assert_teacher_rows_are_its_own, kill_when_exists, run_ok, tiny_geometry_teacher, unidex,
+    assert_same_files, assert_teacher_rows_are_its_own, kill_when_exists, run_ok,
+    tiny_geometry_teacher, tiny_teacher, unidex,
 };
 
 fn config(name: &str) -> PathBuf {
@@ -39,14 +40,7 @@ fn vision_config_with(dir: &Path, teacher: &Path, name: &str, replace: &[(&str, 
 #[test]
 fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
     let dir = tempfile::tempdir().unwrap();
-    let teacher = dir.path().join("teacher");
-    run_ok(
-        unidex()
-            .args(["train", "--config"])
-            .arg(config("tiny.toml"))
-            .arg("--out")
-            .arg(&teacher),
-    );
+    let teacher = tiny_teacher(dir.path());
     let cfg = vision_config(dir.path(), &teacher);
     let run = |name: &str| {
         let out = dir.path().join(name);
@@ -72,18 +66,17 @@ fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
     }
     let lines = std::fs::read_to_string(a.join("metrics.jsonl")).unwrap();
     assert_eq!(lines.lines().count(), 16);
-    for f in [
-        "eval.json",
-        "metrics.jsonl",
-        "student.safetensors",
-        "student_norm.json",
-    ] {
-        assert_eq!(
-            std::fs::read(a.join(f)).unwrap(),
-            std::fs::read(b.join(f)).unwrap(),
-            "{f} differs between two runs"
-        );
-    }
+    assert_same_files(
+        &a,
+        &b,
+        &[
+            "eval.json",
+            "metrics.jsonl",
+            "student.safetensors",
+            "student_norm.json",
+        ],
+        "two runs",
+    );
     // A finished run is not overwritten.
     let again = unidex()
         .args(["vision", "--config"])
@@ -121,14 +114,7 @@ fn a_geometry_aware_teacher_is_evaluated_with_its_own_z() {
 #[test]
 fn a_killed_vision_run_resumes_bit_identically() {
     let dir = tempfile::tempdir().unwrap();
-    let teacher = dir.path().join("teacher");
-    run_ok(
-        unidex()
-            .args(["train", "--config"])
-            .arg(config("tiny.toml"))
-            .arg("--out")
-            .arg(&teacher),
-    );
+    let teacher = tiny_teacher(dir.path());
     // Checkpoints at updates 7, 14, ... fall inside episodes (tiny.toml's are longer than 7 steps).
     let cfg = vision_config_with(
         dir.path(),
@@ -179,18 +165,17 @@ fn a_killed_vision_run_resumes_bit_identically() {
         String::from_utf8_lossy(&resumed.stdout).contains("resumed at update"),
         "the second run did not resume"
     );
-    for f in [
-        "eval.json",
-        "metrics.jsonl",
-        "student.safetensors",
-        "student_norm.json",
-    ] {
-        assert_eq!(
-            std::fs::read(full.join(f)).unwrap(),
-            std::fs::read(killed.join(f)).unwrap(),
-            "{f} differs between the resumed and the uninterrupted run"
-        );
-    }
+    assert_same_files(
+        &full,
+        &killed,
+        &[
+            "eval.json",
+            "metrics.jsonl",
+            "student.safetensors",
+            "student_norm.json",
+        ],
+        "the resumed and the uninterrupted run",
+    );
 }
 
 /// The committed vision configs parse (the must-show run's `vision-ppo-box.toml` and the smoke one).

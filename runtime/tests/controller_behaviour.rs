@@ -293,23 +293,11 @@ fn a_controller_can_live_in_a_static() {
 #[cfg(feature = "arm")]
 #[test]
 fn the_wrist_workspace_stops_the_arm_at_the_wall_of_its_box() {
-    use unidex_runtime::arm::ArmKinematics;
     use unidex_runtime::arm_safety::{WristWorkspace, WristWorkspaceError};
     use unidex_runtime::LimitFlags;
     let inside = [0.0f32, -1.2, 1.6, -1.9, -1.57, 0.0];
-    let kinematics = ArmKinematics::ur10e();
-    let p = kinematics
-        .forward(&inside.map(f64::from))
-        .translation
-        .vector;
     // A 0.5 m box around the start's wrist.
-    let ws = WristWorkspace {
-        kinematics,
-        joints: [0, 1, 2, 3, 4, 5],
-        min: [p[0] - 0.25, p[1] - 0.25, p[2] - 0.25],
-        max: [p[0] + 0.25, p[1] + 0.25, p[2] + 0.25],
-        bisection_steps: 16,
-    };
+    let ws = common::wrist_box(inside.map(f64::from), 0.25);
     let mut start = [0.0f32; N_ACT];
     start[..6].copy_from_slice(&inside);
     let mut safe = start;

@@ -62,20 +62,10 @@ fn run<const W: usize>(bytes: &[u8], policy: &Policy, kernel: Kernel, ticks: usi
     // the Cartesian limit (forward kinematics, bisection) runs on every one of these ticks too.
     #[cfg(feature = "arm")]
     {
-        use unidex_runtime::arm::ArmKinematics;
-        use unidex_runtime::arm_safety::WristWorkspace;
-        let kinematics = ArmKinematics::ur10e();
         let q0 = c.safety_position()[..6].iter().map(|&v| f64::from(v));
         let q0: [f64; 6] = q0.collect::<Vec<_>>().try_into().unwrap();
-        let p = kinematics.forward(&q0).translation.vector;
-        let ws = WristWorkspace {
-            kinematics,
-            joints: [0, 1, 2, 3, 4, 5],
-            min: [p[0] - 0.05, p[1] - 0.05, p[2] - 0.05],
-            max: [p[0] + 0.05, p[1] + 0.05, p[2] + 0.05],
-            bisection_steps: 16,
-        };
-        c.set_wrist_workspace(Some(ws)).unwrap();
+        c.set_wrist_workspace(Some(common::wrist_box(q0, 0.05)))
+            .unwrap();
     }
     let mut rng = Rng(9);
     let observations: Vec<Vec<f32>> = (0..64).map(|_| policy.observation(&mut rng)).collect();

@@ -24,6 +24,33 @@ pub fn run_ok(cmd: &mut Command) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// Trains `assets/configs/tiny.toml` into `dir/teacher` (a state teacher for the student tests);
+/// returns the run folder.
+pub fn tiny_teacher(dir: &Path) -> std::path::PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let teacher = dir.join("teacher");
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(root.join("assets/configs/tiny.toml"))
+            .arg("--out")
+            .arg(&teacher),
+    );
+    teacher
+}
+
+/// Asserts that each of `files` has the same bytes in folders `a` and `b` (`what` names the pair
+/// in the message, e.g. "the resumed and the uninterrupted run").
+pub fn assert_same_files(a: &Path, b: &Path, files: &[&str], what: &str) {
+    for f in files {
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f} differs between {what}"
+        );
+    }
+}
+
 /// Waits (at most 300 s, else fails with `what`) until `path` exists, then kills `child` with
 /// SIGKILL and reaps it.
 pub fn kill_when_exists(mut child: Child, path: &Path, what: &str) {

@@ -198,6 +198,19 @@ pub fn learning_curve(
     )
 }
 
+/// `(env steps, success %)` of every metrics line that logged ended episodes (`success_rate`).
+pub fn success_points(metrics: &[serde_json::Value]) -> Vec<(f64, f64)> {
+    metrics
+        .iter()
+        .filter_map(|m| {
+            Some((
+                m["env_steps"].as_f64()?,
+                100.0 * m["success_rate"].as_f64()?,
+            ))
+        })
+        .collect()
+}
+
 /// The curve of a distillation run (`unidex vision`) from its `metrics.jsonl` lines: the action loss
 /// (log10) of every update and the success of the student-executed training episodes that ended
 /// (each logged point over the episodes since the previous one), against env steps.
@@ -209,15 +222,7 @@ pub fn distillation_curve(path: &Path, name: &str, metrics: &[serde_json::Value]
             (l > 0.0).then(|| (x, l.log10()))
         })
         .collect();
-    let success: Vec<(f64, f64)> = metrics
-        .iter()
-        .filter_map(|m| {
-            Some((
-                m["env_steps"].as_f64()?,
-                100.0 * m["success_rate"].as_f64()?,
-            ))
-        })
-        .collect();
+    let success = success_points(metrics);
     let (l0, l1) = loss
         .iter()
         .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));

@@ -221,3 +221,18 @@ pub fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
     }
     h
 }
+
+/// A UR10e-class arm on joints 0..6 of the command, its wrist kept in a cube of half-width `half`
+/// (m) around the wrist at arm joints `q`.
+#[cfg(feature = "arm")]
+pub fn wrist_box(q: [f64; 6], half: f64) -> unidex_runtime::arm_safety::WristWorkspace {
+    let kinematics = unidex_runtime::arm::ArmKinematics::ur10e();
+    let p = kinematics.forward(&q).translation.vector;
+    unidex_runtime::arm_safety::WristWorkspace {
+        kinematics,
+        joints: [0, 1, 2, 3, 4, 5],
+        min: [p[0] - half, p[1] - half, p[2] - half],
+        max: [p[0] + half, p[1] + half, p[2] + half],
+        bisection_steps: 16,
+    }
+}

@@ -304,21 +304,24 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("dagger.safetensors");
         let par = Par::Seq;
-        let mut trained = train_dagger_baseline(
-            &dcfg,
-            3,
-            &path,
-            &cfg,
-            &mut teacher,
-            &set,
-            &norm,
-            model.clone(),
-            &dcfg,
-            1,
-            &mut Quiet,
-            par,
-        )
-        .unwrap();
+        let train = |teacher: &mut ActorCritic| {
+            train_dagger_baseline(
+                &dcfg,
+                3,
+                &path,
+                &cfg,
+                teacher,
+                &set,
+                &norm,
+                model.clone(),
+                &dcfg,
+                1,
+                &mut Quiet,
+                par,
+            )
+            .unwrap()
+        };
+        let mut trained = train(&mut teacher);
         let mut fresh = dagger_mlp(&dcfg, 3);
         let (g_fresh, g_trained) = (
             gap(&mut fresh, &mut teacher, &cfg, &set, model.clone(), &norm),
@@ -329,21 +332,7 @@ mod tests {
             "the DAgger MLP did not approach its teacher: gap {g_trained} (fresh {g_fresh})"
         );
         // A finished baseline is read back, not retrained: the same bits.
-        let mut again = train_dagger_baseline(
-            &dcfg,
-            3,
-            &path,
-            &cfg,
-            &mut teacher,
-            &set,
-            &norm,
-            model.clone(),
-            &dcfg,
-            1,
-            &mut Quiet,
-            par,
-        )
-        .unwrap();
+        let mut again = train(&mut teacher);
         let bits = |m: &mut Mlp| {
             let mut v = Vec::new();
             m.visit_params("", &mut |_, p| {

@@ -51,15 +51,7 @@ pub fn pipeline_curve(root: &Path) -> Result<PipelineCurve> {
         };
         let metrics = RunDir::new(&stages_dir(root).join(&stage.name)).read_metrics()?;
         // Episode ends: (env steps within the stage, success %).
-        let ends: Vec<(f64, f64)> = metrics
-            .iter()
-            .filter_map(|m| {
-                Some((
-                    m["env_steps"].as_f64()?,
-                    100.0 * m["success_rate"].as_f64()?,
-                ))
-            })
-            .collect();
+        let ends = crate::plot::success_points(&metrics);
         if is_specialist(&stage.name) {
             batch.ends.push(ends);
             batch.steps += steps as f64;

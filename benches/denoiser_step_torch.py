@@ -9,12 +9,11 @@ noise draws, forward, MSE to the noise, backward, clip_grad_norm_(1.0), AdamW(lr
 Prints the median and mean step time in milliseconds.
 """
 
-import argparse
 import math
 import torch
 from torch import nn
 
-from torch_timing import report
+from torch_timing import report, setup
 
 D, LAYERS, HEADS, TO, TP, OBS, ACT, BATCH, K = 256, 4, 4, 2, 4, 300, 24, 256, 10
 
@@ -73,12 +72,7 @@ def step_embedding(k: torch.Tensor) -> torch.Tensor:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--steps", type=int, default=30)
-    parser.add_argument("--threads", type=int, default=2)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
+    args = setup()
     net = Denoiser()
     opt = torch.optim.AdamW(net.parameters(), lr=1e-4, betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-3)
     alpha_bar = torch.cos((torch.arange(K) + 1) / K * math.pi / 2) ** 2 + 1e-4

@@ -6,20 +6,14 @@ batch 2,048, 2 threads; one step = forward, MSE loss, backward, clip_grad_norm_(
 Prints the median and mean step time in milliseconds.
 """
 
-import argparse
 import torch
 from torch import nn
 
-from torch_timing import report
+from torch_timing import report, setup
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--steps", type=int, default=30)
-    parser.add_argument("--threads", type=int, default=2)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
+    args = setup()
 
     widths = [300, 1024, 1024, 512, 512]
     layers: list[nn.Module] = []

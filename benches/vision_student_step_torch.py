@@ -10,11 +10,10 @@ Batch 500; one step = forward, MSE to the labels, backward, clip_grad_norm_(1.0)
 Prints the median and mean step time in milliseconds.
 """
 
-import argparse
 import torch
 from torch import nn
 
-from torch_timing import report
+from torch_timing import report, setup
 
 B, ROBOT, ACT, DIM, HEADS = 500, 191, 24, 256, 4
 POINTS = (128, 128, 256)
@@ -81,12 +80,7 @@ class Student(nn.Module):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--steps", type=int, default=30)
-    parser.add_argument("--threads", type=int, default=2)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
+    args = setup()
     net = Student()
     opt = torch.optim.Adam(net.parameters(), lr=3e-4, betas=(0.9, 0.999), eps=1e-8)
     robot = torch.rand(B, ROBOT) * 2 - 1

@@ -38,7 +38,7 @@ pub enum WristWorkspaceError {
     /// A joint index is not below the command's length, or two are equal.
     Joints,
     /// A corner is not finite or `min ≥ max` on an axis.
-    Box,
+    Corners,
 }
 
 impl core::fmt::Display for WristWorkspaceError {
@@ -47,7 +47,7 @@ impl core::fmt::Display for WristWorkspaceError {
             WristWorkspaceError::Joints => {
                 f.write_str("wrist workspace: arm joint indices must be distinct and below N")
             }
-            WristWorkspaceError::Box => f.write_str(
+            WristWorkspaceError::Corners => f.write_str(
                 "wrist workspace: box corners must be finite with min < max on every axis",
             ),
         }
@@ -68,7 +68,7 @@ impl WristWorkspace {
         if ok {
             Ok(())
         } else {
-            Err(WristWorkspaceError::Box)
+            Err(WristWorkspaceError::Corners)
         }
     }
 
@@ -219,7 +219,7 @@ mod tests {
             min: [0.0, 0.0, 1.0],
             ..w
         };
-        assert_eq!(flat.validate(26), Err(WristWorkspaceError::Box));
+        assert_eq!(flat.validate(26), Err(WristWorkspaceError::Corners));
         let q: [f32; 3] = [0.0; 3];
         assert!(w.arm_joints(&q).iter().any(|v| v.is_nan()));
     }

@@ -1,4 +1,4 @@
-//! `unidex`: the command-line entry point (demo, rollout, replay, train, stage, eval, plot, export, probe).
+//! `unidex`: the command-line entry point (demo, rollout, replay, train, stage, eval, plot, export, probe, goals).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -6,6 +6,7 @@ use std::sync::Arc;
 mod demo_cmd;
 mod diffusion_cmd;
 mod export_cmd;
+mod goals_cmd;
 mod policy_load;
 mod probe_cmd;
 mod train_cmd;
@@ -181,6 +182,20 @@ enum Command {
         /// Seed of the action noise.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+    },
+    /// Synthesise UniDexFPM's functional goal grasps (object pose in the palm frame and finger
+    /// joints of a grasp on a functional part, force-closed and held under gravity) for the object
+    /// library: OUT/goals.json, OUT/goals.md, and a per-object cache in OUT/cache.
+    Goals {
+        /// Goals config (TOML: seed, categories, objects_per_category, [goals]); defaults if omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Objects of each category and split (overrides the config's).
+        #[arg(long)]
+        objects_per_category: Option<usize>,
     },
     /// Redraw a run's learning curve (RUN/learning_curve.png) from its metrics, also while it trains.
     Plot {
@@ -409,6 +424,11 @@ fn main() -> Result<()> {
             rotations,
         } => train_cmd::eval(&run, checkpoint.as_deref(), rotations),
         Command::Plot { run } => train_cmd::plot(&run),
+        Command::Goals {
+            config,
+            out,
+            objects_per_category,
+        } => goals_cmd::goals(config.as_deref(), &out, objects_per_category),
         Command::Probe {
             config,
             episodes,

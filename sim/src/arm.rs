@@ -200,3 +200,20 @@ impl ArmModel {
             .unwrap_or_else(Vector6::zeros)
     }
 }
+
+/// The rotation vector (axis × angle, rad) of `Rx(e.x) · Ry(e.y) · Rz(e.z)`: the UniDexFPM wrist
+/// action's Euler-XYZ rotation delta, applied in the base frame (`R ← Rx Ry Rz · R`).
+pub fn euler_xyz_rotation_vector(e: &nalgebra::Vector3<f64>) -> nalgebra::Vector3<f64> {
+    (UnitQuaternion::from_axis_angle(&Vector3::x_axis(), e.x)
+        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), e.y)
+        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), e.z))
+    .scaled_axis()
+}
+
+/// The pose error `(p_to − p_from, ω)` between two poses of the same frame, `ω` the rotation
+/// vector of `R_to · R_fromᵀ` (rad): what [`ArmModel::dls_step`] takes.
+pub fn pose_error(from: &Isometry3<f64>, to: &Isometry3<f64>) -> Vector6<f64> {
+    let dp = to.translation.vector - from.translation.vector;
+    let w = (to.rotation * from.rotation.inverse()).scaled_axis();
+    Vector6::new(dp.x, dp.y, dp.z, w.x, w.y, w.z)
+}

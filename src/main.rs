@@ -197,6 +197,16 @@ enum Command {
         #[arg(long)]
         objects_per_category: Option<usize>,
     },
+    /// Train one UniDexFPM PPO expert on synthesised goals (`unidex goals`) and evaluate its mean
+    /// action (metrics.jsonl, eval.json, learning_curve.png in --out).
+    Fpm {
+        /// Expert config (TOML), e.g. assets/configs/fpm-expert.toml.
+        #[arg(long)]
+        config: PathBuf,
+        /// Run folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Redraw a run's learning curve (RUN/learning_curve.png) from its metrics, also while it trains.
     Plot {
         /// Run folder of `unidex train` (or of `unidex vision`: its distillation curve).
@@ -429,6 +439,14 @@ fn main() -> Result<()> {
             out,
             objects_per_category,
         } => goals_cmd::goals(config.as_deref(), &out, objects_per_category),
+        Command::Fpm { config, out } => {
+            let text = std::fs::read_to_string(&config)
+                .with_context(|| format!("reading {}", config.display()))?;
+            let source = config.display().to_string();
+            let cfg = unidex_trainer::fpm::FpmConfig::from_toml_str(&text, &source)?;
+            unidex_trainer::fpm::run_fpm(&cfg, &source, &out, 25)?;
+            Ok(())
+        }
         Command::Probe {
             config,
             episodes,

@@ -17,6 +17,7 @@ pub mod diffusion;
 pub mod distill;
 mod error;
 pub mod export;
+pub mod fpm;
 pub mod geometry;
 pub mod nn;
 pub mod pipeline;

@@ -1,0 +1,87 @@
+//! `unidex goals` and `unidex fpm` end to end on the smoke configs (issue 15): goals synthesised,
+//! summarised and cached (a second run reads the cache and writes the same bytes), then a PPO
+//! expert trained on them and evaluated, twice with the same bits.
+
+use std::path::{Path, PathBuf};
+
+mod common;
+use common::{run_ok, unidex};
+
+fn config(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets/configs")
+        .join(name)
+}
+
+#[test]
+fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let goals = dir.path().join("goals");
+    let out = run_ok(
+        unidex()
+            .args(["goals", "--config"])
+            .arg(config("tiny-fpm-goals.toml"))
+            .arg("--out")
+            .arg(&goals),
+    );
+    assert!(out.contains("| box | train | 1 | 2 |"), "{out}");
+    let json = std::fs::read(goals.join("goals.json")).unwrap();
+    let parsed: Vec<serde_json::Value> = serde_json::from_slice(&json).unwrap();
+    assert_eq!(
+        parsed.len(),
+        8,
+        "two goals on each object: a training and an unseen box and mug"
+    );
+    assert!(goals.join("goals.md").exists());
+    // A second run reads every object from the cache and writes the same goals.
+    run_ok(
+        unidex()
+            .args(["goals", "--config"])
+            .arg(config("tiny-fpm-goals.toml"))
+            .arg("--out")
+            .arg(&goals),
+    );
+    assert_eq!(std::fs::read(goals.join("goals.json")).unwrap(), json);
+
+    let text = std::fs::read_to_string(config("tiny-fpm.toml"))
+        .unwrap()
+        .replace(
+            "goals = \"runs/tiny-goals/goals.json\"",
+            &format!(
+                "goals = {:?}",
+                goals.join("goals.json").display().to_string()
+            ),
+        );
+    let cfg = dir.path().join("tiny-fpm.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let run = |name: &str| {
+        let r = dir.path().join(name);
+        run_ok(
+            unidex()
+                .args(["fpm", "--config"])
+                .arg(&cfg)
+                .arg("--out")
+                .arg(&r),
+        );
+        r
+    };
+    let (a, b) = (run("a"), run("b"));
+    let lines = std::fs::read_to_string(a.join("metrics.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 3);
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(
+        eval["episodes"], 4,
+        "one episode of each of the 4 training goals"
+    );
+    assert_eq!(
+        std::fs::read(a.join("metrics.jsonl")).unwrap(),
+        std::fs::read(b.join("metrics.jsonl")).unwrap()
+    );
+    let strip = |p: &Path| {
+        let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
+        v.as_object_mut().unwrap().remove("wall_s");
+        v
+    };
+    assert_eq!(strip(&a.join("eval.json")), strip(&b.join("eval.json")));
+}

@@ -1,0 +1,303 @@
+//! One UniDexFPM PPO expert (paper sec. IV-A): PPO from scratch on the FPM environment for a set of
+//! goals, with the shared PPO core of the grasping trainer ([`ActorCritic`], [`RolloutBuffer`],
+//! [`ppo_update`], Adam and its KL-adaptive rate) and the env's mutual or PPO-Sum reward.
+//!
+//! Each env starts an episode on a goal drawn uniformly from the set and a placement seed of its
+//! own (`splitmix(seed ⊕ env ⊕ episode)`), so results do not depend on the thread count. An
+//! episode that ends in success or with the object off the table is terminal (no bootstrap); one
+//! that reaches the last step is truncated (`γ V(s_T)` is added to its last reward).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use faer::Par;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use unidex_sim::objects::splitmix64;
+use unidex_sim::tasks::fpm::{FpmEnv, FpmPose, FPM_ACTION_DIM, FPM_OBS_DIM};
+use unidex_sim::TaskObject;
+
+use crate::nn::Adam;
+use crate::ppo::{ppo_update, ActorCritic, PpoConfig, RolloutBuffer, UpdateStats};
+use crate::Result;
+
+/// One training task of an expert: an object and a goal grasp of it.
+#[derive(Clone)]
+pub struct FpmTask {
+    /// The object.
+    pub object: Arc<TaskObject>,
+    /// The goal (object pose in the palm frame, finger joints).
+    pub goal: FpmPose,
+}
+
+/// The metrics of one PPO iteration of an expert (one line of `metrics.jsonl`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FpmIteration {
+    /// Iterations completed (1-based).
+    pub iteration: usize,
+    /// Control steps collected so far.
+    pub env_steps: u64,
+    /// Episodes that ended in this iteration.
+    pub episodes: usize,
+    /// Their success rate (`null` if none ended).
+    pub success_rate: Option<f64>,
+    /// The fraction of them whose object left the table.
+    pub off_table_rate: Option<f64>,
+    /// Their mean total reward.
+    pub episode_reward: Option<f64>,
+    /// The mean per-step reward of the rollout.
+    pub step_reward: f64,
+    /// The mean of the rollout's smallest goal error factor, min(r̃_p, r̃_θ, r̃_j) of eq. 6.
+    pub step_min_factor: f64,
+    /// The PPO update.
+    #[serde(flatten)]
+    pub update: UpdateStats,
+}
+
+/// N FPM envs with their episode state, stepped in parallel.
+pub struct FpmRunner {
+    envs: Vec<FpmEnv>,
+    obs: Vec<f32>,
+    task: Vec<usize>,
+    steps: Vec<usize>,
+    episodes: Vec<u64>,
+    reward: Vec<f64>,
+    seed: u64,
+}
+
+impl FpmRunner {
+    /// A runner over `envs`; `seed` feeds every episode's placement seed.
+    pub fn new(envs: Vec<FpmEnv>, seed: u64) -> Self {
+        let n = envs.len();
+        FpmRunner {
+            envs,
+            obs: vec![0.0; n * FPM_OBS_DIM],
+            task: vec![0; n],
+            steps: vec![0; n],
+            episodes: vec![0; n],
+            reward: vec![0.0; n],
+            seed,
+        }
+    }
+
+    /// Number of envs.
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// True without envs.
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+
+    fn episode_seed(&self, e: usize) -> u64 {
+        splitmix64(self.seed ^ ((e as u64) << 40) ^ self.episodes[e])
+    }
+
+    /// Resets every env with `steps == 0` to a task drawn from `rng` (envs in order).
+    fn reset_new(&mut self, tasks: &[FpmTask], rng: &mut ChaCha8Rng) {
+        let fresh: Vec<usize> = (0..self.len()).filter(|&e| self.steps[e] == 0).collect();
+        for &e in &fresh {
+            self.task[e] = rng.random_range(0..tasks.len());
+        }
+        let seeds: Vec<u64> = (0..self.len()).map(|e| self.episode_seed(e)).collect();
+        let task = &self.task;
+        self.envs
+            .par_iter_mut()
+            .zip(self.obs.par_chunks_mut(FPM_OBS_DIM))
+            .enumerate()
+            .filter(|(e, _)| fresh.contains(e))
+            .for_each(|(e, (env, o))| {
+                let t = &tasks[task[e]];
+                o.copy_from_slice(&env.reset(&t.object, t.goal, seeds[e]));
+            });
+        for &e in &fresh {
+            self.reward[e] = 0.0;
+        }
+    }
+
+    /// Collects `buf.steps` steps of every env with actions sampled from `ac`; returns the ended
+    /// episodes' (count, successes, off-table, summed reward) and the rollout's summed step reward
+    /// and minimum factor.
+    pub fn collect(
+        &mut self,
+        ac: &mut ActorCritic,
+        tasks: &[FpmTask],
+        buf: &mut RolloutBuffer,
+        rng: &mut ChaCha8Rng,
+        cfg: &PpoConfig,
+        par: Par,
+    ) -> Result<[f64; 6]> {
+        let n = self.len();
+        let mut out = [0.0f64; 6];
+        buf.clear();
+        buf.log_std = ac.log_std.value.as_slice().to_vec();
+        let mut actions = vec![0.0f32; n * FPM_ACTION_DIM];
+        for _ in 0..buf.steps {
+            self.reset_new(tasks, rng);
+            if cfg.normalize_observations {
+                ac.norm.update(&self.obs);
+            }
+            buf.raw_obs.extend_from_slice(&self.obs);
+            buf.task_ids.extend_from_slice(&self.task);
+            let x = ac.normalized(&self.obs);
+            let mu = ac.mean(&x, par);
+            let v = ac.value(&x, par);
+            let (a, lp) = ac.sample(&mu, rng);
+            for (o, s) in actions.iter_mut().zip(a.as_slice()) {
+                *o = s.clamp(-cfg.clip_actions, cfg.clip_actions);
+            }
+            let results: Vec<_> = self
+                .envs
+                .par_iter_mut()
+                .zip(actions.par_chunks(FPM_ACTION_DIM))
+                .zip(self.obs.par_chunks_mut(FPM_OBS_DIM))
+                .map(|((env, a), o)| {
+                    let (r, ob) = env.step(a)?;
+                    o.copy_from_slice(&ob);
+                    Ok(r)
+                })
+                .collect::<std::result::Result<_, unidex_sim::SimError>>()?;
+            let mut rewards: Vec<f32> = results.iter().map(|r| r.reward.total).collect();
+            let dones: Vec<bool> = results.iter().map(|r| r.done).collect();
+            let truncated: Vec<bool> = results
+                .iter()
+                .map(|r| r.done && !r.success && !r.off_table)
+                .collect();
+            if truncated.iter().any(|&t| t) {
+                let v_final = ac.value(&ac.normalized(&self.obs), par);
+                for e in (0..n).filter(|&e| truncated[e]) {
+                    rewards[e] += cfg.gamma * v_final[e];
+                }
+            }
+            for (e, r) in results.iter().enumerate() {
+                self.reward[e] += f64::from(r.reward.total);
+                out[4] += f64::from(r.reward.total);
+                out[5] += f64::from(r.reward.scale);
+                self.steps[e] += 1;
+                if r.done {
+                    out[0] += 1.0;
+                    out[1] += f64::from(u8::from(r.success));
+                    out[2] += f64::from(u8::from(r.off_table));
+                    out[3] += self.reward[e];
+                    self.steps[e] = 0;
+                    self.episodes[e] += 1;
+                }
+            }
+            buf.obs.extend_from_slice(x.as_slice());
+            buf.actions.extend_from_slice(a.as_slice());
+            buf.mean.extend_from_slice(mu.as_slice());
+            buf.log_prob.extend_from_slice(&lp);
+            buf.values.extend_from_slice(&v);
+            buf.rewards.extend_from_slice(&rewards);
+            buf.dones.extend_from_slice(&dones);
+        }
+        let mut last = ac.value(&ac.normalized(&self.obs), par);
+        for (v, &s) in last.iter_mut().zip(&self.steps) {
+            if s == 0 {
+                *v = 0.0;
+            }
+        }
+        buf.last_values = last;
+        Ok(out)
+    }
+
+    /// The mean-action success of `ac` over `episodes` episodes of every task (placement seeds
+    /// `eval_seed`, `eval_seed + 1`, …), envs in parallel; returns (successes, episodes, mean of
+    /// the last step's min factor).
+    pub fn evaluate(
+        &mut self,
+        ac: &mut ActorCritic,
+        tasks: &[FpmTask],
+        episodes: usize,
+        eval_seed: u64,
+        par: Par,
+    ) -> Result<(usize, usize, f64)> {
+        let jobs: Vec<(usize, u64)> = (0..tasks.len())
+            .flat_map(|t| (0..episodes).map(move |k| (t, eval_seed + k as u64)))
+            .collect();
+        let (mut ok, mut factor) = (0usize, 0.0f64);
+        let n = self.len();
+        for chunk in jobs.chunks(n) {
+            let m = chunk.len();
+            let mut obs = vec![0.0f32; m * FPM_OBS_DIM];
+            self.envs[..m]
+                .par_iter_mut()
+                .zip(obs.par_chunks_mut(FPM_OBS_DIM))
+                .zip(chunk.par_iter())
+                .for_each(|((env, o), &(t, s))| {
+                    o.copy_from_slice(&env.reset(&tasks[t].object, tasks[t].goal, s));
+                });
+            let mut live = vec![true; m];
+            let mut last_factor = vec![0.0f32; m];
+            while live.iter().any(|&l| l) {
+                let a = ac.mean(&ac.normalized(&obs), par);
+                let res: Vec<_> = self.envs[..m]
+                    .par_iter_mut()
+                    .zip(obs.par_chunks_mut(FPM_OBS_DIM))
+                    .zip(a.as_slice().par_chunks(FPM_ACTION_DIM))
+                    .zip(live.par_iter())
+                    .map(|(((env, o), a), &l)| {
+                        if !l {
+                            return Ok(None);
+                        }
+                        let (r, ob) = env.step(a)?;
+                        o.copy_from_slice(&ob);
+                        Ok(Some(r))
+                    })
+                    .collect::<std::result::Result<_, unidex_sim::SimError>>()?;
+                for (e, r) in res.iter().enumerate() {
+                    if let Some(r) = r {
+                        last_factor[e] = r.reward.scale;
+                        if r.done {
+                            live[e] = false;
+                            ok += usize::from(r.success);
+                        }
+                    }
+                }
+            }
+            factor += last_factor.iter().map(|&f| f64::from(f)).sum::<f64>();
+        }
+        Ok((ok, jobs.len(), factor / jobs.len().max(1) as f64))
+    }
+}
+
+/// One PPO iteration of an expert: collect, update, metrics.
+#[allow(clippy::too_many_arguments)]
+pub fn fpm_iteration(
+    runner: &mut FpmRunner,
+    ac: &mut ActorCritic,
+    adam: &mut Adam,
+    buf: &mut RolloutBuffer,
+    tasks: &[FpmTask],
+    rng: &mut ChaCha8Rng,
+    cfg: &PpoConfig,
+    iteration: usize,
+    env_steps: &mut u64,
+    par: Par,
+) -> Result<FpmIteration> {
+    let [ended, ok, off, reward, step_reward, factor] =
+        runner.collect(ac, tasks, buf, rng, cfg, par)?;
+    let samples = (buf.steps * runner.len()) as f64;
+    *env_steps += samples as u64;
+    let update = ppo_update(ac, adam, buf, cfg, rng, par)?;
+    let per = |x: f64| (ended > 0.0).then(|| x / ended);
+    Ok(FpmIteration {
+        iteration,
+        env_steps: *env_steps,
+        episodes: ended as usize,
+        success_rate: per(ok),
+        off_table_rate: per(off),
+        episode_reward: per(reward),
+        step_reward: step_reward / samples,
+        step_min_factor: factor / samples,
+        update,
+    })
+}
+
+/// Where an expert's run folder keeps what.
+pub fn metrics_path(out: &std::path::Path) -> PathBuf {
+    out.join("metrics.jsonl")
+}

@@ -206,6 +206,9 @@ enum Command {
         /// Run folder.
         #[arg(long)]
         out: PathBuf,
+        /// Continue from the newest checkpoint in --out.
+        #[arg(long)]
+        resume: bool,
     },
     /// Redraw a run's learning curve (RUN/learning_curve.png) from its metrics, also while it trains.
     Plot {
@@ -439,12 +442,16 @@ fn main() -> Result<()> {
             out,
             objects_per_category,
         } => goals_cmd::goals(config.as_deref(), &out, objects_per_category),
-        Command::Fpm { config, out } => {
+        Command::Fpm {
+            config,
+            out,
+            resume,
+        } => {
             let text = std::fs::read_to_string(&config)
                 .with_context(|| format!("reading {}", config.display()))?;
             let source = config.display().to_string();
             let cfg = unidex_trainer::fpm::FpmConfig::from_toml_str(&text, &source)?;
-            unidex_trainer::fpm::run_fpm(&cfg, &source, &out, 25)?;
+            unidex_trainer::fpm::run_fpm(&cfg, &source, &out, 25, resume)?;
             Ok(())
         }
         Command::Probe {

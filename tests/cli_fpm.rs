@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{run_ok, unidex};
+use common::{kill_when_exists, run_ok, unidex};
 
 fn config(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -84,4 +84,79 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
         v
     };
     assert_eq!(strip(&a.join("eval.json")), strip(&b.join("eval.json")));
+
+    // Killed with SIGKILL after a checkpoint and resumed: the same metrics, evaluation and weights
+    // as a run never stopped.
+    let text = std::fs::read_to_string(&cfg).unwrap().replace(
+        "iterations = 3\n",
+        "iterations = 12\ncheckpoint_every = 2\n",
+    );
+    let cfg = dir.path().join("tiny-fpm-ckpt.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let full = dir.path().join("full");
+    run_ok(
+        unidex()
+            .args(["fpm", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&full),
+    );
+    let killed = dir.path().join("killed");
+    let child = unidex()
+        .args(["fpm", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&killed)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    kill_when_exists(
+        child,
+        &killed.join("checkpoints/iter-000002"),
+        "the run never wrote its first checkpoint",
+    );
+    assert!(
+        !killed.join("eval.json").exists(),
+        "the run ended before it was killed: resume not exercised"
+    );
+    let out = run_ok(
+        unidex()
+            .args(["fpm", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&killed)
+            .arg("--resume"),
+    );
+    assert!(out.contains("resuming at iteration"), "{out}");
+    assert_eq!(
+        std::fs::read_to_string(full.join("metrics.jsonl")).unwrap(),
+        std::fs::read_to_string(killed.join("metrics.jsonl")).unwrap()
+    );
+    assert_eq!(
+        strip(&full.join("eval.json")),
+        strip(&killed.join("eval.json"))
+    );
+    assert_eq!(
+        std::fs::read(full.join("checkpoints/iter-000012/model.safetensors")).unwrap(),
+        std::fs::read(killed.join("checkpoints/iter-000012/model.safetensors")).unwrap()
+    );
+    // Another config in the same folder is refused.
+    let other = dir.path().join("other.toml");
+    std::fs::write(
+        &other,
+        std::fs::read_to_string(&cfg)
+            .unwrap()
+            .replace("iterations = 12", "iterations = 14"),
+    )
+    .unwrap();
+    let out = unidex()
+        .args(["fpm", "--config"])
+        .arg(&other)
+        .arg("--out")
+        .arg(&killed)
+        .arg("--resume")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("another config"));
 }

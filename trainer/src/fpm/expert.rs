@@ -49,11 +49,30 @@ pub struct FpmIteration {
     pub episode_reward: Option<f64>,
     /// The mean per-step reward of the rollout.
     pub step_reward: f64,
-    /// The mean of the rollout's smallest goal error factor, min(r̃_p, r̃_θ, r̃_j) of eq. 6.
+    /// The mean over the rollout of the smallest normalised goal term, min(r̃_p, r̃_θ, r̃_j) (the
+    /// mutual reward's scale, eq. 6; logged for PPO-Sum too, where it does not enter the reward).
     pub step_min_factor: f64,
     /// The PPO update.
     #[serde(flatten)]
     pub update: UpdateStats,
+}
+
+/// Where every env of a runner stands between iterations (a checkpoint's `runner.json`): its task,
+/// control steps and executed actions since its reset, episodes started, and reward so far. The
+/// sim is deterministic, so resetting to the episode's seed and replaying the actions restores
+/// each world exactly.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FpmRunnerState {
+    /// Task index of each env.
+    pub task: Vec<usize>,
+    /// Control steps since each env's reset (0: reset at the next step).
+    pub steps: Vec<usize>,
+    /// Episodes each env has ended.
+    pub episodes: Vec<u64>,
+    /// Reward of each env's current episode so far.
+    pub reward: Vec<f64>,
+    /// The clipped actions each env executed since its reset, `steps[e] × 26` values.
+    pub actions: Vec<Vec<f32>>,
 }
 
 /// N FPM envs with their episode state, stepped in parallel.
@@ -64,6 +83,7 @@ pub struct FpmRunner {
     steps: Vec<usize>,
     episodes: Vec<u64>,
     reward: Vec<f64>,
+    actions: Vec<Vec<f32>>,
     seed: u64,
 }
 
@@ -78,8 +98,68 @@ impl FpmRunner {
             steps: vec![0; n],
             episodes: vec![0; n],
             reward: vec![0.0; n],
+            actions: vec![Vec::new(); n],
             seed,
         }
+    }
+
+    /// The state a checkpoint keeps.
+    pub fn state(&self) -> FpmRunnerState {
+        FpmRunnerState {
+            task: self.task.clone(),
+            steps: self.steps.clone(),
+            episodes: self.episodes.clone(),
+            reward: self.reward.clone(),
+            actions: self.actions.clone(),
+        }
+    }
+
+    /// Restores `state` (saved by [`Self::state`] of a runner with as many envs): every env in
+    /// an episode is reset to it and its actions replayed.
+    pub fn restore(&mut self, state: FpmRunnerState, tasks: &[FpmTask]) -> Result<()> {
+        let n = self.len();
+        let ok = [
+            state.task.len(),
+            state.steps.len(),
+            state.episodes.len(),
+            state.reward.len(),
+        ]
+        .iter()
+        .all(|&l| l == n)
+            && state.actions.len() == n
+            && state
+                .actions
+                .iter()
+                .zip(&state.steps)
+                .all(|(a, &s)| a.len() == s * FPM_ACTION_DIM)
+            && state.task.iter().all(|&t| t < tasks.len());
+        if !ok {
+            return Err(crate::TrainError::InvalidNetwork(format!(
+                "runner state does not fit {n} envs and {} tasks",
+                tasks.len()
+            )));
+        }
+        self.task = state.task;
+        self.steps = state.steps;
+        self.episodes = state.episodes;
+        self.reward = state.reward;
+        self.actions = state.actions;
+        let seeds: Vec<u64> = (0..n).map(|e| self.episode_seed(e)).collect();
+        let (task, steps, actions) = (&self.task, &self.steps, &self.actions);
+        self.envs
+            .par_iter_mut()
+            .zip(self.obs.par_chunks_mut(FPM_OBS_DIM))
+            .enumerate()
+            .filter(|(e, _)| steps[*e] > 0)
+            .try_for_each(|(e, (env, o))| -> Result<()> {
+                let t = &tasks[task[e]];
+                o.copy_from_slice(&env.reset(&t.object, t.goal, seeds[e]));
+                for a in actions[e].chunks_exact(FPM_ACTION_DIM) {
+                    let (_, ob) = env.step(a)?;
+                    o.copy_from_slice(&ob);
+                }
+                Ok(())
+            })
     }
 
     /// Number of envs.
@@ -115,6 +195,7 @@ impl FpmRunner {
             });
         for &e in &fresh {
             self.reward[e] = 0.0;
+            self.actions[e].clear();
         }
     }
 
@@ -173,9 +254,17 @@ impl FpmRunner {
                 }
             }
             for (e, r) in results.iter().enumerate() {
+                self.actions[e]
+                    .extend_from_slice(&actions[e * FPM_ACTION_DIM..(e + 1) * FPM_ACTION_DIM]);
                 self.reward[e] += f64::from(r.reward.total);
                 out[4] += f64::from(r.reward.total);
-                out[5] += f64::from(r.reward.scale);
+                out[5] += f64::from(
+                    r.reward
+                        .normalized
+                        .iter()
+                        .copied()
+                        .fold(f32::INFINITY, f32::min),
+                );
                 self.steps[e] += 1;
                 if r.done {
                     out[0] += 1.0;
@@ -184,6 +273,7 @@ impl FpmRunner {
                     out[3] += self.reward[e];
                     self.steps[e] = 0;
                     self.episodes[e] += 1;
+                    self.actions[e].clear();
                 }
             }
             buf.obs.extend_from_slice(x.as_slice());
@@ -250,7 +340,12 @@ impl FpmRunner {
                     .collect::<std::result::Result<_, unidex_sim::SimError>>()?;
                 for (e, r) in res.iter().enumerate() {
                     if let Some(r) = r {
-                        last_factor[e] = r.reward.scale;
+                        last_factor[e] = r
+                            .reward
+                            .normalized
+                            .iter()
+                            .copied()
+                            .fold(f32::INFINITY, f32::min);
                         if r.done {
                             live[e] = false;
                             ok += usize::from(r.success);

@@ -7,5 +7,5 @@
 pub mod expert;
 pub mod run;
 
-pub use expert::{fpm_iteration, FpmIteration, FpmRunner, FpmTask};
+pub use expert::{fpm_iteration, FpmIteration, FpmRunner, FpmRunnerState, FpmTask};
 pub use run::{load_tasks, run_fpm, FpmConfig};

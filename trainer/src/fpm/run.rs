@@ -3,6 +3,10 @@
 //! ```text
 //! R/config.toml      the config as run
 //! R/metrics.jsonl    one line per PPO iteration (FpmIteration)
+//! R/checkpoints/iter-NNNNNN/   model.safetensors (actor-critic and Adam), state.json (counters,
+//!                    normaliser, RNG, and the runner's envs: task, seed, actions since reset);
+//!                    the newest `keep_checkpoints`, each complete or absent
+//!                    (`unidex fpm --resume` continues from the newest, bit-identically)
 //! R/eval.json        mean-action success over `eval_episodes` placements of every goal
 //! R/learning_curve.png
 //! ```
@@ -23,9 +27,10 @@ use unidex_sim::objects::{default_cache_dir, LibraryConfig, ObjectLibrary, Split
 use unidex_sim::tasks::fpm::{FpmEnv, FpmEnvConfig, Goal, FPM_ACTION_DIM, FPM_OBS_DIM};
 use unidex_sim::TaskObject;
 
-use super::expert::{fpm_iteration, metrics_path, FpmRunner, FpmTask};
-use crate::nn::Adam;
-use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer};
+use super::expert::{fpm_iteration, metrics_path, FpmRunner, FpmRunnerState, FpmTask};
+use crate::nn::{load_checkpoint, save_checkpoint, Adam};
+use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer, RunningNorm};
+use crate::train::run_dir::{commit_folder, numbered_folders, write_atomic, RngState};
 use crate::train::with_threads;
 use crate::{Result, TrainError};
 
@@ -58,6 +63,12 @@ pub struct FpmConfig {
     /// Mean-action episodes per goal in the final evaluation. Default 10.
     #[serde(default = "ten")]
     pub eval_episodes: usize,
+    /// A checkpoint every this many iterations (0: none). Default 50.
+    #[serde(default = "fifty")]
+    pub checkpoint_every: usize,
+    /// Checkpoints kept. Default 2.
+    #[serde(default = "two")]
+    pub keep_checkpoints: usize,
     /// The environment (and its reward: `[env.reward] kind = "mutual" | "sum"`).
     #[serde(default)]
     pub env: FpmEnvConfig,
@@ -74,6 +85,9 @@ fn two() -> usize {
 }
 fn ten() -> usize {
     10
+}
+fn fifty() -> usize {
+    50
 }
 fn instances() -> usize {
     LibraryConfig::default().instances_per_category
@@ -164,6 +178,18 @@ pub fn load_tasks(cfg: &FpmConfig, source: &str) -> Result<Vec<FpmTask>> {
     Ok(tasks)
 }
 
+/// The non-tensor part of an expert checkpoint.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct FpmState {
+    iteration: usize,
+    env_steps: u64,
+    norm: RunningNorm,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    value_norm: Option<RunningNorm>,
+    rng: RngState,
+    runner: FpmRunnerState,
+}
+
 fn io(path: &Path, e: std::io::Error) -> TrainError {
     TrainError::Io {
         path: path.to_path_buf(),
@@ -172,11 +198,32 @@ fn io(path: &Path, e: std::io::Error) -> TrainError {
 }
 
 /// Trains and evaluates one expert into `out`; prints progress every `report_every` iterations.
-pub fn run_fpm(cfg: &FpmConfig, source: &str, out: &Path, report_every: usize) -> Result<()> {
+/// With `resume`, continues from the newest checkpoint in `out` (whose `config.toml` must be
+/// `cfg`), and the run ends bit-identical to one never stopped.
+pub fn run_fpm(
+    cfg: &FpmConfig,
+    source: &str,
+    out: &Path,
+    report_every: usize,
+    resume: bool,
+) -> Result<()> {
     let tasks = load_tasks(cfg, source)?;
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
     let text = toml::to_string(cfg).map_err(|e| bad(source, "(toml)", e.to_string()))?;
-    std::fs::write(out.join("config.toml"), text).map_err(|e| io(out, e))?;
+    let cfg_path = out.join("config.toml");
+    let ckpts = out.join("checkpoints");
+    let latest = numbered_folders(&ckpts, "iter-")?.last().copied();
+    if resume && latest.is_some() {
+        let was = std::fs::read_to_string(&cfg_path).map_err(|e| io(&cfg_path, e))?;
+        if was != text {
+            return Err(TrainError::RunDir {
+                path: cfg_path,
+                message: format!("the run was made by another config than {source}"),
+            });
+        }
+    } else {
+        write_atomic(&cfg_path, text.as_bytes())?;
+    }
     let hand_path = asset_path(&cfg.env.hand_urdf);
     let hand = Arc::new(HandModel::from_urdf_file(&hand_path)?);
     let arm = Arc::new(ArmModel::from_urdf_file(&asset_path(&cfg.env.arm_urdf))?);
@@ -198,7 +245,57 @@ pub fn run_fpm(cfg: &FpmConfig, source: &str, out: &Path, report_every: usize) -
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     rng.set_stream(2);
     let metrics = metrics_path(out);
-    let mut file = std::fs::File::create(&metrics).map_err(|e| io(&metrics, e))?;
+    let (mut first, mut env_steps) = (1usize, 0u64);
+    let mut lines: Vec<serde_json::Value> = Vec::new();
+    match latest.filter(|_| resume) {
+        Some(it) => {
+            let dir = ckpts.join(format!("iter-{it:06}"));
+            load_checkpoint(&dir.join("model.safetensors"), &mut ac, Some(&mut adam))?;
+            let sp = dir.join("state.json");
+            let bytes = std::fs::read(&sp).map_err(|e| io(&sp, e))?;
+            let st: FpmState = serde_json::from_slice(&bytes).map_err(|e| TrainError::RunDir {
+                path: sp.clone(),
+                message: format!("not an FPM expert state: {e}"),
+            })?;
+            ac.norm = st.norm;
+            if let Some(v) = st.value_norm {
+                ac.value_norm = Some(v);
+            }
+            rng = st.rng.restore(&sp)?;
+            runner.restore(st.runner, &tasks)?;
+            first = st.iteration + 1;
+            env_steps = st.env_steps;
+            // The metrics up to the checkpoint; later lines came from the killed process.
+            let text = std::fs::read_to_string(&metrics).unwrap_or_default();
+            for l in text.lines() {
+                match serde_json::from_str::<serde_json::Value>(l) {
+                    Ok(v)
+                        if v["iteration"]
+                            .as_u64()
+                            .is_some_and(|i| i as usize <= st.iteration) =>
+                    {
+                        lines.push(v)
+                    }
+                    _ => break,
+                }
+            }
+            println!("resuming at iteration {first} from {}", dir.display());
+        }
+        None => {
+            if ckpts.exists() {
+                std::fs::remove_dir_all(&ckpts).map_err(|e| io(&ckpts, e))?;
+            }
+        }
+    }
+    let mut kept = String::new();
+    for l in &lines {
+        kept += &format!("{l}\n");
+    }
+    write_atomic(&metrics, kept.as_bytes())?;
+    let mut file = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&metrics)
+        .map_err(|e| io(&metrics, e))?;
     let t0 = Instant::now();
     println!(
         "FPM expert: {} goals on {} envs, {} iterations ({} env steps)",
@@ -208,9 +305,7 @@ pub fn run_fpm(cfg: &FpmConfig, source: &str, out: &Path, report_every: usize) -
         cfg.iterations * cfg.ppo.num_envs * cfg.ppo.rollout_steps
     );
     let (ok, n, factor) = with_threads(cfg.threads, |par| -> Result<(usize, usize, f64)> {
-        let mut env_steps = 0u64;
-        let mut lines: Vec<serde_json::Value> = Vec::new();
-        for it in 1..=cfg.iterations {
+        for it in first..=cfg.iterations {
             let m = fpm_iteration(
                 &mut runner,
                 &mut ac,
@@ -226,7 +321,35 @@ pub fn run_fpm(cfg: &FpmConfig, source: &str, out: &Path, report_every: usize) -
             let line =
                 serde_json::to_value(&m).map_err(|e| bad(source, "(metrics)", e.to_string()))?;
             writeln!(file, "{line}").map_err(|e| io(&metrics, e))?;
+            file.flush().map_err(|e| io(&metrics, e))?;
             lines.push(line);
+            if cfg.checkpoint_every > 0 && it % cfg.checkpoint_every == 0 {
+                let state = FpmState {
+                    iteration: it,
+                    env_steps,
+                    norm: ac.norm.clone(),
+                    value_norm: ac.value_norm.clone(),
+                    rng: RngState::of(&rng),
+                    runner: runner.state(),
+                };
+                let threads = rayon::current_num_threads();
+                commit_folder(
+                    &ckpts,
+                    &format!("iter-{it:06}"),
+                    cfg.keep_checkpoints.max(1),
+                    &|tmp| {
+                        save_checkpoint(
+                            &tmp.join("model.safetensors"),
+                            &ac,
+                            Some(&adam),
+                            cfg,
+                            threads,
+                        )?;
+                        let json = serde_json::to_vec(&state).expect("state serialises");
+                        write_atomic(&tmp.join("state.json"), &json)
+                    },
+                )?;
+            }
             if it % report_every.max(1) == 0 || it == cfg.iterations {
                 let recent: Vec<&serde_json::Value> =
                     lines.iter().rev().take(report_every.max(1)).collect();
@@ -256,18 +379,19 @@ pub fn run_fpm(cfg: &FpmConfig, source: &str, out: &Path, report_every: usize) -
         "successes": ok,
         "success_rate": ok as f64 / n.max(1) as f64,
         "mean_last_min_factor": factor,
-        "env_steps": cfg.iterations * cfg.ppo.num_envs * cfg.ppo.rollout_steps,
-        "wall_s": t0.elapsed().as_secs_f64(),
+        "env_steps": env_steps,
     });
     let path = out.join("eval.json");
-    std::fs::write(
+    write_atomic(
         &path,
-        serde_json::to_string_pretty(&eval).unwrap_or_default(),
-    )
-    .map_err(|e| io(&path, e))?;
+        serde_json::to_string_pretty(&eval)
+            .unwrap_or_default()
+            .as_bytes(),
+    )?;
     println!(
-        "eval (mean action): {ok}/{n} = {:.1}% success, mean last-step min factor {factor:.3}",
-        100.0 * ok as f64 / n.max(1) as f64
+        "eval (mean action): {ok}/{n} = {:.1}% success, mean last-step min factor {factor:.3} ({:.0} s)",
+        100.0 * ok as f64 / n.max(1) as f64,
+        t0.elapsed().as_secs_f64()
     );
     Ok(())
 }

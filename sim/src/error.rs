@@ -68,3 +68,20 @@ impl SimError {
         }
     }
 }
+
+/// Checks an action: `dim` values, all finite; the error names the entry at fault.
+pub(crate) fn check_action(action: &[f32], dim: usize) -> Result<()> {
+    if action.len() != dim {
+        return Err(SimError::InvalidInput {
+            what: "action".into(),
+            message: format!("expected {dim} values, got {}", action.len()),
+        });
+    }
+    if let Some(i) = action.iter().position(|a| !a.is_finite()) {
+        return Err(SimError::InvalidInput {
+            what: format!("action[{i}]"),
+            message: "must be finite".into(),
+        });
+    }
+    Ok(())
+}

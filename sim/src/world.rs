@@ -131,6 +131,40 @@ pub fn palm_down_pose(wrist: Vector) -> Pose {
     Pose::from_parts(wrist, Rotation::from_mat3(&m))
 }
 
+/// Drops `object` with `rotation` so its lowest point starts `drop_height` (m) above the table at
+/// `xy` (m), on an empty table, and steps it (at `physics.physics_hz`, gravity `physics.gravity`)
+/// until it has fallen at least half the drop height and rests (|v| < 1 mm/s, |ω| < 0.01 rad/s),
+/// or for `max_steps`; returns its pose.
+pub fn drop_onto_table(
+    object: &crate::task::TaskObject,
+    rotation: Rotation,
+    xy: [f32; 2],
+    drop_height: f32,
+    physics_cfg: &PhysicsConfig,
+    max_steps: usize,
+) -> Pose {
+    let z0 = -crate::task::lowest_z(&object.shape, rotation) + drop_height;
+    let mut physics = PhysicsWorld::new();
+    physics.gravity = Vector::new(0.0, 0.0, -physics_cfg.gravity);
+    physics.integration_parameters.dt = 1.0 / physics_cfg.physics_hz;
+    insert_table(&mut physics);
+    let body = physics.insert_body(
+        RigidBodyBuilder::dynamic().pose(Pose::from_parts(Vector::new(xy[0], xy[1], z0), rotation)),
+    );
+    physics.insert_collider(crate::env::object_collider(object), Some(body));
+    for _ in 0..max_steps {
+        physics.step();
+        let b = &physics.bodies[body];
+        if b.linvel().length() < 1e-3
+            && b.angvel().length() < 1e-2
+            && b.translation().z < z0 - 0.5 * drop_height
+        {
+            break;
+        }
+    }
+    *physics.bodies[body].position()
+}
+
 /// Inserts the fixed table (top surface at z = 0, [`TABLE_HALF_EXTENTS`]) into `physics`.
 pub fn insert_table(physics: &mut PhysicsWorld) {
     let [hx, hy, hz] = TABLE_HALF_EXTENTS;

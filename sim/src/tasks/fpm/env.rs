@@ -43,8 +43,10 @@ use crate::arm::ArmModel;
 use crate::env::object_collider;
 use crate::error::{Result, SimError};
 use crate::hand::HandModel;
-use crate::task::{lowest_z, TaskObject};
-use crate::world::{insert_table, palm_down_pose, GraspWorld, PhysicsConfig, TABLE_HALF_EXTENTS};
+use crate::task::TaskObject;
+use crate::world::{
+    drop_onto_table, palm_down_pose, GraspWorld, PhysicsConfig, TABLE_HALF_EXTENTS,
+};
 
 /// Limits of the wrist joints (rad): Shadow WRJ2 (radial/ulnar deviation, about palm y) and WRJ1
 /// (flexion, about palm x).
@@ -381,28 +383,6 @@ impl FpmEnv {
         self.step
     }
 
-    /// The object dropped with `rotation` from `drop_height` onto an empty table, at rest.
-    fn settle(&self, object: &TaskObject, rotation: Rotation, xy: [f32; 2]) -> Pose {
-        let z0 = -lowest_z(&object.shape, rotation) + self.cfg.drop_height;
-        let mut physics = PhysicsWorld::new();
-        physics.gravity = Vector::new(0.0, 0.0, -self.cfg.physics.gravity);
-        physics.integration_parameters.dt = 1.0 / self.cfg.physics.physics_hz;
-        insert_table(&mut physics);
-        let body = physics.insert_body(
-            RigidBodyBuilder::dynamic()
-                .pose(Pose::from_parts(Vector::new(xy[0], xy[1], z0), rotation)),
-        );
-        physics.insert_collider(object_collider(object), Some(body));
-        for _ in 0..self.cfg.settle_steps {
-            physics.step();
-            let b = &physics.bodies[body];
-            if b.linvel().length() < 1e-3 && b.angvel().length() < 1e-2 {
-                break;
-            }
-        }
-        *physics.bodies[body].position()
-    }
-
     /// Starts an episode: `object` placed as the config says from `seed`'s draws (orientation,
     /// then position), the arm at home, the fingers open, toward `goal`. Returns the first
     /// observation.
@@ -429,7 +409,14 @@ impl FpmEnv {
         };
         let [hx, hy] = self.cfg.object_region;
         let xy = [rng.random_range(-hx..=hx), rng.random_range(-hy..=hy)];
-        let at = self.settle(object, rotation, xy);
+        let at = drop_onto_table(
+            object,
+            rotation,
+            xy,
+            self.cfg.drop_height,
+            &self.cfg.physics,
+            self.cfg.settle_steps,
+        );
         let aabb = object.shape.compute_local_aabb();
         self.bbox = [
             aabb.mins.x,
@@ -473,18 +460,7 @@ impl FpmEnv {
     /// Applies a 26-d action for one control step (layout in the module docs). Entries are
     /// clipped to [−1, 1]; a wrong length or a non-finite entry is an error.
     pub fn step(&mut self, action: &[f32]) -> Result<(FpmStep, [f32; FPM_OBS_DIM])> {
-        if action.len() != FPM_ACTION_DIM {
-            return Err(SimError::InvalidInput {
-                what: "action".into(),
-                message: format!("expected {FPM_ACTION_DIM} values, got {}", action.len()),
-            });
-        }
-        if let Some(i) = action.iter().position(|a| !a.is_finite()) {
-            return Err(SimError::InvalidInput {
-                what: format!("action[{i}]"),
-                message: "must be finite".into(),
-            });
-        }
+        crate::error::check_action(action, FPM_ACTION_DIM)?;
         if self.world.is_none() {
             return Err(SimError::InvalidInput {
                 what: "step".into(),

@@ -12,8 +12,8 @@ use crate::error::{Result, SimError};
 use crate::hand::HandModel;
 use crate::observation::{layout, ACTION_DIM, GEOMETRY_DIM, NUM_FINGER_JOINTS, OBS_DIM};
 use crate::reward::{grasp_reward, RewardInput, RewardTerms};
-use crate::task::{lowest_z, Task, TaskObject};
-use crate::world::{insert_table, palm_down_pose, GraspWorld};
+use crate::task::{Task, TaskObject};
+use crate::world::{drop_onto_table, palm_down_pose, GraspWorld};
 
 /// The result of one control step.
 #[derive(Clone, Debug, PartialEq)]
@@ -91,27 +91,14 @@ impl GraspEnv {
         if let Some(p) = self.settled.get(&key) {
             return *p;
         }
-        let rot = task.rotation();
-        let z0 = -lowest_z(&object.shape, rot) + self.cfg.drop_height;
-        let mut physics = PhysicsWorld::new();
-        physics.gravity = Vector::new(0.0, 0.0, -self.cfg.physics.gravity);
-        physics.integration_parameters.dt = 1.0 / self.cfg.physics.physics_hz;
-        insert_table(&mut physics);
-        let body = physics.insert_body(
-            RigidBodyBuilder::dynamic().pose(Pose::from_parts(Vector::new(0.0, 0.0, z0), rot)),
+        let p = drop_onto_table(
+            object,
+            task.rotation(),
+            [0.0, 0.0],
+            self.cfg.drop_height,
+            &self.cfg.physics,
+            self.cfg.settle_steps,
         );
-        physics.insert_collider(object_collider(object), Some(body));
-        for _ in 0..self.cfg.settle_steps {
-            physics.step();
-            let b = &physics.bodies[body];
-            if b.linvel().length() < 1e-3
-                && b.angvel().length() < 1e-2
-                && b.translation().z < z0 - 0.5 * self.cfg.drop_height
-            {
-                break;
-            }
-        }
-        let p = *physics.bodies[body].position();
         let pose = Pose::from_parts(Vector::new(0.0, 0.0, p.translation.z), p.rotation);
         self.settled.insert(key, pose);
         pose
@@ -195,18 +182,7 @@ impl GraspEnv {
     /// 3..6 root torque (× root_max_torque N m), 6..24 finger PD targets scaled to
     /// the joint limits. A wrong length or a non-finite entry is an error.
     pub fn step(&mut self, action: &[f32]) -> Result<(StepResult, [f32; OBS_DIM])> {
-        if action.len() != ACTION_DIM {
-            return Err(SimError::InvalidInput {
-                what: "action".into(),
-                message: format!("expected {ACTION_DIM} values, got {}", action.len()),
-            });
-        }
-        if let Some(i) = action.iter().position(|a| !a.is_finite()) {
-            return Err(SimError::InvalidInput {
-                what: format!("action[{i}]"),
-                message: "must be finite".into(),
-            });
-        }
+        crate::error::check_action(action, ACTION_DIM)?;
         let world = self.world.as_mut().ok_or_else(|| SimError::InvalidInput {
             what: "step".into(),
             message: "reset the environment before stepping".into(),

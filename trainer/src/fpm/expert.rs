@@ -178,9 +178,11 @@ impl FpmRunner {
 
     /// Resets every env with `steps == 0` to a task drawn from `rng` (envs in order).
     fn reset_new(&mut self, tasks: &[FpmTask], rng: &mut ChaCha8Rng) {
-        let fresh: Vec<usize> = (0..self.len()).filter(|&e| self.steps[e] == 0).collect();
-        for &e in &fresh {
+        let fresh: Vec<bool> = self.steps.iter().map(|&s| s == 0).collect();
+        for e in (0..self.len()).filter(|&e| fresh[e]) {
             self.task[e] = rng.random_range(0..tasks.len());
+            self.reward[e] = 0.0;
+            self.actions[e].clear();
         }
         let seeds: Vec<u64> = (0..self.len()).map(|e| self.episode_seed(e)).collect();
         let task = &self.task;
@@ -188,15 +190,11 @@ impl FpmRunner {
             .par_iter_mut()
             .zip(self.obs.par_chunks_mut(FPM_OBS_DIM))
             .enumerate()
-            .filter(|(e, _)| fresh.contains(e))
+            .filter(|(e, _)| fresh[*e])
             .for_each(|(e, (env, o))| {
                 let t = &tasks[task[e]];
                 o.copy_from_slice(&env.reset(&t.object, t.goal, seeds[e]));
             });
-        for &e in &fresh {
-            self.reward[e] = 0.0;
-            self.actions[e].clear();
-        }
     }
 
     /// Collects `buf.steps` steps of every env with actions sampled from `ac`; returns the ended

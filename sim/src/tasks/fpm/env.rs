@@ -523,6 +523,7 @@ impl FpmEnv {
         let state = self.state();
         let arm_action = [a[0], a[1], a[2], a[3], a[4], a[5]];
         let reward = fpm_reward(&self.cfg.reward, &state, &self.goal, &arm_action);
+        let obs = self.observe_state(&state);
         let w = self.world.as_ref().expect("checked above");
         let o = w.object_pose().translation;
         let [tx, ty, _] = TABLE_HALF_EXTENTS;
@@ -534,7 +535,7 @@ impl FpmEnv {
                 success: reward.success,
                 off_table,
             },
-            self.observe(),
+            obs,
         ))
     }
 
@@ -554,6 +555,11 @@ impl FpmEnv {
 
     /// Builds the observation of the current state (layout in [`super::observation`]).
     pub fn observe(&self) -> [f32; FPM_OBS_DIM] {
+        self.observe_state(&self.state())
+    }
+
+    /// [`Self::observe`] with the current [`Self::state`] already computed.
+    fn observe_state(&self, state: &FpmPose) -> [f32; FPM_OBS_DIM] {
         let w = self.world.as_ref().expect("reset the env first");
         let m = &self.hand;
         let mut o = [0.0f32; FPM_OBS_DIM];
@@ -575,7 +581,6 @@ impl FpmEnv {
             o[jp + ARM_JOINTS + k] = norm(self.q_wrist[k], lo, hi);
             o[jv + ARM_JOINTS + k] = 0.2 * self.qd_wrist[k];
         }
-        let state = self.state();
         for (j, joint) in m.joints.iter().enumerate() {
             let at = ARM_JOINTS + WRIST_JOINTS + j;
             o[jp + at] = norm(state.joints[j], joint.lower, joint.upper);

@@ -58,6 +58,15 @@ pub trait Guide {
     fn label(&mut self, envs: &VecEnv, obs: &[f32], t: usize, actions: &mut [f32]);
 }
 
+/// How one evaluated episode ended.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TaskOutcome {
+    /// The object was at the lift target at the last step (sec. 5.1).
+    pub success: bool,
+    /// The object was at the lift target at some step (the released code's sticky success).
+    pub sticky: bool,
+}
+
 /// Counts from a rollout or an evaluation.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct EpisodeStats {
@@ -127,6 +136,9 @@ pub struct RunnerState {
     /// The exploration noise `ε` of each env's last step (`[n, ACTION_DIM]` row-major) with
     /// `PpoConfig::noise_correlation` or `root_noise_correlation`; empty otherwise.
     pub noise: Vec<f32>,
+    /// The lift height (m) of each env's current episode with the lift-target curriculum
+    /// (`PpoConfig::lift_height_start`); empty otherwise (every episode the env's own height).
+    pub lift_heights: Vec<f32>,
 }
 
 impl RunnerState {
@@ -144,6 +156,10 @@ pub struct EnvRunner {
     episode_reward: Vec<f64>,
     state: RunnerState,
     episode_length: usize,
+    /// The env config's lift height (m): evaluation's, and training's without a curriculum.
+    base_lift_height: f32,
+    /// The lift height of the episodes the next rollout starts (the curriculum's `h(s)`).
+    next_lift_height: Option<f32>,
 }
 
 impl EnvRunner {
@@ -161,8 +177,11 @@ impl EnvRunner {
                 steps: vec![0; n],
                 actions: vec![Vec::new(); n],
                 noise: Vec::new(),
+                lift_heights: Vec::new(),
             },
             episode_length: cfg.episode_length,
+            base_lift_height: cfg.lift_height,
+            next_lift_height: None,
         }
     }
 
@@ -181,9 +200,26 @@ impl EnvRunner {
         self.state.at_episode_boundary()
     }
 
+    /// The envs.
+    pub fn envs(&self) -> &VecEnv {
+        &self.envs
+    }
+
     /// Index (into the task set's tasks) of the task each env is running.
     pub fn task_ids(&self) -> &[usize] {
         &self.state.task_ids
+    }
+
+    /// Sets the lift height (m) of the episodes that the next rollouts start, `None` for the env
+    /// config's own (the lift-target curriculum sets it before every iteration).
+    pub fn set_lift_height(&mut self, h: Option<f32>) {
+        self.next_lift_height = h;
+    }
+
+    /// The curriculum's lift height after `env_steps` env steps (`cfg.lift_height_at` with this
+    /// runner's env height), `None` without the curriculum.
+    pub fn lift_height_at(&self, cfg: &PpoConfig, env_steps: u64) -> Option<f32> {
+        cfg.lift_height_at(env_steps, self.base_lift_height)
     }
 
     /// The runner's state, for a checkpoint.
@@ -207,13 +243,17 @@ impl EnvRunner {
                     && state.lengths[e] <= self.episode_length
                     && state.actions[e].len() == state.steps[e] * ACTION_DIM
             })
-            && (state.noise.is_empty() || state.noise.len() == n * ACTION_DIM);
+            && (state.noise.is_empty() || state.noise.len() == n * ACTION_DIM)
+            && (state.lift_heights.is_empty()
+                || (state.lift_heights.len() == n
+                    && state.lift_heights.iter().all(|h| *h > 0.0 && h.is_finite())));
         if !ok {
             return Err(crate::TrainError::Shape {
                 what: "runner state",
                 message: format!(
                     "expected {n} envs with task ids below {}, steps <= lengths <= {}, \
-                     steps × {ACTION_DIM} actions each and no noise or {ACTION_DIM} values per env",
+                     steps × {ACTION_DIM} actions each, no noise or {ACTION_DIM} values per env \
+                     and no lift heights or a positive one per env",
                     set.tasks.len(),
                     self.episode_length
                 ),
@@ -221,6 +261,7 @@ impl EnvRunner {
         }
         let mask: Vec<bool> = state.steps.iter().map(|&s| s > 0).collect();
         self.state.task_ids.copy_from_slice(&state.task_ids);
+        self.state.lift_heights.clone_from(&state.lift_heights);
         self.reset_masked(&mask, set)?;
         let replayed: Vec<Result<f64>> = self
             .envs
@@ -281,9 +322,19 @@ impl EnvRunner {
     }
 
     /// Resets every env `e` with `mask[e]` to its task `self.state.task_ids[e]` of `set` (with its
-    /// geometry feature when the set has them) and zeroes its episode reward.
+    /// geometry feature when the set has them, and the lift height `self.state.lift_heights[e]`, or
+    /// the env config's without a curriculum) and zeroes its episode reward.
     fn reset_masked(&mut self, mask: &[bool], set: &TaskSet) -> Result<()> {
         let tasks: Vec<Task> = self.state.task_ids.iter().map(|&i| set.tasks[i]).collect();
+        for e in (0..mask.len()).filter(|&e| mask[e]) {
+            let h = self
+                .state
+                .lift_heights
+                .get(e)
+                .copied()
+                .unwrap_or(self.base_lift_height);
+            self.envs.env_mut(e).set_lift_height(h);
+        }
         self.envs
             .reset_where(mask, &tasks, &set.objects, &mut self.obs)?;
         for (e, &t) in self.state.task_ids.iter().enumerate() {
@@ -334,6 +385,12 @@ impl EnvRunner {
                 for e in (0..n).filter(|&e| mask[e]) {
                     self.state.task_ids[e] = rng.random_range(0..set.tasks.len());
                     self.state.lengths[e] = self.episode_length;
+                }
+                if let Some(h) = self.next_lift_height {
+                    self.state.lift_heights.resize(n, h);
+                    for e in (0..n).filter(|&e| mask[e]) {
+                        self.state.lift_heights[e] = h;
+                    }
                 }
                 if !self.state.started && cfg.desync_episodes {
                     for len in self.state.lengths.iter_mut() {
@@ -567,9 +624,30 @@ impl EnvRunner {
         set: &TaskSet,
         act: &mut StepActions<'_>,
     ) -> Result<EpisodeStats> {
+        Ok(self.evaluate_tasks_with(set, act)?.0)
+    }
+
+    /// [`EnvRunner::evaluate`], also returning each task's outcome (in task order).
+    pub fn evaluate_tasks(
+        &mut self,
+        policy: &mut dyn BatchPolicy,
+        set: &TaskSet,
+    ) -> Result<(EpisodeStats, Vec<TaskOutcome>)> {
+        self.evaluate_tasks_with(set, &mut |_, obs, _, actions| policy.act(obs, actions))
+    }
+
+    /// [`EnvRunner::evaluate_with`], also returning each task's outcome (in task order).
+    pub fn evaluate_tasks_with(
+        &mut self,
+        set: &TaskSet,
+        act: &mut StepActions<'_>,
+    ) -> Result<(EpisodeStats, Vec<TaskOutcome>)> {
         let n = self.len();
         let mut stats = EpisodeStats::default();
+        let mut outcomes = Vec::with_capacity(set.tasks.len());
         let mut actions = vec![0.0f32; n * ACTION_DIM];
+        // Evaluation lifts to the env config's target, whatever a curriculum trained toward.
+        self.state.lift_heights.clear();
         let all: Vec<usize> = (0..set.tasks.len()).collect();
         for chunk in all.chunks(n) {
             let ids: Vec<usize> = (0..n).map(|i| chunk[i.min(chunk.len() - 1)]).collect();
@@ -583,12 +661,16 @@ impl EnvRunner {
                 }
             }
             let live = chunk.len();
+            outcomes.extend(self.results[..live].iter().map(|r| TaskOutcome {
+                success: r.success,
+                sticky: r.succeeded,
+            }));
             stats.episodes += live;
             stats.successes += self.results[..live].iter().filter(|r| r.success).count();
             stats.sticky_successes += self.results[..live].iter().filter(|r| r.succeeded).count();
             stats.reward_sum += self.episode_reward[..live].iter().sum::<f64>();
             stats.env_steps += live * self.episode_length;
         }
-        Ok(stats)
+        Ok((stats, outcomes))
     }
 }

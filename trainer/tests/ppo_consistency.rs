@@ -224,3 +224,53 @@ fn root_and_finger_noise_correlations_act_on_their_own_channels() {
         "{e}"
     );
 }
+
+/// The lift-target curriculum (`ppo.lift_height_start`): the episodes a rollout starts lift toward
+/// the runner's current height (each env's in the runner state, its target that far above the
+/// settled object), while evaluation lifts to the env config's own 0.2 m.
+#[test]
+fn a_curriculum_lift_height_reaches_training_episodes_but_not_evaluation() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
+    let cfg = TrainConfig::from_toml_file(&path).unwrap();
+    let model = load_hand(&cfg).unwrap();
+    let set = cfg.tasks.build(Split::Train, "tiny").unwrap();
+    let (mut ac, _) = fresh_model(&cfg);
+    let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, model);
+    let mut buf = RolloutBuffer::new(cfg.ppo.rollout_steps, cfg.ppo.num_envs, OBS_DIM, ACTION_DIM);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let full = cfg.env.lift_height;
+    assert_eq!(full, 0.2);
+    let lifted = |runner: &EnvRunner, e: usize| {
+        let env = runner.envs().env(e);
+        env.target().z - env.world().unwrap().object_pose().translation.z
+    };
+    runner.set_lift_height(Some(0.08));
+    runner
+        .collect(&mut ac, &set, &mut buf, &mut rng, &cfg.ppo, faer::Par::Seq)
+        .unwrap();
+    assert_eq!(runner.state().lift_heights, vec![0.08; runner.len()]);
+    for e in 0..runner.len() {
+        assert_eq!(runner.envs().env(e).lift_height(), 0.08);
+        // The object has barely moved after a few steps: the target is ~8 cm above it.
+        let up = lifted(&runner, e);
+        assert!(
+            (up - 0.08).abs() < 0.03,
+            "env {e}: target {up} m above the object"
+        );
+    }
+    let mut seen = Vec::new();
+    runner
+        .evaluate_with(&set, &mut |envs, _, started, actions| {
+            if started[0] {
+                seen.extend((0..envs.len()).map(|e| envs.env(e).lift_height()));
+            }
+            actions.fill(0.0);
+            Ok(())
+        })
+        .unwrap();
+    assert!(
+        !seen.is_empty() && seen.iter().all(|&h| h == full),
+        "{seen:?}"
+    );
+    assert!(runner.state().lift_heights.is_empty());
+}

@@ -328,6 +328,59 @@ fn correlated_noise_training_killed_mid_episode_resumes_bit_identically() {
     );
 }
 
+/// The lift-target curriculum (`ppo.lift_height_start`, with desynchronised episodes so that envs
+/// start episodes at different heights and a checkpoint falls in mid-episode): each env's height is
+/// part of the checkpoint, a run killed there resumes to the uninterrupted weights and metrics, every
+/// iteration logs its height, and the curriculum changes what is learned.
+#[test]
+fn lift_curriculum_training_killed_mid_episode_resumes_bit_identically() {
+    use unidex_trainer::train::runner_file::{load_runner_state, runner_path};
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny();
+    cfg.ppo.num_envs = 8; // enough envs that their first episodes end in different iterations
+    cfg.ppo.lift_height_start = Some(0.05);
+    cfg.ppo.lift_ramp_steps = 4 * (cfg.ppo.num_envs * cfg.ppo.rollout_steps) as u64;
+    cfg.ppo.desync_episodes = true;
+    cfg.train.iterations = 9;
+    cfg.train.checkpoint_every = 3;
+    cfg.train.keep_checkpoints = 3; // iteration 3's, in mid-ramp, is read below
+    cfg.validate("ramp").unwrap();
+    let full = dir.path().join("full");
+    train_ppo(&cfg, &full, false, None, &mut Quiet).unwrap();
+    let first = RunDir::new(&full).checkpoint_path(3);
+    let state = load_runner_state(&runner_path(&first)).unwrap();
+    assert_eq!(state.lift_heights.len(), cfg.ppo.num_envs);
+    let h = &state.lift_heights;
+    assert!(
+        h.iter().all(|&x| (0.05..=0.2).contains(&x)) && h.windows(2).any(|w| w[0] != w[1]),
+        "{h:?}"
+    );
+    let logged: Vec<f64> = RunDir::new(&full)
+        .read_metrics()
+        .unwrap()
+        .iter()
+        .map(|m| m["lift_height"].as_f64().unwrap())
+        .collect();
+    assert_eq!(logged.len(), 9);
+    assert!(
+        (logged[0] - 0.05).abs() < 1e-6 && (logged[8] - 0.2).abs() < 1e-6,
+        "{logged:?}"
+    );
+    assert!(logged.windows(2).all(|w| w[0] <= w[1]), "{logged:?}");
+
+    let part = dir.path().join("part");
+    train_ppo(&cfg, &part, false, Some(5), &mut Quiet).unwrap();
+    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
+    assert_eq!(weights_hash(&full), weights_hash(&part));
+    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
+    let mut plain = cfg.clone();
+    plain.ppo.lift_height_start = None;
+    plain.ppo.lift_ramp_steps = 0;
+    let p = dir.path().join("plain");
+    train_ppo(&plain, &p, false, None, &mut Quiet).unwrap();
+    assert_ne!(weights_hash(&full), weights_hash(&p));
+}
+
 /// Value normalisation (`ppo.normalize_value`): the return statistics are part of the checkpoint
 /// (`state.json`), a stopped run resumes to the uninterrupted weights and metrics, and the option
 /// changes what is learned.

@@ -95,6 +95,22 @@ pub struct PpoConfig {
     /// code does; afterwards every env resets on its own when its episode ends. Default false
     /// (all envs reset together).
     pub desync_episodes: bool,
+    /// Lift-target curriculum (not in the papers or the released code): when set, an episode that
+    /// starts after `s` env steps of this run lifts toward a target `h(s)` above the object's settled
+    /// height, `h(s) = h₀ + (h₁ − h₀)·min(1, s / lift_ramp_steps)` with `h₀` this value (m) and `h₁`
+    /// the env's `lift_height` (0.2 m). Reward and training success read the episode's own target,
+    /// so early in the ramp a grasp that lifts a few centimetres already earns the released
+    /// reward's bonus (`d_goal ≤ λ₀`); evaluation always uses `h₁`. Expected `0 < h₀`. Default unset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lift_height_start: Option<f32>,
+    /// Env steps (summed over envs) over which the lift target rises from `lift_height_start` to
+    /// the env's `lift_height`. Expected > 0 when `lift_height_start` is set. Default 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub lift_ramp_steps: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 impl Default for PpoConfig {
@@ -126,6 +142,8 @@ impl Default for PpoConfig {
             clip_actions: 1.0,
             hidden: vec![1024, 1024, 512, 512],
             desync_episodes: false,
+            lift_height_start: None,
+            lift_ramp_steps: 0,
         }
     }
 }
@@ -135,6 +153,16 @@ impl Default for PpoConfig {
 pub const MAX_BATCH: usize = 1 << 24;
 
 impl PpoConfig {
+    /// The lift target (m above the settled object) of an episode that starts after `env_steps`
+    /// env steps, with the env's own target `full` (m): `None` without the lift-target curriculum
+    /// (every episode then uses `full`), else `h(s)` of [`PpoConfig::lift_height_start`] (in `f64`,
+    /// so every machine computes the same bits).
+    pub fn lift_height_at(&self, env_steps: u64, full: f32) -> Option<f32> {
+        let h0 = self.lift_height_start? as f64;
+        let f = (env_steps as f64 / self.lift_ramp_steps.max(1) as f64).min(1.0);
+        Some((h0 + (full as f64 - h0) * f) as f32)
+    }
+
     /// Checks value ranges; errors name the field.
     pub fn validate(&self, source_name: &str) -> Result<()> {
         let bad = |field: &str, message: &str| {
@@ -170,6 +198,24 @@ impl PpoConfig {
                 "root_init_std",
                 "expected a positive, finite standard deviation",
             );
+        }
+        match self.lift_height_start {
+            Some(h) if !(h > 0.0 && h.is_finite()) => {
+                return bad("lift_height_start", "expected a positive height in metres")
+            }
+            Some(_) if self.lift_ramp_steps == 0 => {
+                return bad(
+                    "lift_ramp_steps",
+                    "expected a positive number of env steps with lift_height_start",
+                )
+            }
+            None if self.lift_ramp_steps > 0 => {
+                return bad(
+                    "lift_ramp_steps",
+                    "has no effect without lift_height_start (the ramp's first height)",
+                )
+            }
+            _ => {}
         }
         if !(self.bounds_loss_coef >= 0.0 && self.bounds_loss_coef.is_finite()) {
             return bad("bounds_loss_coef", "expected a finite weight >= 0");
@@ -223,5 +269,35 @@ mod tests {
             assert!(e.contains("ppo.num_envs") && e.contains("c.toml"), "{e}");
         }
         assert!(PpoConfig::default().validate("c.toml").is_ok());
+    }
+
+    #[test]
+    fn the_lift_ramp_rises_linearly_to_the_env_target_and_bad_settings_name_their_field() {
+        let cfg = PpoConfig {
+            lift_height_start: Some(0.08),
+            lift_ramp_steps: 1000,
+            ..PpoConfig::default()
+        };
+        assert!(cfg.validate("c.toml").is_ok());
+        assert_eq!(PpoConfig::default().lift_height_at(500, 0.2), None);
+        assert_eq!(cfg.lift_height_at(0, 0.2), Some(0.08));
+        let mid = cfg.lift_height_at(500, 0.2).unwrap();
+        assert!((mid - 0.14).abs() < 1e-6, "{mid}");
+        assert_eq!(cfg.lift_height_at(1000, 0.2), Some(0.2));
+        assert_eq!(cfg.lift_height_at(5000, 0.2), Some(0.2));
+        for (start, steps, field) in [
+            (Some(0.0), 1000, "ppo.lift_height_start"),
+            (Some(f32::NAN), 1000, "ppo.lift_height_start"),
+            (Some(0.08), 0, "ppo.lift_ramp_steps"),
+            (None, 1000, "ppo.lift_ramp_steps"),
+        ] {
+            let bad = PpoConfig {
+                lift_height_start: start,
+                lift_ramp_steps: steps,
+                ..PpoConfig::default()
+            };
+            let e = bad.validate("c.toml").unwrap_err().to_string();
+            assert!(e.contains(field) && e.contains("c.toml"), "{e}");
+        }
     }
 }

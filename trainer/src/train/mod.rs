@@ -14,9 +14,9 @@ pub use geometry_stage::{
     task_features, GeometryConfig,
 };
 pub use ppo_run::{
-    eval_markdown, evaluate_splits, fresh_model, load_hand, log_iteration, par_for, ppo_iteration,
-    save_ppo_checkpoint, train_ppo, with_threads, IterationMetrics, PpoClock, Progress, Quiet,
-    SplitResult, TrainSummary,
+    category_rows, eval_markdown, evaluate_splits, fresh_model, load_hand, log_iteration, par_for,
+    ppo_iteration, save_ppo_checkpoint, train_ppo, with_threads, CategoryResult, IterationMetrics,
+    PpoClock, Progress, Quiet, SplitResult, TrainSummary,
 };
 pub use run_dir::{RunDir, TrainState};
 pub use teacher::Teacher;

@@ -19,7 +19,7 @@ use super::runner_file::{restore_runner_from, save_runner_into};
 use super::TrainConfig;
 use crate::nn::Adam;
 use crate::ppo::{ppo_update, ActorCritic, PpoConfig, RolloutBuffer, UpdateStats};
-use crate::runner::{EnvRunner, EpisodeStats, MeanAction};
+use crate::runner::{EnvRunner, EpisodeStats, MeanAction, TaskOutcome};
 use crate::tasks::{split_name, TaskSet, EVAL_SPLITS};
 use crate::{Result, TrainError};
 
@@ -50,6 +50,10 @@ pub struct IterationMetrics {
     pub policy_s: f64,
     /// Seconds spent in the PPO update (advantages and minibatch epochs; informational).
     pub update_s: f64,
+    /// The lift height (m) of the episodes this rollout started, with the lift-target curriculum
+    /// (`ppo.lift_height_start`); absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lift_height: Option<f32>,
 }
 
 /// Receives progress (the CLI draws a progress bar; tests ignore it).
@@ -86,6 +90,49 @@ pub struct SplitResult {
     pub sticky_success_rate: f64,
     /// Mean episode reward.
     pub mean_reward: f64,
+    /// The same counts per object category, by name (empty in files written before they were
+    /// recorded, and for the students' evaluations).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub categories: Vec<CategoryResult>,
+}
+
+/// One object category's episodes within an evaluated split.
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+pub struct CategoryResult {
+    /// Category name (`box`, `mug`, …; user meshes have their own).
+    pub category: String,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Of those, successful at the last step.
+    pub successes: usize,
+    /// Of those, successful at some step (sticky).
+    pub sticky_successes: usize,
+}
+
+impl CategoryResult {
+    /// `successes / episodes` (0 without episodes).
+    pub fn success_rate(&self) -> f64 {
+        self.successes as f64 / self.episodes.max(1) as f64
+    }
+}
+
+/// Groups `outcomes` (one per task of `set`, in task order) by the category of each task's
+/// object, in category-name order.
+pub fn category_rows(set: &TaskSet, outcomes: &[TaskOutcome]) -> Vec<CategoryResult> {
+    let mut by: std::collections::BTreeMap<&str, CategoryResult> = Default::default();
+    for (task, o) in set.tasks.iter().zip(outcomes) {
+        let name = set.objects[task.object].category.as_str();
+        let row = by.entry(name).or_insert_with(|| CategoryResult {
+            category: name.to_string(),
+            episodes: 0,
+            successes: 0,
+            sticky_successes: 0,
+        });
+        row.episodes += 1;
+        row.successes += o.success as usize;
+        row.sticky_successes += o.sticky as usize;
+    }
+    by.into_values().collect()
 }
 
 /// What a finished run reports.
@@ -177,6 +224,8 @@ pub fn ppo_iteration(
     par: Par,
 ) -> Result<IterationMetrics> {
     let t0 = Instant::now();
+    let lift_height = runner.lift_height_at(cfg, clock.env_steps);
+    runner.set_lift_height(lift_height);
     let st: EpisodeStats = runner.collect(ac, set, buf, rng, cfg, par)?;
     let step_reward = buf.rewards.iter().map(|&r| r as f64).sum::<f64>() / buf.rewards.len() as f64;
     let t_update = Instant::now();
@@ -198,6 +247,7 @@ pub fn ppo_iteration(
         sim_s: st.sim_s,
         policy_s: st.policy_s,
         update_s,
+        lift_height,
     })
 }
 
@@ -450,7 +500,7 @@ pub fn evaluate_splits(
             set.features = Some(super::task_features(ae, cfg, model.clone(), &set, par)?);
         }
         let mut runner = EnvRunner::new(n.min(set.tasks.len()), &cfg.env, model.clone());
-        let st = runner.evaluate(&mut MeanAction { ac, par }, &set)?;
+        let (st, outcomes) = runner.evaluate_tasks(&mut MeanAction { ac, par }, &set)?;
         out.push(SplitResult {
             split: split_name(split).into(),
             episodes: st.episodes,
@@ -459,6 +509,7 @@ pub fn evaluate_splits(
             sticky_successes: st.sticky_successes,
             sticky_success_rate: st.sticky_success_rate(),
             mean_reward: st.mean_reward(),
+            categories: category_rows(&set, &outcomes),
         });
     }
     Ok(out)
@@ -487,6 +538,28 @@ pub fn eval_markdown(eval: &[SplitResult]) -> String {
         "\nsuccess: the object within λ_0 of its lift target at the last step (the figure \
          reported); sticky: within λ_0 at some step of the episode (the released code's success).\n",
     );
+    if eval.iter().any(|r| !r.categories.is_empty()) {
+        s.push_str(
+            "\n| split | category | episodes | success (last step) | sticky (any step) |\n\
+             |---|---|---:|---:|---:|\n",
+        );
+        for r in eval {
+            for c in &r.categories {
+                s.push_str(&format!(
+                    "| {} | {} | {} | {:.1}% ({}/{}) | {:.1}% ({}/{}) |\n",
+                    r.split,
+                    c.category,
+                    c.episodes,
+                    100.0 * c.success_rate(),
+                    c.successes,
+                    c.episodes,
+                    100.0 * c.sticky_successes as f64 / c.episodes.max(1) as f64,
+                    c.sticky_successes,
+                    c.episodes
+                ));
+            }
+        }
+    }
     s
 }
 

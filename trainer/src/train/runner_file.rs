@@ -50,6 +50,11 @@ pub fn save_runner_state(path: &Path, state: &RunnerState) -> Result<()> {
         .flat_map(|v| v.to_le_bytes())
         .collect();
     let noise: Vec<u8> = state.noise.iter().flat_map(|v| v.to_le_bytes()).collect();
+    let heights: Vec<u8> = state
+        .lift_heights
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
     let n = state.task_ids.len();
     let mut tensors = vec![
         ("task_ids", view(Dtype::I64, vec![n], &ids)),
@@ -63,6 +68,13 @@ pub fn save_runner_state(path: &Path, state: &RunnerState) -> Result<()> {
     // Only runs with correlated exploration noise have one (the files of the others are unchanged).
     if !noise.is_empty() {
         tensors.push(("noise", view(Dtype::F32, vec![noise.len() / 4], &noise)));
+    }
+    // Only runs with the lift-target curriculum have them.
+    if !heights.is_empty() {
+        tensors.push((
+            "lift_heights",
+            view(Dtype::F32, vec![heights.len() / 4], &heights),
+        ));
     }
     let meta = BTreeMap::from([
         ("format".to_string(), RUNNER_FORMAT.to_string()),
@@ -133,7 +145,19 @@ pub fn load_runner_state(path: &Path) -> Result<RunnerState> {
     } else {
         Vec::new()
     };
+    // Written only by runs with the lift-target curriculum.
+    let lift_heights = if st.tensor("lift_heights").is_ok() {
+        floats("lift_heights")?
+    } else {
+        Vec::new()
+    };
     let n = task_ids.len();
+    if !(lift_heights.is_empty() || lift_heights.len() == n) {
+        return Err(mismatch(format!(
+            "tensor lift_heights: {} values, expected one per env ({n})",
+            lift_heights.len()
+        )));
+    }
     if !(noise.is_empty() || noise.len() == n * ACTION_DIM) {
         return Err(mismatch(format!(
             "tensor noise: {} values, expected {n} envs × {ACTION_DIM}",
@@ -162,6 +186,7 @@ pub fn load_runner_state(path: &Path) -> Result<RunnerState> {
         steps,
         actions,
         noise,
+        lift_heights,
     })
 }
 
@@ -212,16 +237,26 @@ mod tests {
                     .collect(),
             ],
             noise: vec![],
+            lift_heights: vec![],
         };
-        // With correlated exploration noise the noise of every env round-trips too.
+        // With correlated exploration noise the noise of every env round-trips too, and with the
+        // lift-target curriculum each env's lift height.
         let noisy = RunnerState {
             noise: (0..3 * ACTION_DIM)
                 .map(|i| (i as f32 * 0.7).sin())
                 .collect(),
+            lift_heights: vec![0.08, 0.1312345, 0.2],
             ..state.clone()
         };
         save_runner_state(&path, &noisy).unwrap();
         assert_eq!(load_runner_state(&path).unwrap(), noisy);
+        let wrong = RunnerState {
+            lift_heights: vec![0.1],
+            ..state.clone()
+        };
+        save_runner_state(&path, &wrong).unwrap();
+        let e = load_runner_state(&path).unwrap_err().to_string();
+        assert!(e.contains("lift_heights") && e.contains(RUNNER_FILE), "{e}");
         save_runner_state(&path, &state).unwrap();
         assert_eq!(load_runner_state(&path).unwrap(), state);
         let bytes = std::fs::read(&path).unwrap();

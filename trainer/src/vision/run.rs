@@ -152,6 +152,7 @@ pub(crate) fn split_row(split: Split, st: &EpisodeStats) -> SplitResult {
         sticky_successes: st.sticky_successes,
         sticky_success_rate: st.sticky_success_rate(),
         mean_reward: st.mean_reward(),
+        categories: Vec::new(),
     }
 }
 

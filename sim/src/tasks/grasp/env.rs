@@ -167,6 +167,18 @@ impl GraspEnv {
         self.last_action
     }
 
+    /// Sets the lift height (m above the object's settled position) of the episodes that later
+    /// resets start; the running episode keeps its target. Call it between episodes only: the
+    /// object's rise is measured from `target − lift_height`.
+    pub fn set_lift_height(&mut self, h: f32) {
+        self.cfg.lift_height = h;
+    }
+
+    /// The lift height of this env's episodes (m above the settled object).
+    pub fn lift_height(&self) -> f32 {
+        self.cfg.lift_height
+    }
+
     /// The lift target (m).
     pub fn target(&self) -> Vector {
         self.target

@@ -216,6 +216,14 @@ enum Command {
         #[arg(long)]
         run: PathBuf,
     },
+    /// Write RUN/report/report.md with PNGs from a run folder alone: the learning curve (for a
+    /// pipeline, every stage's success and every generalist against the run's env steps), success
+    /// per split and per category, the clusters and their categories, env steps and wall time per stage
+    Report {
+        /// Run folder of `unidex train` (one PPO run or a pipeline).
+        #[arg(long)]
+        run: PathBuf,
+    },
     /// Quantise a run's policy to the runtime's int8 blob, with golden vectors beside it.
     Export {
         /// Run folder of `unidex train`.
@@ -437,6 +445,12 @@ fn main() -> Result<()> {
             rotations,
         } => train_cmd::eval(&run, checkpoint.as_deref(), rotations),
         Command::Plot { run } => train_cmd::plot(&run),
+        Command::Report { run } => {
+            let r = unidex_trainer::report::write_report(&run)
+                .with_context(|| format!("--run {}", run.display()))?;
+            println!("{} ({} images)", r.markdown.display(), r.images.len());
+            Ok(())
+        }
         Command::Goals {
             config,
             out,

@@ -23,6 +23,7 @@ pub mod nn;
 pub mod pipeline;
 pub mod plot;
 pub mod ppo;
+pub mod report;
 pub mod runner;
 pub mod runtime_policy;
 mod safetensors_bytes;

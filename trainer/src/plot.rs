@@ -254,3 +254,106 @@ pub fn distillation_curve(path: &Path, name: &str, metrics: &[serde_json::Value]
         ],
     )
 }
+
+/// One group of bars in [`plot_bars`]: its label and one value per series (percent).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BarGroup {
+    /// Label written under the group.
+    pub label: String,
+    /// One value (0-100 %) per series.
+    pub values: Vec<f64>,
+}
+
+/// Draws a grouped bar chart of percentages into a PNG at `path`: one group per entry of `groups`
+/// (its label under it), one bar per entry of `series` in each group (legend), each bar's value
+/// written above it; a value that is not finite draws no bar.
+pub fn plot_bars(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    series: &[&str],
+    groups: &[BarGroup],
+) -> Result<()> {
+    let text = register_font();
+    // Wide enough for every group's label (about 8 px a character at 14 px) and its bars.
+    let per_group = groups
+        .iter()
+        .map(|g| 8 * g.label.chars().count() + 20)
+        .max()
+        .unwrap_or(0)
+        .max(90 * series.len().max(1));
+    let width = (160 + per_group * groups.len()).clamp(640, 4000) as u32;
+    let root = BitMapBackend::new(path, (width, 480)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+    let colors = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
+    let n = groups.len().max(1) as f64;
+    let mut b = ChartBuilder::on(&root);
+    b.margin(12);
+    if text {
+        b.caption(title, ("sans-serif", 20)).y_label_area_size(60);
+    }
+    // y below 0 holds the group labels.
+    let mut chart = b
+        .build_cartesian_2d(0.0..n, -14.0..110.0)
+        .map_err(|e| plot_err(path, e))?;
+    let mut mesh = chart.configure_mesh();
+    mesh.disable_x_mesh().x_labels(0);
+    if text {
+        mesh.y_desc(y_label).y_label_formatter(&|v: &f64| {
+            if *v < 0.0 || *v > 100.0 {
+                String::new()
+            } else {
+                format!("{v:.0}")
+            }
+        });
+    } else {
+        mesh.y_labels(0);
+    }
+    mesh.draw().map_err(|e| plot_err(path, e))?;
+    let k = series.len().max(1) as f64;
+    let w = 0.8 / k;
+    for (j, (name, c)) in series.iter().zip(colors.iter().cycle()).enumerate() {
+        let c = *c;
+        let bars = groups.iter().enumerate().filter_map(|(i, g)| {
+            let v = *g.values.get(j).filter(|v| v.is_finite())?;
+            let x0 = i as f64 + 0.1 + j as f64 * w;
+            Some(Rectangle::new(
+                [(x0, 0.0), (x0 + w * 0.9, v)],
+                c.mix(0.7).filled(),
+            ))
+        });
+        let drawn = chart.draw_series(bars).map_err(|e| plot_err(path, e))?;
+        if text {
+            drawn
+                .label(name.to_string())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], c.filled()));
+            let values = groups.iter().enumerate().filter_map(|(i, g)| {
+                let v = *g.values.get(j).filter(|v| v.is_finite())?;
+                let x = i as f64 + 0.1 + (j as f64 + 0.1) * w;
+                Some(Text::new(
+                    format!("{v:.0}"),
+                    (x, v + 6.0),
+                    ("sans-serif", 13),
+                ))
+            });
+            chart.draw_series(values).map_err(|e| plot_err(path, e))?;
+        }
+    }
+    if text {
+        let labels = groups
+            .iter()
+            .enumerate()
+            .map(|(i, g)| Text::new(g.label.clone(), (i as f64 + 0.1, -4.0), ("sans-serif", 14)));
+        chart.draw_series(labels).map_err(|e| plot_err(path, e))?;
+        if series.len() > 1 {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| plot_err(path, e))?;
+        }
+    }
+    root.present().map_err(|e| plot_err(path, e))?;
+    Ok(())
+}

@@ -4,7 +4,9 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use unidex_sim::objects::{default_cache_dir, Category, LibraryConfig, ObjectLibrary, Split};
+use unidex_sim::objects::{
+    default_cache_dir, Category, LibraryConfig, ObjectLibrary, ObjectSpec, Split,
+};
 use unidex_sim::task::{task_grid, Task, TaskObject};
 
 use crate::{Result, TrainError};
@@ -143,8 +145,9 @@ impl TaskSetConfig {
         Ok(())
     }
 
-    /// Builds the objects and tasks of `split` (geometry from the on-disk cache where it exists).
-    pub fn build(&self, split: Split, source: &str) -> Result<TaskSet> {
+    /// The library's objects of `split` that this config uses, with the split's rotation count and
+    /// rotation seed (no geometry is built).
+    fn split_specs(&self, split: Split, source: &str) -> Result<(Vec<ObjectSpec>, usize, u64)> {
         let train_cats = categories(&self.categories, source, "tasks.categories")?;
         let unseen = categories(
             &self.eval_unseen_categories,
@@ -184,6 +187,12 @@ impl TaskSetConfig {
                 message: format!("no objects in split `{}`", split_name(split)),
             });
         }
+        Ok((specs, rotations, seed))
+    }
+
+    /// Builds the objects and tasks of `split` (geometry from the on-disk cache where it exists).
+    pub fn build(&self, split: Split, source: &str) -> Result<TaskSet> {
+        let (specs, rotations, seed) = self.split_specs(split, source)?;
         let cache = default_cache_dir();
         let objects = specs
             .iter()
@@ -195,6 +204,16 @@ impl TaskSetConfig {
             tasks,
             features: None,
         })
+    }
+
+    /// The category name of each task of [`TaskSetConfig::build`]`(split)`, in task order, without
+    /// building any geometry (for reports on a finished run).
+    pub fn task_categories(&self, split: Split, source: &str) -> Result<Vec<String>> {
+        let (specs, rotations, seed) = self.split_specs(split, source)?;
+        Ok(task_grid(specs.len(), rotations, seed)
+            .iter()
+            .map(|t| specs[t.object].category_name.clone())
+            .collect())
     }
 
     /// The evaluation task set of `split`: the split's tasks (for `Train`, [`Self::train_eval`]),

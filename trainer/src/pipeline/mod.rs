@@ -56,3 +56,6 @@ pub use run::{
     init_pipeline, ready_stages, run_pipeline, run_stage, PipelineOptions, PipelineSummary,
 };
 pub use stage_seed::stage_seed;
+
+pub(crate) use clustering_stage::load_assignment;
+pub(crate) use stage_env::stages_dir;

@@ -148,6 +148,30 @@ pub fn goals(config: Option<&Path>, out: &Path, objects_per_category: Option<usi
     Ok(())
 }
 
+/// Runs `unidex goal-clusters`: the goals of `config` clustered into `out`; prints `clusters.md`.
+pub fn goal_clusters(config: &Path, out: &Path) -> Result<()> {
+    use unidex_trainer::fpm::{write_goal_clusters, GoalClusterConfig};
+    let cfg = GoalClusterConfig::from_toml_file(config)?;
+    let env = EnvConfig::default();
+    let urdf = asset_path(&env.hand_urdf);
+    let urdf_text = std::fs::read_to_string(&urdf)
+        .with_context(|| format!("reading hand URDF {}", urdf.display()))?;
+    let model = HandModel::from_urdf_str(&urdf_text, &urdf)?;
+    let t0 = Instant::now();
+    write_goal_clusters(&cfg, &config.display().to_string(), &model, out)?;
+    print!(
+        "{}",
+        std::fs::read_to_string(out.join("clusters.md"))
+            .with_context(|| format!("reading {}", out.join("clusters.md").display()))?
+    );
+    println!(
+        "\n{:.0} s; written to {}",
+        t0.elapsed().as_secs_f64(),
+        out.display()
+    );
+    Ok(())
+}
+
 fn write_atomic(path: &Path, text: &str) -> Result<()> {
     let tmp = path.with_extension("tmp");
     std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;

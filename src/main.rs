@@ -197,6 +197,18 @@ enum Command {
         #[arg(long)]
         objects_per_category: Option<usize>,
     },
+    /// Cluster synthesised goals (`unidex goals`) for the UniDexFPM experts: hand + object clouds at
+    /// each goal, the point-cloud autoencoder, K-Means (clusters.json, assignment.json,
+    /// encoder.safetensors, clusters.md in --out)
+    GoalClusters {
+        /// Clustering config (TOML: goals, library_seed, n_clusters, seed, [ae]), e.g.
+        /// assets/configs/goal-clusters.toml.
+        #[arg(long)]
+        config: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Train one UniDexFPM PPO expert on synthesised goals (`unidex goals`) and evaluate its mean
     /// action (metrics.jsonl, eval.json, learning_curve.png in --out).
     Fpm {
@@ -456,6 +468,7 @@ fn main() -> Result<()> {
             out,
             objects_per_category,
         } => goals_cmd::goals(config.as_deref(), &out, objects_per_category),
+        Command::GoalClusters { config, out } => goals_cmd::goal_clusters(&config, &out),
         Command::Fpm {
             config,
             out,

@@ -160,3 +160,108 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("another config"));
 }
+
+/// Goal clustering (issue 15) on the smoke goals: every goal gets a cluster (the training goals
+/// fill every cluster), a second run writes the same files, and an expert trained on one cluster
+/// sees only that cluster's training goals; a cluster beyond the assignment is refused by name.
+#[test]
+fn goal_clusters_then_an_expert_on_one_cluster() {
+    let dir = tempfile::tempdir().unwrap();
+    let goals = dir.path().join("goals");
+    run_ok(
+        unidex()
+            .args(["goals", "--config"])
+            .arg(config("tiny-fpm-goals.toml"))
+            .arg("--out")
+            .arg(&goals),
+    );
+    let goals_json = goals.join("goals.json").display().to_string();
+    let text = std::fs::read_to_string(config("tiny-goal-clusters.toml"))
+        .unwrap()
+        .replace(
+            "goals = \"runs/tiny-goals/goals.json\"",
+            &format!("goals = {goals_json:?}"),
+        );
+    let cfg = dir.path().join("clusters.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let cluster = |name: &str| {
+        let out = dir.path().join(name);
+        let printed = run_ok(
+            unidex()
+                .args(["goal-clusters", "--config"])
+                .arg(&cfg)
+                .arg("--out")
+                .arg(&out),
+        );
+        assert!(
+            printed.contains("| cluster | training goals |"),
+            "{printed}"
+        );
+        out
+    };
+    let (a, b) = (cluster("a"), cluster("b"));
+    for f in [
+        "assignment.json",
+        "clusters.json",
+        "clusters.md",
+        "encoder.safetensors",
+    ] {
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f} differs between two runs"
+        );
+    }
+    let assignment: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("assignment.json")).unwrap()).unwrap();
+    let clusters: Vec<u64> = assignment["cluster"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_u64().unwrap())
+        .collect();
+    let all: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(goals.join("goals.json")).unwrap()).unwrap();
+    assert_eq!(clusters.len(), all.len());
+    let train_in = |k: u64| {
+        all.iter()
+            .zip(&clusters)
+            .filter(|(g, &c)| g["split"] == "train" && c == k)
+            .count()
+    };
+    assert!(train_in(0) > 0 && train_in(1) > 0, "{clusters:?}");
+
+    // An expert on cluster 0 evaluates exactly that cluster's training goals.
+    let expert = std::fs::read_to_string(config("tiny-fpm.toml"))
+        .unwrap()
+        .replace(
+            "goals = \"runs/tiny-goals/goals.json\"",
+            &format!(
+                "goals = {goals_json:?}\nclusters = {:?}\ncluster = 0",
+                a.join("assignment.json").display().to_string()
+            ),
+        );
+    let ecfg = dir.path().join("expert.toml");
+    std::fs::write(&ecfg, &expert).unwrap();
+    let run = dir.path().join("expert");
+    run_ok(
+        unidex()
+            .args(["fpm", "--config"])
+            .arg(&ecfg)
+            .arg("--out")
+            .arg(&run),
+    );
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(eval["episodes"], train_in(0) as u64, "{eval}");
+    std::fs::write(&ecfg, expert.replace("cluster = 0", "cluster = 5")).unwrap();
+    let out = unidex()
+        .args(["fpm", "--config"])
+        .arg(&ecfg)
+        .arg("--out")
+        .arg(dir.path().join("bad"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("cluster"), "{err}");
+}

@@ -169,3 +169,41 @@ fn a_bad_goal_config_names_its_field() {
         assert!(e.contains(field) && e.contains("[goals]"), "{e}");
     }
 }
+
+/// The cloud of a goal grasp (for the goal clustering) holds the hand and the object: points near
+/// the palm and points around the object's position in the palm frame; it is the same bits every
+/// time, and another goal gives another cloud.
+#[test]
+fn a_goal_cloud_sees_the_hand_and_the_object_in_the_palm_frame_deterministically() {
+    use unidex_sim::task::TaskObject;
+    use unidex_sim::tasks::fpm::goal_cloud;
+    use unidex_sim::{VisionConfig, VisionScratch};
+    let model = common::model();
+    let s = synth(&model, small());
+    let sp = spec(Category::Box);
+    let out = s.synthesize(&sp, &sp.geometry(None).unwrap()).unwrap();
+    assert!(out.goals.len() >= 2, "{:?}", out.stats);
+    let object = TaskObject::from_spec(&sp, None).unwrap();
+    let vision = VisionConfig::default();
+    let mut scratch = VisionScratch::default();
+    let physics = PhysicsConfig::default();
+    let mut cloud =
+        |g| goal_cloud(&model, &physics, &object, g, &vision, 256, &mut scratch).unwrap();
+    let (a, b) = (cloud(&out.goals[0]), cloud(&out.goals[1]));
+    assert_eq!(a.len(), 256 * 3);
+    assert_eq!(a, cloud(&out.goals[0]), "same goal, same bits");
+    assert_ne!(a, b, "another goal, another cloud");
+    let pts: Vec<[f32; 3]> = a.chunks(3).map(|p| [p[0], p[1], p[2]]).collect();
+    let dist = |p: &[f32; 3], q: [f32; 3]| {
+        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+    };
+    let centre = out.goals[0].grasp.position;
+    let near_palm = pts.iter().filter(|p| dist(p, [0.0; 3]) < 0.06).count();
+    let near_object = pts.iter().filter(|p| dist(p, centre) < 0.06).count();
+    assert!(
+        near_palm > 10 && near_object > 10,
+        "{near_palm} / {near_object} of 256"
+    );
+    let extent = pts.iter().map(|p| dist(p, [0.0; 3])).fold(0.0f32, f32::max);
+    assert!(extent < 0.4, "a point {extent} m from the palm");
+}

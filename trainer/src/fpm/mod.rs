@@ -2,10 +2,16 @@
 //! `unidex_sim::tasks::fpm`, trained with the grasping trainer's PPO core.
 //!
 //! - [`expert`]: the batched FPM rollout, one PPO iteration, and the mean-action evaluation.
+//! - [`goal_clusters`]: `unidex goal-clusters` — the goals' hand + object clouds, the autoencoder,
+//!   K-Means into the experts' clusters.
 //! - [`run`]: `unidex fpm` — one expert on a set of synthesised goals, its metrics and evaluation.
 
 pub mod expert;
+pub mod goal_clusters;
 pub mod run;
 
 pub use expert::{fpm_iteration, FpmIteration, FpmRunner, FpmRunnerState, FpmTask};
+pub use goal_clusters::{
+    cluster_goals, load_goals, write_goal_clusters, GoalAssignment, GoalClusterConfig, GoalClusters,
+};
 pub use run::{load_tasks, run_fpm, FpmConfig};

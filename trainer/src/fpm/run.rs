@@ -49,6 +49,13 @@ pub struct FpmConfig {
     /// Objects whose training-split goals are used (instance names); empty: every object's.
     #[serde(default)]
     pub objects: Vec<String>,
+    /// `assignment.json` of `unidex goal-clusters` on these goals; with `cluster`, only that
+    /// cluster's training goals are used: one expert of the mixture. Default unset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clusters: Option<PathBuf>,
+    /// The goal cluster this expert trains on (needs `clusters`). Default unset (every cluster).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cluster: Option<usize>,
     /// At most this many goals, the first of the file after the filter (0: all).
     #[serde(default)]
     pub max_goals: usize,
@@ -109,6 +116,13 @@ impl FpmConfig {
         if cfg.iterations == 0 {
             return Err(bad(source, "iterations", "expected at least 1".into()));
         }
+        if cfg.clusters.is_some() != cfg.cluster.is_some() {
+            return Err(bad(
+                source,
+                "cluster",
+                "expected both `clusters` (an assignment.json) and `cluster`, or neither".into(),
+            ));
+        }
         cfg.ppo.validate(source)?;
         cfg.env.validate()?;
         Ok(cfg)
@@ -125,8 +139,24 @@ pub fn load_tasks(cfg: &FpmConfig, source: &str) -> Result<Vec<FpmTask>> {
         path: cfg.goals.clone(),
         message: format!("not a goals.json of `unidex goals`: {e}"),
     })?;
+    let in_cluster: Vec<bool> = match (&cfg.clusters, cfg.cluster) {
+        (Some(path), Some(k)) => {
+            let a = super::GoalAssignment::load(path, goals.len())?;
+            if k >= a.n_clusters {
+                return Err(bad(
+                    source,
+                    "cluster",
+                    format!("cluster {k} of the {} in {}", a.n_clusters, path.display()),
+                ));
+            }
+            a.cluster.iter().map(|&c| c == k).collect()
+        }
+        _ => vec![true; goals.len()],
+    };
     let mut goals: Vec<Goal> = goals
         .into_iter()
+        .zip(in_cluster)
+        .filter_map(|(g, keep)| keep.then_some(g))
         .filter(|g| g.split == Split::Train)
         .filter(|g| cfg.objects.is_empty() || cfg.objects.contains(&g.object))
         .collect();

@@ -5,18 +5,21 @@
 //! - [`env`]: the arm + hand environment (DLS IK wrist action, servoed arm, 30 Hz, 300 steps).
 //! - [`observation`]: the teacher observation (Table I on this 26-joint rig: 200 values).
 //! - [`parts`]: the functional parts of each procedural category, where goal grasps go.
+//! - [`goal_cloud`]: the hand + object point cloud of a goal grasp, for the goal clustering.
 //! - [`goals`]: goal synthesis (approach, close, force-closure check, gravity hold test) and its
 //!   on-disk cache.
 //! - [`reward`]: the goal errors φ_p, φ_θ, φ_j (eqs. 2-4), the success test, the mutual reward
 //!   (eqs. 5-8) and the PPO-Sum baseline.
 
 pub mod env;
+pub mod goal_cloud;
 pub mod goals;
 pub mod observation;
 pub mod parts;
 pub mod reward;
 
 pub use env::{FpmEnv, FpmEnvConfig, FpmStep};
+pub use goal_cloud::{goal_cloud, GOAL_RENDER_WRIST};
 pub use goals::{Goal, GoalConfig, GoalSynthesis, ObjectGoals, SynthesisStats};
 pub use observation::{FPM_ACTION_DIM, FPM_OBS_DIM, RIG_JOINTS};
 pub use parts::{functional_parts, FunctionalPart, Region};

@@ -9,6 +9,7 @@ mod export_cmd;
 mod goals_cmd;
 mod policy_load;
 mod probe_cmd;
+mod sil_cmd;
 mod train_cmd;
 mod vision_cmd;
 
@@ -83,6 +84,36 @@ enum Command {
         /// foxglove.PointCloud); needs --record.
         #[arg(long, requires = "record")]
         record_points: bool,
+    },
+    /// Software in the loop: an exported blob run by the runtime controller at 1 kHz on a simulated
+    /// clock, driving the simulated hand (observations at the env rate, the policy at its rate, the
+    /// safety layer every tick), with injected faults; the ticks go to the recorded MCAP
+    Sil {
+        /// Exported blob (`policy.udx`, with `policy.run.toml` beside it for its env); default: the
+        /// shipped policy.
+        #[arg(long)]
+        policy: Option<String>,
+        /// Episodes.
+        #[arg(long, default_value_t = 3)]
+        episodes: usize,
+        /// Seed for task sampling.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Object categories (comma separated).
+        #[arg(long, default_value = "box")]
+        categories: String,
+        /// A fault in every episode, `KIND@STEP[+N]` (repeatable): drop@60+10 (10 sensor samples
+        /// lost), stale@60 (out-of-order stamp), nan@60, range@60 (value out of range), late@60+80
+        /// (a tick 80 ms late), back@60 (the clock goes back 5 ms).
+        #[arg(long)]
+        fault: Vec<String>,
+        /// Clear a latched fault after this many clean sensor samples (default: stay latched, the
+        /// controller holds, then ramps to the safe pose).
+        #[arg(long)]
+        recover_after: Option<usize>,
+        /// Record to this MCAP file (with several episodes: FILE-000.mcap, ...).
+        #[arg(long)]
+        record: Option<PathBuf>,
     },
     /// Train a state-based grasping policy: one PPO run, or with a `[pipeline]` config the GiGSL
     /// pipeline (checkpoints, metrics and evaluation in --out).
@@ -255,7 +286,7 @@ enum Command {
     },
 }
 
-fn episode_path(base: &Path, k: usize, n: usize) -> PathBuf {
+pub(crate) fn episode_path(base: &Path, k: usize, n: usize) -> PathBuf {
     if n == 1 {
         return base.to_path_buf();
     }
@@ -301,23 +332,13 @@ fn user_meshes(mesh: &[PathBuf], mesh_dir: Option<&Path>, scale: f32) -> Result<
         .collect())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn rollout(
-    policy: &str,
-    episodes: usize,
-    seed: u64,
+/// The training-split objects of the library of `seed` in `categories` (comma separated), or the
+/// user's meshes when there are any.
+pub(crate) fn training_pool(
     categories: &str,
-    record: Option<PathBuf>,
-    config: Option<PathBuf>,
+    seed: u64,
     meshes: Vec<UserMesh>,
-    record_points: bool,
-) -> Result<()> {
-    let mut loaded = policy_load::LoadedPolicy::load(policy, config.as_deref())?;
-    let cfg = loaded.env.clone();
-    let urdf = asset_path(&cfg.hand_urdf);
-    let urdf_text = std::fs::read_to_string(&urdf)
-        .with_context(|| format!("reading hand URDF {}", urdf.display()))?;
-    let model = Arc::new(HandModel::from_urdf_str(&urdf_text, &urdf)?);
+) -> Result<Vec<unidex_sim::objects::ObjectSpec>> {
     let cats: Vec<Category> = categories
         .split(',')
         .map(|c| {
@@ -340,17 +361,39 @@ fn rollout(
                 s.category.is_some_and(|c| cats.contains(&c))
             }
         })
+        .cloned()
         .collect();
     if pool.is_empty() {
         bail!("--categories {categories}: no training objects in these categories");
     }
+    Ok(pool)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn rollout(
+    policy: &str,
+    episodes: usize,
+    seed: u64,
+    categories: &str,
+    record: Option<PathBuf>,
+    config: Option<PathBuf>,
+    meshes: Vec<UserMesh>,
+    record_points: bool,
+) -> Result<()> {
+    let mut loaded = policy_load::LoadedPolicy::load(policy, config.as_deref())?;
+    let cfg = loaded.env.clone();
+    let urdf = asset_path(&cfg.hand_urdf);
+    let urdf_text = std::fs::read_to_string(&urdf)
+        .with_context(|| format!("reading hand URDF {}", urdf.display()))?;
+    let model = Arc::new(HandModel::from_urdf_str(&urdf_text, &urdf)?);
+    let pool = training_pool(categories, seed, meshes)?;
     let cache = unidex_sim::objects::default_cache_dir();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut env = GraspEnv::new(cfg, model.clone());
     let vision = record_points.then(VisionConfig::default);
     let mut ok = 0;
     for k in 0..episodes {
-        let spec = pool[rng.random_range(0..pool.len())];
+        let spec = &pool[rng.random_range(0..pool.len())];
         let object = TaskObject::from_spec(spec, Some(&cache))?;
         let task = Task::random(0, &mut rng);
         let path = record.as_ref().map(|r| episode_path(r, k, episodes));
@@ -425,6 +468,30 @@ fn main() -> Result<()> {
             out,
             resume,
         } => train_cmd::train(config.as_deref(), &out, resume),
+        Command::Sil {
+            policy,
+            episodes,
+            seed,
+            categories,
+            fault,
+            recover_after,
+            record,
+        } => {
+            if episodes == 0 {
+                bail!("--episodes must be at least 1");
+            }
+            let policy = policy.unwrap_or_else(|| demo_cmd::default_policy().display().to_string());
+            sil_cmd::sil(
+                &policy,
+                episodes,
+                seed,
+                &categories,
+                &fault,
+                recover_after,
+                record,
+            )
+            .map(|_| ())
+        }
         Command::Vision { config, out } => vision_cmd::vision(&config, &out),
         Command::Demos {
             policy,

@@ -107,6 +107,17 @@ impl LoadedPolicy {
         task: Task,
         model: Arc<HandModel>,
     ) -> Result<()> {
+        self.policy.z = self.task_z(object, task, model)?;
+        Ok(())
+    }
+
+    /// The geometry feature of `task` on `object` from the policy's encoder (`None` without one).
+    pub fn task_z(
+        &mut self,
+        object: &TaskObject,
+        task: Task,
+        model: Arc<HandModel>,
+    ) -> Result<Option<[f32; GEOMETRY_DIM]>> {
         if let (Some(ae), Some(run)) = (self.encoder.as_mut(), &self.run) {
             let one = unidex_trainer::tasks::TaskSet {
                 objects: vec![object.clone()],
@@ -120,8 +131,10 @@ impl LoadedPolicy {
                 &one,
                 unidex_trainer::train::par_for(1),
             )?;
-            self.policy.z = Some(z[..GEOMETRY_DIM].try_into().expect("GEOMETRY_DIM values"));
+            return Ok(Some(
+                z[..GEOMETRY_DIM].try_into().expect("GEOMETRY_DIM values"),
+            ));
         }
-        Ok(())
+        Ok(None)
     }
 }

@@ -18,6 +18,36 @@ pub trait Policy {
     fn act(&mut self, env: &GraspEnv, obs: &[f32; OBS_DIM], t: usize) -> [f32; ACTION_DIM];
     /// A short name for logs.
     fn name(&self) -> String;
+    /// Moves the messages the policy logged since the last call into `out` (e.g. the
+    /// software-in-the-loop host's per-tick commands and faults); a recording episode writes each on
+    /// its own MCAP channel. Default: none.
+    fn telemetry(&mut self, _out: &mut Vec<Telemetry>) {}
+}
+
+impl<P: Policy + ?Sized> Policy for Box<P> {
+    fn reset(&mut self, env: &GraspEnv) {
+        (**self).reset(env)
+    }
+    fn act(&mut self, env: &GraspEnv, obs: &[f32; OBS_DIM], t: usize) -> [f32; ACTION_DIM] {
+        (**self).act(env, obs, t)
+    }
+    fn name(&self) -> String {
+        (**self).name()
+    }
+    fn telemetry(&mut self, out: &mut Vec<Telemetry>) {
+        (**self).telemetry(out)
+    }
+}
+
+/// One message a policy logs beside the episode ([`Policy::telemetry`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Telemetry {
+    /// MCAP topic (one JSON channel per topic, created when first written).
+    pub topic: &'static str,
+    /// Log time (ns since the episode start).
+    pub log_time_ns: u64,
+    /// The message.
+    pub message: serde_json::Value,
 }
 
 impl Policy for ScriptedGrasp {
@@ -90,12 +120,18 @@ pub fn run_episode_with_points(
         steps: 0,
         final_object_z: 0.0,
     };
+    let mut telemetry = Vec::new();
     for t in 0..env.config().episode_length {
         let a = policy.act(env, &obs, t);
         let (r, o) = env.step(&a)?;
+        policy.telemetry(&mut telemetry);
         if let Some(rec) = rec.as_mut() {
             rec.record_step(env, &a, &r, &o)?;
+            for m in &telemetry {
+                rec.record_telemetry(m)?;
+            }
         }
+        telemetry.clear();
         obs = o;
         out.total_reward += r.reward.total;
         out.success = r.success;

@@ -27,6 +27,7 @@ pub mod report;
 pub mod runner;
 pub mod runtime_policy;
 mod safetensors_bytes;
+pub mod sil;
 pub mod tasks;
 pub mod train;
 pub mod vision;

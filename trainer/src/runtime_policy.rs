@@ -32,46 +32,79 @@ pub struct RuntimePolicy {
     pub fault: Option<Fault>,
 }
 
+/// The controller of an exported blob for an env at `control_hz`, ticking at `tick_hz` with the
+/// policy every `round(tick_hz / control_hz)` ticks, and the blob's action scaling (`scale`,
+/// `offset`: command = offset + scale · action). Its limits are the blob's joint limits with rate
+/// limits wide enough to pass any in-range policy target within one policy period (speed
+/// `2 · range · control_hz`, acceleration `4 · range · control_hz · tick_hz`). `bytes` are leaked for
+/// the life of the process: the controller borrows its blob.
+#[allow(clippy::type_complexity)]
+pub fn blob_controller(
+    bytes: Vec<u8>,
+    source: &str,
+    control_hz: f32,
+    tick_hz: u32,
+) -> Result<(
+    Box<Controller<'static, ACTION_DIM, MAX_WIDTH>>,
+    [f32; ACTION_DIM],
+    [f32; ACTION_DIM],
+)> {
+    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+    let blob = PolicyBlob::parse(bytes).map_err(|e| TrainError::RunDir {
+        path: source.into(),
+        message: format!("not a valid policy blob: {e:?}"),
+    })?;
+    if blob.n_obs() != OBS_DIM || blob.n_act() != ACTION_DIM {
+        return Err(TrainError::RunDir {
+            path: source.into(),
+            message: format!(
+                "policy maps {} observations to {} actions; the grasping env needs {OBS_DIM} → {ACTION_DIM}",
+                blob.n_obs(),
+                blob.n_act()
+            ),
+        });
+    }
+    let (mut lo, mut hi) = ([0.0f32; ACTION_DIM], [0.0f32; ACTION_DIM]);
+    let (mut scale, mut offset) = ([0.0f32; ACTION_DIM], [0.0f32; ACTION_DIM]);
+    for j in 0..ACTION_DIM {
+        (lo[j], hi[j]) = blob.joint_limits(j);
+        (scale[j], offset[j]) = blob.action_scaling(j);
+    }
+    let hz = control_hz.round().max(1.0) as u32;
+    let tick_hz = tick_hz.max(hz);
+    let (mut vel, mut acc) = ([0.0f32; ACTION_DIM], [0.0f32; ACTION_DIM]);
+    for j in 0..ACTION_DIM {
+        let range = (hi[j] - lo[j]).max(1e-6);
+        vel[j] = 2.0 * range * hz as f32;
+        // The integer product first: with tick_hz = control_hz these are the bits of the
+        // one-tick-per-step rollout's limits (`4 · range · hz²`).
+        acc[j] = 4.0 * range * (hz * tick_hz) as f32;
+    }
+    let limits = SafetyLimits::new(lo, hi, vel, acc);
+    let mut controller = Box::new(Controller::new(ControllerConfig::new(tick_hz, hz), limits));
+    controller
+        .load_policy(blob)
+        .map_err(|(e, _)| TrainError::RunDir {
+            path: source.into(),
+            message: format!("the runtime refused the policy: {e:?}"),
+        })?;
+    Ok((controller, scale, offset))
+}
+
+/// The controller's start pose for `env` just after a reset: the env's initial action mapped to
+/// commands.
+pub fn start_pose(env: &GraspEnv) -> [f32; ACTION_DIM] {
+    let s = action_scaling(env.config(), env.model());
+    let a0 = env.last_action();
+    std::array::from_fn(|j| s[1][j] + s[0][j] * a0[j])
+}
+
 impl RuntimePolicy {
     /// Parses `bytes` (leaked for the life of the process: the controller borrows its blob) and builds
-    /// a controller for an env with `control_hz`.
+    /// a controller for an env with `control_hz` that ticks once per env step.
     pub fn new(bytes: Vec<u8>, source: &str, control_hz: f32) -> Result<Self> {
-        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-        let blob = PolicyBlob::parse(bytes).map_err(|e| TrainError::RunDir {
-            path: source.into(),
-            message: format!("not a valid policy blob: {e:?}"),
-        })?;
-        if blob.n_obs() != OBS_DIM || blob.n_act() != ACTION_DIM {
-            return Err(TrainError::RunDir {
-                path: source.into(),
-                message: format!(
-                    "policy maps {} observations to {} actions; the grasping env needs {OBS_DIM} → {ACTION_DIM}",
-                    blob.n_obs(),
-                    blob.n_act()
-                ),
-            });
-        }
-        let (mut lo, mut hi) = ([0.0f32; ACTION_DIM], [0.0f32; ACTION_DIM]);
-        let (mut scale, mut offset) = ([0.0f32; ACTION_DIM], [0.0f32; ACTION_DIM]);
-        for j in 0..ACTION_DIM {
-            (lo[j], hi[j]) = blob.joint_limits(j);
-            (scale[j], offset[j]) = blob.action_scaling(j);
-        }
         let hz = control_hz.round().max(1.0) as u32;
-        let (mut vel, mut acc) = ([0.0f32; ACTION_DIM], [0.0f32; ACTION_DIM]);
-        for j in 0..ACTION_DIM {
-            let range = (hi[j] - lo[j]).max(1e-6);
-            vel[j] = 2.0 * range * hz as f32;
-            acc[j] = 4.0 * range * (hz * hz) as f32;
-        }
-        let limits = SafetyLimits::new(lo, hi, vel, acc);
-        let mut controller = Box::new(Controller::new(ControllerConfig::new(hz, hz), limits));
-        controller
-            .load_policy(blob)
-            .map_err(|(e, _)| TrainError::RunDir {
-                path: source.into(),
-                message: format!("the runtime refused the policy: {e:?}"),
-            })?;
+        let (controller, scale, offset) = blob_controller(bytes, source, control_hz, hz)?;
         Ok(RuntimePolicy {
             controller,
             scale,
@@ -85,12 +118,7 @@ impl RuntimePolicy {
 
 impl Policy for RuntimePolicy {
     fn reset(&mut self, env: &GraspEnv) {
-        let s = action_scaling(env.config(), env.model());
-        let mut start = [0.0f32; ACTION_DIM];
-        let a0 = env.last_action();
-        for j in 0..ACTION_DIM {
-            start[j] = s[1][j] + s[0][j] * a0[j];
-        }
+        let start = start_pose(env);
         self.now_ns += self.period_ns;
         // The limits were validated when the controller was built, so this cannot fail.
         let _ = self
@@ -148,14 +176,14 @@ impl Policy for CheckpointPolicy {
 /// Feeds a policy the geometry feature `z` of the current task: the env's own observation carries
 /// zeros in the geometry slot unless the caller sets it, so a rollout of a geometry-conditioned run
 /// writes the task's `z` (from the run's frozen encoder) into every observation the policy sees.
-pub struct WithGeometry {
+pub struct WithGeometry<P: Policy = Box<dyn Policy>> {
     /// The wrapped policy.
-    pub inner: Box<dyn Policy>,
+    pub inner: P,
     /// `z` of the current episode's task; `None` passes observations through unchanged.
     pub z: Option<[f32; unidex_sim::observation::GEOMETRY_DIM]>,
 }
 
-impl Policy for WithGeometry {
+impl<P: Policy> Policy for WithGeometry<P> {
     fn reset(&mut self, env: &GraspEnv) {
         self.inner.reset(env)
     }
@@ -173,5 +201,9 @@ impl Policy for WithGeometry {
 
     fn name(&self) -> String {
         self.inner.name()
+    }
+
+    fn telemetry(&mut self, out: &mut Vec<unidex_sim::rollout::Telemetry>) {
+        self.inner.telemetry(out)
     }
 }

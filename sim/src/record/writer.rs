@@ -122,6 +122,29 @@ impl EpisodeRecorder {
         self.write("/unidex/points", ns, &foxglove::point_cloud(&cloud, ns))
     }
 
+    /// Writes a policy's telemetry message on its topic (a JSON channel created when first used;
+    /// replay reads only the episode's own channels, so these never change a replay).
+    pub fn record_telemetry(&mut self, t: &crate::rollout::Telemetry) -> Result<()> {
+        if !self.ch.contains_key(t.topic) {
+            let merr = |e: mcap::McapError| SimError::Mcap {
+                path: self.path.clone(),
+                message: e.to_string(),
+                complete_steps: 0,
+            };
+            let schema = "unidex.Telemetry";
+            let sid = self
+                .writer
+                .add_schema(schema, "jsonschema", &foxglove::schema(schema))
+                .map_err(merr)?;
+            let cid = self
+                .writer
+                .add_channel(sid, t.topic, "json", &BTreeMap::new())
+                .map_err(merr)?;
+            self.ch.insert(t.topic, cid);
+        }
+        self.write(t.topic, t.log_time_ns, &t.message)
+    }
+
     fn write(&mut self, topic: &'static str, ns: u64, v: &serde_json::Value) -> Result<()> {
         let data = serde_json::to_vec(v).expect("json values serialise");
         self.seq += 1;

@@ -77,6 +77,45 @@ fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
         ],
         "two runs",
     );
+    // With `eval_noise` the student is evaluated a second time on noisy clouds, same episodes;
+    // the rows of the first evaluation are unchanged (the noise only enters the second one).
+    let noisy_cfg = dir.path().join("vision-noisy.toml");
+    std::fs::write(
+        &noisy_cfg,
+        std::fs::read_to_string(&cfg).unwrap()
+            + "\n[eval_noise]\ndepth_sigma = 0.02\ndropout = 0.3\nseed = 4\n",
+    )
+    .unwrap();
+    let noisy = dir.path().join("noisy");
+    run_ok(
+        unidex()
+            .args(["vision", "--config"])
+            .arg(&noisy_cfg)
+            .arg("--out")
+            .arg(&noisy),
+    );
+    let n: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(noisy.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(
+        n["student"], eval["student"],
+        "the clean rows stay the same"
+    );
+    let rows = n["student_noise"]["splits"].as_array().unwrap();
+    assert_eq!(n["student_noise"]["noise"]["dropout"], 0.3);
+    for (noisy, clean) in rows.iter().zip(eval["student"].as_array().unwrap()) {
+        assert_eq!(noisy["episodes"], clean["episodes"]);
+    }
+    assert!(
+        rows.iter()
+            .zip(eval["student"].as_array().unwrap())
+            .any(|(a, b)| a["mean_reward"] != b["mean_reward"]),
+        "the noisy clouds change what the student does: {n}"
+    );
+    let md = std::fs::read_to_string(noisy.join("eval.md")).unwrap();
+    assert!(
+        md.contains("depth noise σ = 0.02 m and dropout 0.3"),
+        "{md}"
+    );
     // A finished run is not overwritten.
     let again = unidex()
         .args(["vision", "--config"])

@@ -68,6 +68,12 @@ pub struct VisionRunConfig {
     /// The renderer of P_t (cameras, crop, optional noise and dropout).
     #[serde(default)]
     pub render: VisionConfig,
+    /// A second evaluation of the student with this depth noise and dropout in place of the
+    /// render's (e.g. `{ depth_sigma = 0.005, dropout = 0.1 }` for a student trained on clean
+    /// clouds, or `{}` for the clean clouds of a student trained with noise): `student_noise` in
+    /// `eval.json`. Default unset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_noise: Option<unidex_sim::vision::NoiseConfig>,
 }
 
 fn one() -> u64 {
@@ -120,6 +126,17 @@ impl VisionRunConfig {
         if !(cfg.dagger.action_noise >= 0.0 && cfg.dagger.action_noise.is_finite()) {
             return bad("dagger.action_noise", "expected a finite σ >= 0");
         }
+        if let Some(n) = cfg.eval_noise {
+            if !(n.depth_sigma >= 0.0
+                && n.depth_sigma.is_finite()
+                && (0.0..1.0).contains(&n.dropout))
+            {
+                return bad(
+                    "eval_noise",
+                    "expected depth_sigma >= 0 (m) and 0 <= dropout < 1",
+                );
+            }
+        }
         Ok(cfg)
     }
 
@@ -140,6 +157,19 @@ pub struct VisionEval {
     pub student: Vec<SplitResult>,
     /// The state teacher (mean action on the full observation), same episodes.
     pub teacher: Vec<SplitResult>,
+    /// The student again, its clouds rendered with [`VisionRunConfig::eval_noise`] (same
+    /// episodes; absent without it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub student_noise: Option<NoisyEval>,
+}
+
+/// The student's evaluation under another depth-noise model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NoisyEval {
+    /// The noise model the clouds were rendered with.
+    pub noise: unidex_sim::vision::NoiseConfig,
+    /// The student's rows.
+    pub splits: Vec<SplitResult>,
 }
 
 /// The evaluation row of `split` from its episode counts.
@@ -297,6 +327,10 @@ fn train_inner(
     let mut eval = VisionEval {
         student: Vec::new(),
         teacher: Vec::new(),
+        student_noise: cfg.eval_noise.map(|noise| NoisyEval {
+            noise,
+            splits: Vec::new(),
+        }),
     };
     for split in EVAL_SPLITS {
         let set = tcfg.tasks.eval_set(split, &train_set, &source)?;
@@ -308,6 +342,17 @@ fn train_inner(
             Ok(())
         })?;
         eval.student.push(split_row(split, &st));
+        if let Some(noisy) = eval.student_noise.as_mut() {
+            let render = VisionConfig {
+                noise: noisy.noise,
+                ..cfg.render.clone()
+            };
+            let st = r.evaluate_with(&set, &mut |envs, obs, _, actions| {
+                student_actions(&mut student, &render, envs, obs, actions, par);
+                Ok(())
+            })?;
+            noisy.splits.push(split_row(split, &st));
+        }
         let st = r.evaluate(
             &mut MeanAction {
                 ac: &mut teacher,
@@ -319,12 +364,21 @@ fn train_inner(
     }
     let json = serde_json::to_vec_pretty(&eval).expect("eval serialises");
     write_atomic(&out.join("eval.json"), &json)?;
-    let md = format!(
+    let mut md = format!(
         "## Vision student (R_t and P_t)\n\n{}\n## State teacher ({})\n\n{}",
         eval_markdown(&eval.student),
         cfg.teacher.display(),
         eval_markdown(&eval.teacher)
     );
+    if let Some(n) = &eval.student_noise {
+        md.push_str(&format!(
+            "\n## Vision student, clouds with depth noise σ = {} m and dropout {} (seed {})\n\n{}",
+            n.noise.depth_sigma,
+            n.noise.dropout,
+            n.noise.seed,
+            eval_markdown(&n.splits)
+        ));
+    }
     write_atomic(&out.join("eval.md"), md.as_bytes())?;
     Ok(eval)
 }

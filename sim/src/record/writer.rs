@@ -95,21 +95,7 @@ impl EpisodeRecorder {
     /// Also records the scene point cloud P_t of `vision` on `/unidex/points`
     /// (`foxglove.PointCloud`): now (step 0) and after every recorded step.
     pub fn record_points(&mut self, env: &GraspEnv, vision: VisionConfig) -> Result<()> {
-        let merr = |e: mcap::McapError| SimError::Mcap {
-            path: self.path.clone(),
-            message: e.to_string(),
-            complete_steps: 0,
-        };
-        let schema = "foxglove.PointCloud";
-        let sid = self
-            .writer
-            .add_schema(schema, "jsonschema", &foxglove::schema(schema))
-            .map_err(merr)?;
-        let cid = self
-            .writer
-            .add_channel(sid, "/unidex/points", "json", &BTreeMap::new())
-            .map_err(merr)?;
-        self.ch.insert("/unidex/points", cid);
+        self.add_channel("/unidex/points", "foxglove.PointCloud")?;
         self.points = Some((vision, VisionScratch::default()));
         self.write_points(env, env.steps() as u64 * step_ns(env))
     }
@@ -126,23 +112,28 @@ impl EpisodeRecorder {
     /// replay reads only the episode's own channels, so these never change a replay).
     pub fn record_telemetry(&mut self, t: &crate::rollout::Telemetry) -> Result<()> {
         if !self.ch.contains_key(t.topic) {
-            let merr = |e: mcap::McapError| SimError::Mcap {
-                path: self.path.clone(),
-                message: e.to_string(),
-                complete_steps: 0,
-            };
-            let schema = "unidex.Telemetry";
-            let sid = self
-                .writer
-                .add_schema(schema, "jsonschema", &foxglove::schema(schema))
-                .map_err(merr)?;
-            let cid = self
-                .writer
-                .add_channel(sid, t.topic, "json", &BTreeMap::new())
-                .map_err(merr)?;
-            self.ch.insert(t.topic, cid);
+            self.add_channel(t.topic, "unidex.Telemetry")?;
         }
         self.write(t.topic, t.log_time_ns, &t.message)
+    }
+
+    /// Adds a JSON channel on `topic` with the JSON schema `schema` (after the header's channels).
+    fn add_channel(&mut self, topic: &'static str, schema: &str) -> Result<()> {
+        let merr = |e: mcap::McapError| SimError::Mcap {
+            path: self.path.clone(),
+            message: e.to_string(),
+            complete_steps: 0,
+        };
+        let sid = self
+            .writer
+            .add_schema(schema, "jsonschema", &foxglove::schema(schema))
+            .map_err(merr)?;
+        let cid = self
+            .writer
+            .add_channel(sid, topic, "json", &BTreeMap::new())
+            .map_err(merr)?;
+        self.ch.insert(topic, cid);
+        Ok(())
     }
 
     fn write(&mut self, topic: &'static str, ns: u64, v: &serde_json::Value) -> Result<()> {

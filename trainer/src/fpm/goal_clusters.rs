@@ -11,14 +11,12 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use faer::Par;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use unidex_sim::hand::HandModel;
-use unidex_sim::objects::{default_cache_dir, LibraryConfig, ObjectLibrary, Split};
-use unidex_sim::task::TaskObject;
+use unidex_sim::objects::{LibraryConfig, Split};
 use unidex_sim::tasks::fpm::{goal_cloud, Goal};
 use unidex_sim::{EnvConfig, VisionConfig, VisionScratch};
 
@@ -197,41 +195,15 @@ pub fn goal_clouds(
     model: &HandModel,
     points: usize,
 ) -> Result<Vec<f32>> {
-    let lib = ObjectLibrary::generate(&LibraryConfig {
-        seed: cfg.library_seed,
-        instances_per_category: cfg.instances_per_category,
-        ..Default::default()
-    })
-    .map_err(unidex_sim::SimError::from)?;
-    let cache = default_cache_dir();
-    let mut objects: BTreeMap<&str, Arc<TaskObject>> = BTreeMap::new();
-    for g in goals {
-        if objects.contains_key(g.object.as_str()) {
-            continue;
-        }
-        let spec = lib
-            .specs
-            .iter()
-            .find(|s| s.name == g.object)
-            .ok_or_else(|| {
-                bad(
-                    source,
-                    "library_seed",
-                    format!("object `{}` of the goals is not in this library", g.object),
-                )
-            })?;
-        objects.insert(
-            &g.object,
-            Arc::new(TaskObject::from_spec(spec, Some(&cache))?),
-        );
-    }
+    let objects =
+        super::run::goal_objects(goals, cfg.library_seed, cfg.instances_per_category, source)?;
     // The physics `unidex goals` synthesised the goals with (only the hand's build reads it here).
     let physics = EnvConfig::default().physics;
     let vision = VisionConfig::default();
     let rows: Vec<Result<Vec<f32>>> = goals
         .par_iter()
         .map_init(VisionScratch::default, |scratch, g| {
-            let object = &objects[g.object.as_str()];
+            let object = &objects[&g.object];
             Ok(goal_cloud(
                 model, &physics, object, g, &vision, points, scratch,
             )?)

@@ -129,6 +129,46 @@ impl FpmConfig {
     }
 }
 
+/// The object of every goal in `goals`, by instance name, built from the library of
+/// `library_seed` and `instances_per_category` (geometry from the on-disk cache); an object the
+/// library does not have is an error naming `source`'s `library_seed`.
+pub fn goal_objects(
+    goals: &[Goal],
+    library_seed: u64,
+    instances_per_category: usize,
+    source: &str,
+) -> Result<BTreeMap<String, Arc<TaskObject>>> {
+    let lib = ObjectLibrary::generate(&LibraryConfig {
+        seed: library_seed,
+        instances_per_category,
+        ..Default::default()
+    })
+    .map_err(unidex_sim::SimError::from)?;
+    let cache = default_cache_dir();
+    let mut objects = BTreeMap::new();
+    for g in goals {
+        if objects.contains_key(&g.object) {
+            continue;
+        }
+        let spec = lib
+            .specs
+            .iter()
+            .find(|s| s.name == g.object)
+            .ok_or_else(|| {
+                bad(
+                    source,
+                    "library_seed",
+                    format!("object `{}` of the goals is not in this library", g.object),
+                )
+            })?;
+        objects.insert(
+            g.object.clone(),
+            Arc::new(TaskObject::from_spec(spec, Some(&cache))?),
+        );
+    }
+    Ok(objects)
+}
+
 /// The training tasks of `cfg`: its goals with their objects built from the library.
 pub fn load_tasks(cfg: &FpmConfig, source: &str) -> Result<Vec<FpmTask>> {
     let text = std::fs::read_to_string(&cfg.goals).map_err(|e| TrainError::Io {
@@ -173,33 +213,9 @@ pub fn load_tasks(cfg: &FpmConfig, source: &str) -> Result<Vec<FpmTask>> {
             ),
         ));
     }
-    let lib = ObjectLibrary::generate(&LibraryConfig {
-        seed: cfg.library_seed,
-        instances_per_category: cfg.instances_per_category,
-        ..Default::default()
-    })
-    .map_err(unidex_sim::SimError::from)?;
-    let cache = default_cache_dir();
-    let mut objects: BTreeMap<String, Arc<TaskObject>> = BTreeMap::new();
+    let objects = goal_objects(&goals, cfg.library_seed, cfg.instances_per_category, source)?;
     let mut tasks = Vec::with_capacity(goals.len());
     for g in goals {
-        if !objects.contains_key(&g.object) {
-            let spec = lib
-                .specs
-                .iter()
-                .find(|s| s.name == g.object)
-                .ok_or_else(|| {
-                    bad(
-                        source,
-                        "library_seed",
-                        format!("object `{}` of the goals is not in this library", g.object),
-                    )
-                })?;
-            objects.insert(
-                g.object.clone(),
-                Arc::new(TaskObject::from_spec(spec, Some(&cache))?),
-            );
-        }
         tasks.push(FpmTask {
             object: objects[&g.object].clone(),
             goal: g.grasp,

@@ -48,6 +48,7 @@ pub fn sil(
         z: None,
     };
     sil.inner.recover_after = recover_after;
+    sil.inner.log_ticks = record.is_some();
     let urdf = asset_path(&cfg.hand_urdf);
     let urdf_text = std::fs::read_to_string(&urdf)
         .with_context(|| format!("reading hand URDF {}", urdf.display()))?;

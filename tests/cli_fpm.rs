@@ -13,6 +13,15 @@ fn config(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// The smoke config `name` pointed at the goals file `goals` instead of its default path, with
+/// `extra` lines after the `goals` line.
+fn config_with_goals(name: &str, goals: &Path, extra: &str) -> String {
+    std::fs::read_to_string(config(name)).unwrap().replace(
+        "goals = \"runs/tiny-goals/goals.json\"",
+        &format!("goals = {:?}{extra}", goals.display().to_string()),
+    )
+}
+
 #[test]
 fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
@@ -43,15 +52,7 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
     );
     assert_eq!(std::fs::read(goals.join("goals.json")).unwrap(), json);
 
-    let text = std::fs::read_to_string(config("tiny-fpm.toml"))
-        .unwrap()
-        .replace(
-            "goals = \"runs/tiny-goals/goals.json\"",
-            &format!(
-                "goals = {:?}",
-                goals.join("goals.json").display().to_string()
-            ),
-        );
+    let text = config_with_goals("tiny-fpm.toml", &goals.join("goals.json"), "");
     let cfg = dir.path().join("tiny-fpm.toml");
     std::fs::write(&cfg, text).unwrap();
     let run = |name: &str| {
@@ -175,13 +176,8 @@ fn goal_clusters_then_an_expert_on_one_cluster() {
             .arg("--out")
             .arg(&goals),
     );
-    let goals_json = goals.join("goals.json").display().to_string();
-    let text = std::fs::read_to_string(config("tiny-goal-clusters.toml"))
-        .unwrap()
-        .replace(
-            "goals = \"runs/tiny-goals/goals.json\"",
-            &format!("goals = {goals_json:?}"),
-        );
+    let goals_json = goals.join("goals.json");
+    let text = config_with_goals("tiny-goal-clusters.toml", &goals_json, "");
     let cfg = dir.path().join("clusters.toml");
     std::fs::write(&cfg, text).unwrap();
     let cluster = |name: &str| {
@@ -232,15 +228,14 @@ fn goal_clusters_then_an_expert_on_one_cluster() {
     assert!(train_in(0) > 0 && train_in(1) > 0, "{clusters:?}");
 
     // An expert on cluster 0 evaluates exactly that cluster's training goals.
-    let expert = std::fs::read_to_string(config("tiny-fpm.toml"))
-        .unwrap()
-        .replace(
-            "goals = \"runs/tiny-goals/goals.json\"",
-            &format!(
-                "goals = {goals_json:?}\nclusters = {:?}\ncluster = 0",
-                a.join("assignment.json").display().to_string()
-            ),
-        );
+    let expert = config_with_goals(
+        "tiny-fpm.toml",
+        &goals_json,
+        &format!(
+            "\nclusters = {:?}\ncluster = 0",
+            a.join("assignment.json").display().to_string()
+        ),
+    );
     let ecfg = dir.path().join("expert.toml");
     std::fs::write(&ecfg, &expert).unwrap();
     let run = dir.path().join("expert");

@@ -92,3 +92,11 @@ pub enum TrainError {
 
 /// The trainer's result type.
 pub type Result<T> = std::result::Result<T, TrainError>;
+
+/// Reads the text file at `path`; an error names it.
+pub(crate) fn read_text(path: &std::path::Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}

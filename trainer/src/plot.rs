@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::{Result, TrainError};
@@ -49,6 +50,19 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
         path: path.to_path_buf(),
         message: format!("drawing the plot failed: {e}"),
     }
+}
+
+/// The legend of a chart's labelled series, in its corner.
+fn draw_legend<'a, 'b: 'a>(
+    chart: &mut ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    path: &Path,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| plot_err(path, e))
 }
 
 /// Draws `panels` (title, y label, y range, series) stacked vertically into a PNG at `path`, with
@@ -117,12 +131,7 @@ pub fn plot_panels(path: &Path, x_label: &str, panels: &[Panel<'_>]) -> Result<(
             }
         }
         if text && series.len() > 1 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| plot_err(path, e))?;
+            draw_legend(&mut chart, path)?;
         }
     }
     root.present().map_err(|e| plot_err(path, e))?;
@@ -346,12 +355,7 @@ pub fn plot_bars(
             .map(|(i, g)| Text::new(g.label.clone(), (i as f64 + 0.1, -4.0), ("sans-serif", 14)));
         chart.draw_series(labels).map_err(|e| plot_err(path, e))?;
         if series.len() > 1 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| plot_err(path, e))?;
+            draw_legend(&mut chart, path)?;
         }
     }
     root.present().map_err(|e| plot_err(path, e))?;

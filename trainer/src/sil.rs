@@ -173,6 +173,9 @@ pub struct SilPolicy {
     pub recover_after: Option<usize>,
     clean_samples: usize,
     step: usize,
+    /// Log every tick on `/unidex/sil/tick` (the telemetry a recording writes). Default true; a
+    /// host that does not record turns it off and skips building 17 messages per env step.
+    pub log_ticks: bool,
     log: Vec<Telemetry>,
     /// What the run saw so far.
     pub stats: SilStats,
@@ -220,6 +223,7 @@ impl SilPolicy {
             recover_after: None,
             clean_samples: 0,
             step: 0,
+            log_ticks: true,
             log: Vec::new(),
             stats: SilStats::default(),
         })
@@ -327,19 +331,21 @@ impl Policy for SilPolicy {
             s.policy_steps += cmd.policy_step as u64;
             s.mode_ticks[mode_index(cmd.mode)] += 1;
             s.limited_ticks += (cmd.limited.0 != 0) as u64;
-            self.log.push(Telemetry {
-                topic: "/unidex/sil/tick",
-                log_time_ns: tick_ns.saturating_sub(self.episode_start_ns),
-                message: json!({
-                    "step": t,
-                    "tick": i,
-                    "mode": format!("{:?}", cmd.mode),
-                    "policy_step": cmd.policy_step,
-                    "limited": cmd.limited.0,
-                    "fault": cmd.fault.map(|f| format!("{f:?}")),
-                    "position": cmd.position.to_vec(),
-                }),
-            });
+            if self.log_ticks {
+                self.log.push(Telemetry {
+                    topic: "/unidex/sil/tick",
+                    log_time_ns: tick_ns.saturating_sub(self.episode_start_ns),
+                    message: json!({
+                        "step": t,
+                        "tick": i,
+                        "mode": format!("{:?}", cmd.mode),
+                        "policy_step": cmd.policy_step,
+                        "limited": cmd.limited.0,
+                        "fault": cmd.fault.map(|f| format!("{f:?}")),
+                        "position": cmd.position.to_vec(),
+                    }),
+                });
+            }
             last = Some(cmd);
         }
         self.now_ns += self.ticks_per_step * self.tick_ns;

@@ -313,11 +313,7 @@ impl DiffusionRunConfig {
 
     /// Reads and parses a config file.
     pub fn from_toml_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| TrainError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        Self::from_toml_str(&crate::error::read_text(path)?, &path.display().to_string())
     }
 }
 

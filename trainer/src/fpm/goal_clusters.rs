@@ -67,13 +67,9 @@ fn two() -> usize {
 }
 fn goal_ae() -> AeConfig {
     AeConfig {
-        points: 256,
         encoder: vec![256, 128, 64],
-        decoder: vec![256, 256],
         epochs: 60,
-        batch: 32,
-        learning_rate: 1e-3,
-        seed: 0,
+        ..AeConfig::default()
     }
 }
 
@@ -117,11 +113,7 @@ impl GoalClusterConfig {
 
     /// Reads and checks a config file.
     pub fn from_toml_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| TrainError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        Self::from_toml_str(&crate::error::read_text(path)?, &path.display().to_string())
     }
 }
 
@@ -176,11 +168,7 @@ pub struct GoalClusters {
 
 /// Reads `goals.json` at `path`.
 pub fn load_goals(path: &Path) -> Result<Vec<Goal>> {
-    let text = std::fs::read_to_string(path).map_err(|source| TrainError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    serde_json::from_str(&text).map_err(|e| TrainError::RunDir {
+    serde_json::from_str(&crate::error::read_text(path)?).map_err(|e| TrainError::RunDir {
         path: path.to_path_buf(),
         message: format!("not a goals.json of `unidex goals`: {e}"),
     })

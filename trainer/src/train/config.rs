@@ -88,11 +88,7 @@ impl TrainConfig {
 
     /// Reads, parses and validates a config file.
     pub fn from_toml_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| TrainError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        Self::from_toml_str(&crate::error::read_text(path)?, &path.display().to_string())
     }
 
     /// The config as TOML (written into the run folder).

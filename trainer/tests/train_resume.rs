@@ -381,6 +381,65 @@ fn lift_curriculum_training_killed_mid_episode_resumes_bit_identically() {
     assert_ne!(weights_hash(&full), weights_hash(&p));
 }
 
+/// The switched learning-rate floor (`ppo.lr_min_explore`): the floor is `lr_min_explore` until
+/// the mean sticky training success reaches `lr_switch_success`, then `lr_min`, latched. A lift
+/// target of 1 mm (the lift-target curriculum held at its start) makes the resting object a
+/// success, so the switch falls inside this tiny run; the floor's state is part of `state.json`,
+/// a run killed before the switch resumes to the uninterrupted weights and metrics (the same
+/// switch iteration), and the floor changes what is learned.
+#[test]
+fn the_switched_lr_floor_is_logged_latched_and_resumes_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny();
+    cfg.ppo.num_envs = 8;
+    cfg.ppo.desync_episodes = true;
+    cfg.ppo.lift_height_start = Some(0.001);
+    cfg.ppo.lift_ramp_steps = 1 << 40;
+    cfg.ppo.lr_min_explore = Some(cfg.ppo.learning_rate);
+    cfg.ppo.lr_switch_episodes = 40.0;
+    cfg.ppo.desired_kl = 1e-5; // every minibatch divides the rate, so the floor binds
+    cfg.train.iterations = 9;
+    cfg.train.checkpoint_every = 3;
+    cfg.validate("floor").unwrap();
+    let full = dir.path().join("full");
+    train_ppo(&cfg, &full, false, None, &mut Quiet).unwrap();
+    let metrics = RunDir::new(&full).read_metrics().unwrap();
+    let floors: Vec<f64> = metrics
+        .iter()
+        .map(|m| m["lr_floor"].as_f64().unwrap())
+        .collect();
+    let explore = cfg.ppo.learning_rate as f64;
+    let switch = floors
+        .iter()
+        .position(|&f| f != explore)
+        .expect("no switch");
+    assert!(switch > 3, "switched at iteration {switch}: {floors:?}");
+    assert!(
+        floors[switch..].iter().all(|&f| f == cfg.ppo.lr_min as f64),
+        "{floors:?}"
+    );
+    // The rate sits on the exploration floor until the switch, then falls below it.
+    let lr = |i: usize| metrics[i]["learning_rate"].as_f64().unwrap();
+    assert_eq!(lr(switch - 1), explore);
+    assert!(lr(metrics.len() - 1) < explore);
+    let ck = RunDir::new(&full).latest().unwrap().unwrap();
+    let state: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ck.join("state.json")).unwrap()).unwrap();
+    let at = state["lr_floor"]["switched_at"].as_u64().unwrap();
+    assert_eq!(at, metrics[switch - 1]["env_steps"].as_u64().unwrap());
+
+    let part = dir.path().join("part");
+    train_ppo(&cfg, &part, false, Some(3), &mut Quiet).unwrap();
+    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
+    assert_eq!(weights_hash(&full), weights_hash(&part));
+    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
+    let mut plain = cfg.clone();
+    plain.ppo.lr_min_explore = None;
+    let p = dir.path().join("plain");
+    train_ppo(&plain, &p, false, None, &mut Quiet).unwrap();
+    assert_ne!(weights_hash(&full), weights_hash(&p));
+}
+
 /// Value normalisation (`ppo.normalize_value`): the return statistics are part of the checkpoint
 /// (`state.json`), a stopped run resumes to the uninterrupted weights and metrics, and the option
 /// changes what is learned.

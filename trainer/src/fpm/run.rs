@@ -124,6 +124,23 @@ impl FpmConfig {
             ));
         }
         cfg.ppo.validate(source)?;
+        // Options of the grasp trainer's loop that the expert's loop does not implement.
+        if cfg.ppo.lift_height_start.is_some() {
+            return Err(bad(
+                source,
+                "ppo.lift_height_start",
+                "the lift-target curriculum is a grasp-task option; not used by the FPM expert"
+                    .into(),
+            ));
+        }
+        if cfg.ppo.lr_min_explore.is_some() {
+            return Err(bad(
+                source,
+                "ppo.lr_min_explore",
+                "the switched learning-rate floor is a grasp-trainer option; not used by the FPM expert"
+                    .into(),
+            ));
+        }
         cfg.env.validate()?;
         Ok(cfg)
     }
@@ -440,4 +457,27 @@ pub fn run_fpm(
         t0.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn grasp_only_ppo_options_are_refused_naming_their_field() {
+        let base = "goals = \"g.json\"\niterations = 10\n[ppo]\n";
+        assert!(FpmConfig::from_toml_str(base, "f.toml").is_ok());
+        for (line, field) in [
+            (
+                "lift_height_start = 0.08\nlift_ramp_steps = 100",
+                "ppo.lift_height_start",
+            ),
+            ("lr_min_explore = 1e-5", "ppo.lr_min_explore"),
+        ] {
+            let e = FpmConfig::from_toml_str(&format!("{base}{line}\n"), "f.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(field) && e.contains("f.toml"), "{e}");
+        }
+    }
 }

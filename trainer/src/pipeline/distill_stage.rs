@@ -147,6 +147,7 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
             policy_s: st.policy_s,
             update_s: (dt - st.sim_s - st.policy_s).max(0.0),
             lift_height: None,
+            lr_floor: None,
         };
         let mut line = serde_json::to_value(&m).expect("metrics serialise");
         line["action_loss"] = serde_json::json!(loss.action);
@@ -166,6 +167,7 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
                 norm: student.norm.clone(),
                 value_norm: student.value_norm.clone(),
                 rng: RngState::of(&rng),
+                lr_floor: Default::default(),
             };
             run.save_with(
                 &student,

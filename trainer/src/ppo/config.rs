@@ -55,6 +55,19 @@ pub struct PpoConfig {
     pub lr_min: f32,
     /// Upper bound of the adaptive learning rate. Default 1e-2.
     pub lr_max: f32,
+    /// Learning-rate floor while the task is still being found ([`super::LrFloor`]; not in the
+    /// papers or the released code): when set, the adaptive rate is bounded below by this value
+    /// until the mean sticky training success reaches `lr_switch_success`, then by `lr_min`.
+    /// Expected `lr_min <= lr_min_explore <= lr_max`. Default unset (`lr_min` throughout).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lr_min_explore: Option<f32>,
+    /// Mean sticky training success (0..1] at which `lr_min_explore` gives way to `lr_min`.
+    /// Default 0.5.
+    #[serde(skip_serializing_if = "is_default_switch_success")]
+    pub lr_switch_success: f32,
+    /// Time constant (episodes) of that mean's exponential average. Default 128.
+    #[serde(skip_serializing_if = "is_default_switch_episodes")]
+    pub lr_switch_episodes: f32,
     /// Initial policy standard deviation (learned log-std). Default 0.8.
     pub init_std: f32,
     /// Initial σ of the six root channels (actions 0..3 force, 3..6 torque) when set; the finger
@@ -113,6 +126,14 @@ fn is_zero(v: &u64) -> bool {
     *v == 0
 }
 
+fn is_default_switch_success(v: &f32) -> bool {
+    *v == 0.5
+}
+
+fn is_default_switch_episodes(v: &f32) -> bool {
+    *v == 128.0
+}
+
 impl Default for PpoConfig {
     fn default() -> Self {
         PpoConfig {
@@ -133,6 +154,9 @@ impl Default for PpoConfig {
             desired_kl: 0.016,
             lr_min: 1e-6,
             lr_max: 1e-2,
+            lr_min_explore: None,
+            lr_switch_success: 0.5,
+            lr_switch_episodes: 128.0,
             init_std: 0.8,
             root_init_std: None,
             noise_correlation: None,
@@ -247,6 +271,24 @@ impl PpoConfig {
                 "expected lr_min <= learning_rate <= lr_max",
             );
         }
+        if self
+            .lr_min_explore
+            .is_some_and(|f| !(f >= self.lr_min && f <= self.lr_max))
+        {
+            return bad(
+                "lr_min_explore",
+                "expected lr_min <= lr_min_explore <= lr_max",
+            );
+        }
+        if !(self.lr_switch_success > 0.0 && self.lr_switch_success <= 1.0) {
+            return bad("lr_switch_success", "expected 0 < lr_switch_success <= 1");
+        }
+        if !(self.lr_switch_episodes > 0.0 && self.lr_switch_episodes.is_finite()) {
+            return bad(
+                "lr_switch_episodes",
+                "expected a positive number of episodes",
+            );
+        }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad("hidden", "expected at least one positive layer width");
         }
@@ -269,6 +311,33 @@ mod tests {
             assert!(e.contains("ppo.num_envs") && e.contains("c.toml"), "{e}");
         }
         assert!(PpoConfig::default().validate("c.toml").is_ok());
+    }
+
+    #[test]
+    fn the_exploration_floor_and_its_switch_are_checked_naming_their_field() {
+        let ok = PpoConfig {
+            lr_min_explore: Some(1e-5),
+            ..PpoConfig::default()
+        };
+        assert!(ok.validate("c.toml").is_ok());
+        for (explore, success, episodes, field) in [
+            (Some(1e-7), 0.5, 128.0, "ppo.lr_min_explore"),
+            (Some(1.0), 0.5, 128.0, "ppo.lr_min_explore"),
+            (Some(f32::NAN), 0.5, 128.0, "ppo.lr_min_explore"),
+            (None, 0.0, 128.0, "ppo.lr_switch_success"),
+            (None, 1.5, 128.0, "ppo.lr_switch_success"),
+            (None, 0.5, 0.0, "ppo.lr_switch_episodes"),
+            (None, 0.5, f32::INFINITY, "ppo.lr_switch_episodes"),
+        ] {
+            let bad = PpoConfig {
+                lr_min_explore: explore,
+                lr_switch_success: success,
+                lr_switch_episodes: episodes,
+                ..PpoConfig::default()
+            };
+            let e = bad.validate("c.toml").unwrap_err().to_string();
+            assert!(e.contains(field) && e.contains("c.toml"), "{e}");
+        }
     }
 
     #[test]

@@ -5,6 +5,7 @@ mod actor_critic;
 mod buffer;
 mod config;
 mod gae;
+mod lr_floor;
 mod normalizer;
 mod update;
 
@@ -12,6 +13,7 @@ pub use actor_critic::{gaussian_kl, gaussian_log_prob, ActorCritic, LN_SQRT_2PI,
 pub use buffer::RolloutBuffer;
 pub use config::{PpoConfig, MAX_BATCH};
 pub use gae::gae;
+pub use lr_floor::LrFloor;
 pub use normalizer::RunningNorm;
 pub use update::{
     minibatch_kl, minibatch_loss_and_grad, permutation, ppo_update, MinibatchLoss, UpdateStats,

@@ -18,7 +18,7 @@ use super::run_dir::{RngState, RunDir, TrainState, STATE_FORMAT, STATE_VERSION};
 use super::runner_file::{restore_runner_from, save_runner_into};
 use super::TrainConfig;
 use crate::nn::Adam;
-use crate::ppo::{ppo_update, ActorCritic, PpoConfig, RolloutBuffer, UpdateStats};
+use crate::ppo::{ppo_update, ActorCritic, LrFloor, PpoConfig, RolloutBuffer, UpdateStats};
 use crate::runner::{EnvRunner, EpisodeStats, MeanAction, TaskOutcome};
 use crate::tasks::{split_name, TaskSet, EVAL_SPLITS};
 use crate::{Result, TrainError};
@@ -54,6 +54,10 @@ pub struct IterationMetrics {
     /// (`ppo.lift_height_start`); absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lift_height: Option<f32>,
+    /// The learning-rate floor this update used, with `ppo.lr_min_explore` (`lr_min_explore`
+    /// until the switch, `lr_min` after it); absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lr_floor: Option<f32>,
 }
 
 /// Receives progress (the CLI draws a progress bar; tests ignore it).
@@ -196,6 +200,8 @@ pub struct PpoClock {
     pub env_steps: u64,
     /// Seconds of training so far (informational; never feeds a result).
     pub wall_s: f64,
+    /// The learning-rate floor's state (`ppo.lr_min_explore`).
+    pub lr_floor: LrFloor,
 }
 
 impl PpoClock {
@@ -205,6 +211,7 @@ impl PpoClock {
             iteration: state.iteration,
             env_steps: state.env_steps,
             wall_s: state.wall_s,
+            lr_floor: state.lr_floor,
         }
     }
 }
@@ -229,10 +236,22 @@ pub fn ppo_iteration(
     let st: EpisodeStats = runner.collect(ac, set, buf, rng, cfg, par)?;
     let step_reward = buf.rewards.iter().map(|&r| r as f64).sum::<f64>() / buf.rewards.len() as f64;
     let t_update = Instant::now();
-    let update = ppo_update(ac, adam, buf, cfg, rng, par)?;
+    let floor = clock.lr_floor.floor(cfg);
+    let update = if floor == cfg.lr_min {
+        ppo_update(ac, adam, buf, cfg, rng, par)?
+    } else {
+        let explore = PpoConfig {
+            lr_min: floor,
+            ..cfg.clone()
+        };
+        ppo_update(ac, adam, buf, &explore, rng, par)?
+    };
     let update_s = t_update.elapsed().as_secs_f64();
     clock.iteration += 1;
     clock.env_steps += st.env_steps as u64;
+    clock
+        .lr_floor
+        .observe(cfg, st.episodes, st.sticky_successes, clock.env_steps);
     let dt = t0.elapsed().as_secs_f64();
     clock.wall_s += dt;
     Ok(IterationMetrics {
@@ -248,6 +267,7 @@ pub fn ppo_iteration(
         policy_s: st.policy_s,
         update_s,
         lift_height,
+        lr_floor: cfg.lr_min_explore.map(|_| floor),
     })
 }
 
@@ -295,6 +315,7 @@ pub(super) fn save_ppo_checkpoint_with(
         norm: ac.norm.clone(),
         value_norm: ac.value_norm.clone(),
         rng: RngState::of(rng),
+        lr_floor: clock.lr_floor,
     };
     run.save_with(ac, adam, &state, cfg, cfg.train.keep_checkpoints, extra)
 }
@@ -450,6 +471,7 @@ fn train_inner(
         iteration,
         env_steps,
         wall_s,
+        ..
     } = clock;
     if iteration == total {
         let curve = run.root.join("learning_curve.png");

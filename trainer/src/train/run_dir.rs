@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::nn::{load_checkpoint, save_checkpoint, Adam};
-use crate::ppo::{ActorCritic, RunningNorm};
+use crate::ppo::{ActorCritic, LrFloor, RunningNorm};
 use crate::train::TrainConfig;
 use crate::{Result, TrainError};
 
@@ -87,6 +87,13 @@ pub struct TrainState {
     pub value_norm: Option<RunningNorm>,
     /// The run RNG.
     pub rng: RngState,
+    /// The PPO learning-rate floor's state (`ppo.lr_min_explore`); absent while untouched.
+    #[serde(default, skip_serializing_if = "untouched_floor")]
+    pub lr_floor: LrFloor,
+}
+
+fn untouched_floor(f: &LrFloor) -> bool {
+    *f == LrFloor::default()
 }
 
 /// Paths inside a run folder.

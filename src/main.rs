@@ -14,7 +14,7 @@ mod train_cmd;
 mod vision_cmd;
 
 use anyhow::{bail, Context, Result};
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
 use rand::{Rng, SeedableRng};
 use unidex_sim::config::asset_path;
 use unidex_sim::hand::HandModel;
@@ -22,6 +22,7 @@ use unidex_sim::objects::{Category, LibraryConfig, ObjectLibrary, Split, UserMes
 use unidex_sim::rollout::run_episode_with_points;
 use unidex_sim::task::{Task, TaskObject};
 use unidex_sim::{GraspEnv, VisionConfig};
+use unidex_trainer::pipeline::{Executor, SlurmOptions};
 
 #[derive(Parser)]
 #[command(
@@ -32,6 +33,15 @@ use unidex_sim::{GraspEnv, VisionConfig};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+}
+
+/// `unidex train --executor`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum ExecutorArg {
+    /// A local pool of worker threads.
+    Local,
+    /// Slurm job arrays (`sbatch`).
+    Slurm,
 }
 
 #[derive(Subcommand)]
@@ -127,6 +137,22 @@ enum Command {
         /// Continue from the newest complete checkpoint in --out.
         #[arg(long)]
         resume: bool,
+        /// Where a `[pipeline]` config's stages run: `local` (a pool of worker threads) or
+        /// `slurm` (each batch of ready stages one `sbatch` job array against the run folder,
+        /// which must be on storage the compute nodes share; docs/training.md).
+        #[arg(long, value_enum, default_value_t = ExecutorArg::Local)]
+        executor: ExecutorArg,
+        /// With `--executor slurm`: an extra `sbatch` argument (repeatable), e.g.
+        /// `--sbatch-arg=--partition=cpu --sbatch-arg=--cpus-per-task=8`.
+        #[arg(long, allow_hyphen_values = true)]
+        sbatch_arg: Vec<String>,
+        /// With `--executor slurm`: seconds between polls of the queue and the stage folders.
+        #[arg(long, default_value_t = 5.0)]
+        poll_s: f64,
+        /// With `--executor slurm`: the `unidex` binary the jobs run, as the compute nodes see it
+        /// (default: this binary's absolute path).
+        #[arg(long)]
+        slurm_bin: Option<PathBuf>,
     },
     /// Distil a trained state policy (a `unidex train` run folder) into the vision student, which
     /// sees only the robot state and the rendered point cloud, by cross-modal DAgger; evaluate both
@@ -467,7 +493,34 @@ fn main() -> Result<()> {
             config,
             out,
             resume,
-        } => train_cmd::train(config.as_deref(), &out, resume),
+            executor,
+            sbatch_arg,
+            poll_s,
+            slurm_bin,
+        } => {
+            let executor = match executor {
+                ExecutorArg::Local => {
+                    if !sbatch_arg.is_empty() || slurm_bin.is_some() {
+                        bail!("--sbatch-arg and --slurm-bin need --executor slurm");
+                    }
+                    Executor::Local
+                }
+                ExecutorArg::Slurm => {
+                    if !(poll_s > 0.0 && poll_s.is_finite()) {
+                        bail!("--poll-s: expected a positive number of seconds, got {poll_s}");
+                    }
+                    let mut o = SlurmOptions::with_current_exe()?;
+                    o.sbatch_args = sbatch_arg;
+                    o.poll = std::time::Duration::from_secs_f64(poll_s);
+                    if let Some(bin) = slurm_bin {
+                        o.bin = std::path::absolute(&bin)
+                            .with_context(|| format!("--slurm-bin {}", bin.display()))?;
+                    }
+                    Executor::Slurm(o)
+                }
+            };
+            train_cmd::train(config.as_deref(), &out, resume, executor)
+        }
         Command::Sil {
             policy,
             episodes,

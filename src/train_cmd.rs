@@ -6,7 +6,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use unidex_trainer::pipeline::{
-    init_pipeline, ready_stages, run_pipeline, run_stage, PipelineOptions,
+    init_pipeline, ready_stages, run_pipeline, run_stage, Executor, PipelineOptions,
 };
 use unidex_trainer::train::{
     eval_markdown, train_ppo, IterationMetrics, Progress, RunDir, TrainConfig,
@@ -71,11 +71,12 @@ impl Bar {
 }
 
 /// `unidex train` on a `[pipeline]` config.
-fn train_pipeline(cfg: &TrainConfig, out: &Path, resume: bool) -> Result<()> {
+fn train_pipeline(cfg: &TrainConfig, out: &Path, resume: bool, executor: Executor) -> Result<()> {
     let mut p = Bar::new(0);
     let opts = PipelineOptions {
         resume,
         stop_at: None,
+        executor,
     };
     let s = run_pipeline(cfg, out, &opts, &mut p)?;
     p.bar.finish_and_clear();
@@ -119,7 +120,7 @@ pub fn stage(run: &Path, config: Option<&Path>, stage: Option<&str>) -> Result<(
 }
 
 /// Runs `unidex train`.
-pub fn train(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
+pub fn train(config: Option<&Path>, out: &Path, resume: bool, executor: Executor) -> Result<()> {
     let cfg = match config {
         Some(p) => TrainConfig::from_toml_file(p)?,
         None if resume => RunDir::new(out).load_config().with_context(|| {
@@ -131,7 +132,18 @@ pub fn train(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
         None => anyhow::bail!("--config is required for a new run"),
     };
     if cfg.pipeline.is_some() {
-        return train_pipeline(&cfg, out, resume);
+        if executor == Executor::Local {
+            return train_pipeline(&cfg, out, resume, executor);
+        }
+        // The jobs may start in another working directory: give them an absolute run folder.
+        let out = std::path::absolute(out).with_context(|| format!("--out {}", out.display()))?;
+        return train_pipeline(&cfg, &out, resume, executor);
+    }
+    if executor != Executor::Local {
+        anyhow::bail!(
+            "--executor slurm runs the stages of a [pipeline] config; {} has none (train it locally)",
+            config.map_or_else(|| out.join("config.toml"), Path::to_path_buf).display()
+        );
     }
     let mut p = Bar::new(cfg.train.iterations);
     let summary = train_ppo(&cfg, out, resume, None, &mut p)?;

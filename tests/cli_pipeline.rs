@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use safetensors::SafeTensors;
 use unidex_runtime::PolicyBlob;
-use unidex_trainer::pipeline::{run_pipeline, Manifest, PipelineOptions};
+use unidex_trainer::pipeline::{run_pipeline, LockHolder, Manifest, PipelineOptions, LOCK_FILE};
 use unidex_trainer::train::{Quiet, RunDir, TrainConfig};
 
 mod common;
@@ -86,6 +86,11 @@ fn a_killed_pipeline_with_stages_run_apart_resumes_to_the_same_policy() {
     let m = Manifest::load(&run).unwrap().unwrap();
     assert!(!m.finished, "the run was not interrupted");
     assert!(m.get("006-eval-sg1").is_some());
+    // The killed process still holds the specialist's lock; the `unidex stage` below finds its
+    // holder gone and takes the lock over.
+    let lock = run.join("stages/007-gigsl1-specialist-00").join(LOCK_FILE);
+    let holder: LockHolder = serde_json::from_slice(&std::fs::read(&lock).unwrap()).unwrap();
+    assert!(!holder.alive(), "{holder:?}");
 
     let ready = run_ok(unidex().args(["stage", "--run"]).arg(&run));
     let ready: Vec<&str> = ready.lines().collect();
@@ -97,6 +102,7 @@ fn a_killed_pipeline_with_stages_run_apart_resumes_to_the_same_policy() {
     for name in &ready {
         let out = run_ok(unidex().args(["stage", "--stage", name, "--run"]).arg(&run));
         assert!(out.starts_with(name), "{out}");
+        assert!(!run.join("stages").join(name).join(LOCK_FILE).exists());
     }
     let out = run_ok(unidex().args(["train", "--resume", "--out"]).arg(&run));
     assert!(out.contains("**SG_3 (final)**"), "{out}");
@@ -176,4 +182,59 @@ fn a_killed_pipeline_with_stages_run_apart_resumes_to_the_same_policy() {
             .arg(&blob),
     );
     PolicyBlob::parse(&std::fs::read(&blob).unwrap()).unwrap();
+}
+
+/// `--executor slurm` needs a `[pipeline]` config, and the Slurm flags need `--executor slurm`.
+#[test]
+fn the_slurm_flags_are_refused_where_they_do_not_apply() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for (args, expected) in [
+        (
+            vec![
+                "--config",
+                "assets/configs/tiny.toml",
+                "--executor",
+                "slurm",
+            ],
+            "has none",
+        ),
+        (
+            vec![
+                "--config",
+                "assets/configs/tiny-pipeline.toml",
+                "--sbatch-arg=--partition=x",
+            ],
+            "--sbatch-arg and --slurm-bin need --executor slurm",
+        ),
+        (
+            vec![
+                "--config",
+                "assets/configs/tiny-pipeline.toml",
+                "--executor",
+                "slurm",
+                "--poll-s",
+                "0",
+            ],
+            "--poll-s",
+        ),
+    ] {
+        let o = unidex()
+            .current_dir(root)
+            .arg("train")
+            .args(&args)
+            .arg("--out")
+            .arg(dir.path().join("r"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains(expected),
+            "{args:?}: {err}"
+        );
+        assert!(
+            !dir.path().join("r").exists(),
+            "{args:?} created the run folder"
+        );
+    }
 }

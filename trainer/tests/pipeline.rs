@@ -31,6 +31,7 @@ fn opts(resume: bool, stop_at: Option<(&str, usize)>) -> PipelineOptions {
             stage: stage.into(),
             iteration,
         }),
+        ..PipelineOptions::default()
     }
 }
 

@@ -11,6 +11,7 @@ use faer::Par;
 
 use super::control::{Control, StageProgress};
 use super::manifest::{read_stage_result, write_stage_result, Manifest, StageRecord};
+use super::slurm::{self, Executor, SlurmOptions};
 use super::stage_env::{stages_dir, Ran, Shared, StageEnv};
 use super::{stage_seed, StageResult};
 use crate::train::{with_threads, Progress, RunDir, TrainConfig};
@@ -75,6 +76,8 @@ pub(crate) struct Driver<'p> {
     pub ran: Mutex<Vec<String>>,
     /// Worker threads in all (`cfg.threads`, or every core).
     threads: usize,
+    /// Where [`Mode::Run`] runs the stages.
+    executor: Executor,
 }
 
 impl<'p> Driver<'p> {
@@ -101,7 +104,14 @@ impl<'p> Driver<'p> {
             names: Vec::new(),
             ran: Mutex::new(Vec::new()),
             threads,
+            executor: Executor::Local,
         }
+    }
+
+    /// The same driver running its stages with `executor` (in [`Mode::Run`]).
+    pub(crate) fn with_executor(mut self, executor: Executor) -> Self {
+        self.executor = executor;
+        self
     }
 
     /// A free-form progress message.
@@ -233,6 +243,10 @@ impl<'p> Driver<'p> {
                 };
             }
         }
+        if let Executor::Slurm(opts) = &self.executor {
+            let opts = opts.clone();
+            return self.slurm_batch(&opts, pending, records);
+        }
         let n = pending.len();
         let workers = match self.cfg.pipeline.as_ref().map_or(1, |p| p.workers) {
             0 => self.threads,
@@ -296,8 +310,112 @@ impl<'p> Driver<'p> {
         Ok(records.into_iter().map(|r| r.expect("done")).collect())
     }
 
-    /// Runs one stage in a rayon pool of `threads` workers and writes its `result.json`; `None`
-    /// when stopped.
+    /// The stages of `pending` as one Slurm job array ([`super::slurm`]): submits those not locked
+    /// by a live process (a job of an earlier driver, a `unidex stage` by hand), then polls until
+    /// every stage's `result.json` is there, recording each as it appears. A task that leaves the
+    /// queue, or a holder that lets go of its lock, without a result is an error naming the stage
+    /// (and the job and its log). The jobs run `unidex stage`, which builds each stage's inputs
+    /// from the run folder, so the closures of `pending` are not used.
+    fn slurm_batch(
+        &self,
+        opts: &SlurmOptions,
+        pending: VecDeque<(usize, String, String, Job)>,
+        mut records: Vec<Option<StageRecord>>,
+    ) -> Flow<Vec<StageRecord>> {
+        enum Source {
+            Task(usize),
+            Held(super::stage_lock::LockHolder),
+        }
+        let mut waiting = Vec::new();
+        let mut submit = Vec::new();
+        for (i, name, _, _) in pending {
+            match super::stage_lock::live_holder(&self.dir(&name))? {
+                Some(h) => {
+                    self.message(&format!(
+                        "{name}: running already ({}), waiting for it",
+                        h.describe()
+                    ));
+                    waiting.push((i, name, Source::Held(h)));
+                }
+                None => {
+                    waiting.push((i, name.clone(), Source::Task(submit.len())));
+                    submit.push(name);
+                }
+            }
+        }
+        let array = if submit.is_empty() {
+            String::new()
+        } else {
+            let id = slurm::submit(opts, &self.root, &submit)?;
+            self.message(&format!("Slurm job array {id}: {}", submit.join(", ")));
+            id
+        };
+        while !waiting.is_empty() {
+            if self.control.stopped() {
+                return Err(Exit::Stopped);
+            }
+            // The queue first: a task missing from it has ended, so its result (written before
+            // it exited) is visible below.
+            let queued = if submit.is_empty() {
+                Default::default()
+            } else {
+                slurm::queued_tasks(&array)?
+            };
+            let mut still = Vec::new();
+            for (i, name, source) in waiting {
+                let dir = self.dir(&name);
+                if let Some(rec) = read_stage_result(&dir, &self.cfg)? {
+                    self.record(&rec, true)?;
+                    let by = match &source {
+                        Source::Task(k) => format!("Slurm job {array}_{k}"),
+                        Source::Held(h) => h.describe(),
+                    };
+                    self.message(&format!(
+                        "{name}: done by {by} in {:.1} s: {}",
+                        rec.wall_s,
+                        rec.result.summary()
+                    ));
+                    records[i] = Some(rec);
+                    continue;
+                }
+                let running = match &source {
+                    Source::Task(k) => queued.contains(k),
+                    Source::Held(_) => super::stage_lock::live_holder(&dir)?.is_some(),
+                };
+                if running {
+                    still.push((i, name, source));
+                    continue;
+                }
+                let (path, message) = match source {
+                    Source::Task(k) => (
+                        slurm::task_log(&self.root, &array, k),
+                        format!(
+                            "stage {name} ended in Slurm job {array}_{k} without a result ({}); \
+                             its log is this file",
+                            slurm::task_state(&array, k)
+                        ),
+                    ),
+                    Source::Held(h) => (
+                        dir.join(super::stage_lock::LOCK_FILE),
+                        format!(
+                            "stage {name} was let go by its holder ({}) without a result; \
+                             `unidex train --resume` runs it again",
+                            h.describe()
+                        ),
+                    ),
+                };
+                return Err(Exit::Error(TrainError::RunDir { path, message }));
+            }
+            waiting = still;
+            if !waiting.is_empty() {
+                slurm::pause(opts);
+            }
+        }
+        Ok(records.into_iter().map(|r| r.expect("done")).collect())
+    }
+
+    /// Runs one stage in a rayon pool of `threads` workers, holding the stage's lock, and writes
+    /// its `result.json`; `None` when stopped.
     fn execute(
         &self,
         shared: &Shared,
@@ -315,6 +433,11 @@ impl<'p> Driver<'p> {
             path: dir.clone(),
             source,
         })?;
+        let _lock = super::stage_lock::acquire(&dir)?;
+        // Another process may have finished the stage since this walk looked.
+        if let Some(rec) = read_stage_result(&dir, &self.cfg)? {
+            return Ok(Some(rec));
+        }
         let seed = stage_seed(self.cfg.seed, label);
         let mut env = StageEnv {
             name: name.into(),

@@ -39,7 +39,9 @@ mod manifest;
 mod ppo_stage;
 mod publish;
 mod run;
+mod slurm;
 mod stage_env;
+mod stage_lock;
 mod stage_seed;
 
 pub use config::{ClusterChoice, CurriculumChoice, Learner, PipelineConfig};
@@ -55,6 +57,8 @@ pub use publish::{table1_markdown, GeneralistEval};
 pub use run::{
     init_pipeline, ready_stages, run_pipeline, run_stage, PipelineOptions, PipelineSummary,
 };
+pub use slurm::{Executor, SlurmOptions};
+pub use stage_lock::{LockHolder, LOCK_FILE};
 pub use stage_seed::stage_seed;
 
 pub(crate) use clustering_stage::load_assignment;

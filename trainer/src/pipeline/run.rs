@@ -23,6 +23,8 @@ pub struct PipelineOptions {
     pub resume: bool,
     /// Stop early, as if killed there (tests).
     pub stop_at: Option<StopAt>,
+    /// Where the stages run: the local pool (default) or Slurm job arrays.
+    pub executor: super::Executor,
 }
 
 /// What a call of [`run_pipeline`] did.
@@ -153,7 +155,8 @@ pub fn run_pipeline(
         Mode::Run,
         Control::new(opts.stop_at.clone()),
         progress,
-    );
+    )
+    .with_executor(opts.executor.clone());
     d.message(&format!(
         "pipeline in {}: {} training tasks, {done} stages done before",
         root.display(),

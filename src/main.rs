@@ -124,6 +124,12 @@ enum Command {
         /// Record to this MCAP file (with several episodes: FILE-000.mcap, ...).
         #[arg(long)]
         record: Option<PathBuf>,
+        /// Run the controller in this C host instead of in process: a program built on the
+        /// runtime's C ABI that speaks the wire format of `runtime/examples/c/sil_bridge.c`
+        /// (that file, compiled against `runtime/include/unidex_runtime.h` and the runtime as a
+        /// staticlib; docs/training.md, "Software in the loop").
+        #[arg(long)]
+        bridge: Option<PathBuf>,
     },
     /// Train a state-based grasping policy: one PPO run, or with a `[pipeline]` config the GiGSL
     /// pipeline (checkpoints, metrics and evaluation in --out).
@@ -529,6 +535,7 @@ fn main() -> Result<()> {
             fault,
             recover_after,
             record,
+            bridge,
         } => {
             if episodes == 0 {
                 bail!("--episodes must be at least 1");
@@ -542,6 +549,7 @@ fn main() -> Result<()> {
                 &fault,
                 recover_after,
                 record,
+                bridge,
             )
             .map(|_| ())
         }

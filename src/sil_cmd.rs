@@ -30,6 +30,7 @@ pub fn sil(
     faults: &[String],
     recover_after: Option<usize>,
     record: Option<PathBuf>,
+    bridge: Option<PathBuf>,
 ) -> Result<()> {
     if !Path::new(policy).is_file() {
         bail!(
@@ -44,9 +45,19 @@ pub fn sil(
     let cfg = loaded.env.clone();
     let bytes = std::fs::read(policy).with_context(|| format!("--policy {policy}: reading"))?;
     let mut sil = WithGeometry {
-        inner: SilPolicy::new(bytes, policy, cfg.control_hz, faults)?,
+        inner: SilPolicy::new(bytes.clone(), policy, cfg.control_hz, faults)?,
         z: None,
     };
+    if let Some(exe) = &bridge {
+        let kernel = sil
+            .inner
+            .through_c_host(exe, &bytes)
+            .with_context(|| format!("--bridge {}", exe.display()))?;
+        println!(
+            "controller in the C host {} (C ABI, kernel {kernel})",
+            exe.display()
+        );
+    }
     sil.inner.recover_after = recover_after;
     sil.inner.log_ticks = record.is_some();
     let urdf = asset_path(&cfg.hand_urdf);
@@ -73,6 +84,9 @@ pub fn sil(
             seed,
             path.as_deref().map(|p| (p, urdf_text.as_str())),
         )?;
+        if let Some(e) = sil.inner.take_error() {
+            return Err(anyhow::Error::new(e).context(format!("episode {k} through the C host")));
+        }
         successes += out.success as usize;
         let latched: Vec<String> = sil.inner.stats.faults[faults_before..]
             .iter()

@@ -177,3 +177,78 @@ fn every_injected_fault_keeps_the_commands_inside_the_limits_and_the_episode_rep
         "{err}"
     );
 }
+
+#[path = "../runtime/tests/common/c_build.rs"]
+mod c_build;
+
+/// The same loop through the C ABI: `runtime/examples/c/sil_bridge.c`, a C host of the runtime
+/// (the ros2_control shape: INIT/START in on_activate, one TICK per update()), compiled against the
+/// header and the runtime staticlib, runs the controller while `unidex sil --bridge` is its robot.
+/// With a fault injected and cleared, the recorded episodes are byte-identical to the in-process
+/// SIL's, on whatever kernel the C host picks.
+#[test]
+fn sil_through_the_c_abi_records_the_same_bytes_as_in_process() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().unwrap();
+    let exe = c_build::build_c_host(
+        &root.join("runtime"),
+        &root.join("runtime/examples/c/sil_bridge.c"),
+        &Path::new(env!("CARGO_TARGET_TMPDIR")).join("sil_bridge"),
+        "sil_bridge",
+    );
+    let args = [
+        "--episodes",
+        "2",
+        "--seed",
+        "3",
+        "--fault",
+        "nan@60",
+        "--recover-after",
+        "10",
+    ];
+    let direct = run_ok(
+        unidex()
+            .arg("sil")
+            .args(args)
+            .arg("--record")
+            .arg(dir.path().join("a.mcap")),
+    );
+    let bridged = run_ok(
+        unidex()
+            .arg("sil")
+            .args(args)
+            .arg("--record")
+            .arg(dir.path().join("b.mcap"))
+            .arg("--bridge")
+            .arg(&exe),
+    );
+    assert!(bridged.starts_with("controller in the C host"), "{bridged}");
+    let summary = |out: &str| -> Vec<String> {
+        out.lines()
+            .filter(|l| !l.starts_with("controller in the C host"))
+            .map(|l| l.split(" -> ").next().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(summary(&direct), summary(&bridged));
+    assert!(direct.contains("recoveries 2"), "{direct}");
+    for k in ["000", "001"] {
+        let a = std::fs::read(dir.path().join(format!("a-{k}.mcap"))).unwrap();
+        let b = std::fs::read(dir.path().join(format!("b-{k}.mcap"))).unwrap();
+        assert!(a == b, "episode {k}: the recordings differ");
+        let (ticks, _) = ticks(&dir.path().join(format!("b-{k}.mcap")));
+        assert_eq!(ticks.len(), 3400);
+        assert!(ticks
+            .iter()
+            .any(|t| t.2.as_deref() == Some("NonFiniteObservation")));
+    }
+    // A C host that is not one: a clear error naming it.
+    let o = unidex()
+        .args(["sil", "--episodes", "1", "--bridge", "/bin/true"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("/bin/true") && err.contains("C host"),
+        "{err}"
+    );
+}

@@ -28,6 +28,7 @@ pub mod runner;
 pub mod runtime_policy;
 mod safetensors_bytes;
 pub mod sil;
+pub mod sil_bridge;
 pub mod tasks;
 pub mod train;
 pub mod vision;

@@ -179,6 +179,14 @@ pub struct SilPolicy {
     log: Vec<Telemetry>,
     /// What the run saw so far.
     pub stats: SilStats,
+    /// The controller in a C host ([`SilPolicy::through_c_host`]) instead of in this process.
+    bridge: Option<crate::sil_bridge::Bridge>,
+    /// The first failure of the C host's pipe, if any ([`SilPolicy::take_error`]).
+    error: Option<TrainError>,
+    /// The last command's position (what a failed C host holds).
+    last_position: [f32; ACTION_DIM],
+    /// The policy rate given to the controller (Hz, the env's control rate rounded).
+    policy_hz: u32,
 }
 
 fn mode_index(mode: unidex_runtime::Mode) -> usize {
@@ -226,7 +234,91 @@ impl SilPolicy {
             log_ticks: true,
             log: Vec::new(),
             stats: SilStats::default(),
+            bridge: None,
+            error: None,
+            last_position: [0.0; ACTION_DIM],
+            policy_hz: control_hz.round().max(1.0) as u32,
         })
+    }
+
+    /// Runs the controller in the C host `exe` (`runtime/examples/c/sil_bridge.c`, built on the C
+    /// ABI) instead of in this process: the same config and limits, the policy blob `blob` (the
+    /// bytes given to [`SilPolicy::new`]). This process keeps its own controller only for the
+    /// limits it checks every command against. Returns the kernel the C host runs.
+    pub fn through_c_host(&mut self, exe: &std::path::Path, blob: &[u8]) -> Result<u32> {
+        let cfg = *self.controller.config();
+        let b = crate::sil_bridge::Bridge::start(
+            exe,
+            SIL_TICK_HZ,
+            self.policy_hz,
+            &cfg,
+            self.controller.limits(),
+            blob,
+        )?;
+        let kernel = b.kernel;
+        self.bridge = Some(b);
+        Ok(kernel)
+    }
+
+    /// The first failure of the C host since the last call (the episode it happened in is not
+    /// valid); `None` in process.
+    pub fn take_error(&mut self) -> Option<TrainError> {
+        self.error.take()
+    }
+
+    fn keep(&mut self, r: Result<()>) {
+        if let (Err(e), None) = (r, &self.error) {
+            self.error = Some(e);
+        }
+    }
+
+    fn fault(&self) -> Option<Fault> {
+        match &self.bridge {
+            Some(b) => b.fault(),
+            None => self.controller.fault(),
+        }
+    }
+
+    fn clear_fault(&mut self) {
+        let r = match &mut self.bridge {
+            Some(b) => b.clear_fault(),
+            None => {
+                self.controller.clear_fault();
+                Ok(())
+            }
+        };
+        self.keep(r);
+    }
+
+    fn tick(&mut self, now_ns: u64) -> Command<ACTION_DIM> {
+        let Some(b) = &mut self.bridge else {
+            return self.controller.tick(
+                Instant::from_nanos(now_ns),
+                &Observation {
+                    stamp: self.sample_stamp,
+                    values: &self.sample,
+                    joint_position: &[],
+                    joint_velocity: &[],
+                },
+            );
+        };
+        match b.tick(now_ns, self.sample_stamp.as_nanos(), &self.sample) {
+            Ok(cmd) => cmd,
+            Err(e) => {
+                self.keep(Err(e));
+                // What the controller does after a fault: hold where it is (the episode is
+                // reported invalid through `take_error`).
+                Command {
+                    stamp: Instant::from_nanos(now_ns),
+                    position: self.last_position,
+                    velocity: [0.0; ACTION_DIM],
+                    mode: unidex_runtime::Mode::Hold,
+                    limited: Default::default(),
+                    fault: None,
+                    policy_step: false,
+                }
+            }
+        }
     }
 
     fn event(&mut self, what: &str, detail: serde_json::Value) {
@@ -260,11 +352,21 @@ impl Policy for SilPolicy {
         // Episodes follow each other on one clock, a period apart.
         self.now_ns += self.ticks_per_step * self.tick_ns;
         self.episode_start_ns = self.now_ns;
-        // The limits were validated when the controller was built, so this cannot fail.
-        let _ = self
-            .controller
-            .start(Instant::from_nanos(self.now_ns), &start_pose(env));
-        self.controller.clear_fault();
+        let pose = start_pose(env);
+        self.last_position = pose;
+        match &mut self.bridge {
+            Some(b) => {
+                let r = b.start_at(self.now_ns, &pose);
+                self.keep(r);
+            }
+            // The limits were validated when the controller was built, so this cannot fail.
+            None => {
+                let _ = self
+                    .controller
+                    .start(Instant::from_nanos(self.now_ns), &pose);
+            }
+        }
+        self.clear_fault();
         self.clean_samples = 0;
         self.step = 0;
         self.sample_stamp = Instant::from_nanos(0);
@@ -301,14 +403,14 @@ impl Policy for SilPolicy {
         }
         let clean = active.is_empty();
         self.clean_samples = if clean { self.clean_samples + 1 } else { 0 };
-        if let (Some(n), Some(_)) = (self.recover_after, self.controller.fault()) {
+        if let (Some(n), Some(_)) = (self.recover_after, self.fault()) {
             if self.clean_samples >= n {
-                self.controller.clear_fault();
+                self.clear_fault();
                 self.stats.recoveries += 1;
                 self.event("cleared", json!(self.clean_samples));
             }
         }
-        let had_fault = self.controller.fault();
+        let had_fault = self.fault();
         let mut last = None;
         for i in 0..self.ticks_per_step {
             let tick_ns = if i == 0 {
@@ -316,15 +418,8 @@ impl Policy for SilPolicy {
             } else {
                 self.now_ns + i * self.tick_ns
             };
-            let cmd = self.controller.tick(
-                Instant::from_nanos(tick_ns),
-                &Observation {
-                    stamp: self.sample_stamp,
-                    values: &self.sample,
-                    joint_position: &[],
-                    joint_velocity: &[],
-                },
-            );
+            let cmd = self.tick(tick_ns);
+            self.last_position = cmd.position;
             self.check(&cmd);
             let s = &mut self.stats;
             s.ticks += 1;
@@ -349,7 +444,7 @@ impl Policy for SilPolicy {
             last = Some(cmd);
         }
         self.now_ns += self.ticks_per_step * self.tick_ns;
-        if let (None, Some(f)) = (had_fault, self.controller.fault()) {
+        if let (None, Some(f)) = (had_fault, self.fault()) {
             self.stats.faults.push((t, f));
             self.event("latched", json!(format!("{f:?}")));
         }

@@ -440,6 +440,44 @@ fn the_switched_lr_floor_is_logged_latched_and_resumes_bit_identically() {
     assert_ne!(weights_hash(&full), weights_hash(&p));
 }
 
+/// The σ ceiling (`ppo.std_final`): σ falls with the env steps to at most `std_final`, a stopped
+/// run resumes to the uninterrupted weights and metrics, and the ceiling changes what is learned.
+#[test]
+fn the_std_ceiling_binds_and_resumes_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny();
+    cfg.ppo.std_final = Some(0.3);
+    cfg.ppo.std_anneal_steps = 4 * (cfg.ppo.num_envs * cfg.ppo.rollout_steps) as u64;
+    cfg.train.iterations = 8;
+    cfg.train.checkpoint_every = 2;
+    cfg.validate("std").unwrap();
+    let full = dir.path().join("full");
+    train_ppo(&cfg, &full, false, None, &mut Quiet).unwrap();
+    let std: Vec<f64> = RunDir::new(&full)
+        .read_metrics()
+        .unwrap()
+        .iter()
+        .map(|m| m["mean_std"].as_f64().unwrap())
+        .collect();
+    // The mean σ is logged after the update, before the cap: it may exceed the previous cap only
+    // by one update's step.
+    assert!(std[7] < 0.35 && std[0] > 0.6, "{std:?}");
+    let (_, ac, _) = RunDir::new(&full).load_policy().unwrap();
+    assert!(ac.std().iter().all(|&s| s <= 0.3 + 1e-6), "{:?}", ac.std());
+
+    let part = dir.path().join("part");
+    train_ppo(&cfg, &part, false, Some(3), &mut Quiet).unwrap();
+    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
+    assert_eq!(weights_hash(&full), weights_hash(&part));
+    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
+    let mut plain = cfg.clone();
+    plain.ppo.std_final = None;
+    plain.ppo.std_anneal_steps = 0;
+    let p = dir.path().join("plain");
+    train_ppo(&plain, &p, false, None, &mut Quiet).unwrap();
+    assert_ne!(weights_hash(&full), weights_hash(&p));
+}
+
 /// Value normalisation (`ppo.normalize_value`): the return statistics are part of the checkpoint
 /// (`state.json`), a stopped run resumes to the uninterrupted weights and metrics, and the option
 /// changes what is learned.

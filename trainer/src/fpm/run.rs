@@ -133,6 +133,13 @@ impl FpmConfig {
                     .into(),
             ));
         }
+        if cfg.ppo.std_final.is_some() {
+            return Err(bad(
+                source,
+                "ppo.std_final",
+                "the σ ceiling is a grasp-trainer option; not used by the FPM expert".into(),
+            ));
+        }
         if cfg.ppo.lr_min_explore.is_some() {
             return Err(bad(
                 source,
@@ -473,6 +480,7 @@ mod tests {
                 "ppo.lift_height_start",
             ),
             ("lr_min_explore = 1e-5", "ppo.lr_min_explore"),
+            ("std_final = 0.2\nstd_anneal_steps = 100", "ppo.std_final"),
         ] {
             let e = FpmConfig::from_toml_str(&format!("{base}{line}\n"), "f.toml")
                 .unwrap_err()

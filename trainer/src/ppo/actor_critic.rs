@@ -114,6 +114,13 @@ impl ActorCritic {
         self.log_std.value.as_mut_slice().fill(std.ln());
     }
 
+    /// Caps `σ` of each action dimension at `caps[j]` (a smaller σ is kept).
+    pub fn cap_std(&mut self, caps: &[f32]) {
+        for (l, c) in self.log_std.value.as_mut_slice().iter_mut().zip(caps) {
+            *l = l.min(c.ln());
+        }
+    }
+
     /// `σ` per action dimension.
     pub fn std(&self) -> Vec<f32> {
         self.log_std

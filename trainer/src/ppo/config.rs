@@ -116,6 +116,18 @@ pub struct PpoConfig {
     /// reward's bonus (`d_goal ≤ λ₀`); evaluation always uses `h₁`. Expected `0 < h₀`. Default unset.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lift_height_start: Option<f32>,
+    /// Exploration-σ ceiling (not in the papers or the released code): when set, after every
+    /// update each channel's σ is capped at `σ_max(s) = σ₀ + (σ₁ − σ₀)·min(1, s / std_anneal_steps)`
+    /// after `s` env steps, with `σ₀` the channel's initial σ (`init_std`, or `root_init_std` for the
+    /// root) and `σ₁` this value; the learned σ may be smaller. Meant to bring the stochastic policy
+    /// PPO trains close to the mean-action policy that is evaluated. Expected `0 < σ₁`. Default
+    /// unset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub std_final: Option<f32>,
+    /// Env steps over which the σ ceiling falls from `σ₀` to `std_final`. Expected > 0 when
+    /// `std_final` is set. Default 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub std_anneal_steps: u64,
     /// Env steps (summed over envs) over which the lift target rises from `lift_height_start` to
     /// the env's `lift_height`. Expected > 0 when `lift_height_start` is set. Default 0.
     #[serde(skip_serializing_if = "is_zero")]
@@ -168,6 +180,8 @@ impl Default for PpoConfig {
             desync_episodes: false,
             lift_height_start: None,
             lift_ramp_steps: 0,
+            std_final: None,
+            std_anneal_steps: 0,
         }
     }
 }
@@ -185,6 +199,26 @@ impl PpoConfig {
         let h0 = self.lift_height_start? as f64;
         let f = (env_steps as f64 / self.lift_ramp_steps.max(1) as f64).min(1.0);
         Some((h0 + (full as f64 - h0) * f) as f32)
+    }
+
+    /// The σ ceiling of each of `act_dim` channels after `env_steps` env steps
+    /// ([`PpoConfig::std_final`]; `None` without it), in `f64` so every machine computes the same
+    /// bits.
+    pub fn std_cap_at(&self, env_steps: u64, act_dim: usize) -> Option<Vec<f32>> {
+        let last = self.std_final? as f64;
+        let f = (env_steps as f64 / self.std_anneal_steps.max(1) as f64).min(1.0);
+        let n_root = super::ROOT_CHANNELS.min(act_dim);
+        Some(
+            (0..act_dim)
+                .map(|j| {
+                    let first = match self.root_init_std {
+                        Some(r) if j < n_root => r,
+                        _ => self.init_std,
+                    } as f64;
+                    (first + (last - first) * f) as f32
+                })
+                .collect(),
+        )
     }
 
     /// Checks value ranges; errors name the field.
@@ -289,6 +323,15 @@ impl PpoConfig {
                 "expected a positive number of episodes",
             );
         }
+        if self.std_final.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
+            return bad("std_final", "expected a positive σ");
+        }
+        if self.std_final.is_some() != (self.std_anneal_steps > 0) {
+            return bad(
+                "std_anneal_steps",
+                "expected > 0 with std_final, and 0 without it",
+            );
+        }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad("hidden", "expected at least one positive layer width");
         }
@@ -333,6 +376,39 @@ mod tests {
                 lr_min_explore: explore,
                 lr_switch_success: success,
                 lr_switch_episodes: episodes,
+                ..PpoConfig::default()
+            };
+            let e = bad.validate("c.toml").unwrap_err().to_string();
+            assert!(e.contains(field) && e.contains("c.toml"), "{e}");
+        }
+    }
+
+    #[test]
+    fn the_std_ceiling_falls_linearly_per_channel_and_bad_settings_name_their_field() {
+        let cfg = PpoConfig {
+            init_std: 0.8,
+            root_init_std: Some(0.4),
+            std_final: Some(0.2),
+            std_anneal_steps: 1000,
+            ..PpoConfig::default()
+        };
+        assert!(cfg.validate("c.toml").is_ok());
+        assert_eq!(PpoConfig::default().std_cap_at(10, 24), None);
+        let at = |s| cfg.std_cap_at(s, 24).unwrap();
+        assert_eq!(at(0)[0], 0.4);
+        assert_eq!(at(0)[6], 0.8);
+        assert!((at(500)[0] - 0.3).abs() < 1e-6 && (at(500)[23] - 0.5).abs() < 1e-6);
+        assert_eq!(at(1000), vec![0.2; 24]);
+        assert_eq!(at(9000), vec![0.2; 24]);
+        for (last, steps, field) in [
+            (Some(0.0), 1000, "ppo.std_final"),
+            (Some(f32::NAN), 1000, "ppo.std_final"),
+            (Some(0.2), 0, "ppo.std_anneal_steps"),
+            (None, 1000, "ppo.std_anneal_steps"),
+        ] {
+            let bad = PpoConfig {
+                std_final: last,
+                std_anneal_steps: steps,
                 ..PpoConfig::default()
             };
             let e = bad.validate("c.toml").unwrap_err().to_string();

@@ -246,9 +246,12 @@ pub fn ppo_iteration(
         };
         ppo_update(ac, adam, buf, &explore, rng, par)?
     };
-    let update_s = t_update.elapsed().as_secs_f64();
     clock.iteration += 1;
     clock.env_steps += st.env_steps as u64;
+    if let Some(caps) = cfg.std_cap_at(clock.env_steps, ac.std().len()) {
+        ac.cap_std(&caps);
+    }
+    let update_s = t_update.elapsed().as_secs_f64();
     clock
         .lr_floor
         .observe(cfg, st.episodes, st.sticky_successes, clock.env_steps);

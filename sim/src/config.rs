@@ -232,6 +232,17 @@ impl EnvConfig {
         if self.episode_length == 0 {
             return bad("episode_length", "expected at least 1 control step");
         }
+        let act = &self.physics.actuators;
+        for (field, v) in [
+            ("physics.actuators.root_target_speed", act.root_target_speed),
+            ("physics.actuators.root_target_rate", act.root_target_rate),
+            ("physics.actuators.root_kp", act.root_kp),
+            ("physics.actuators.root_kp_rot", act.root_kp_rot),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return bad(field, "expected a positive, finite value");
+            }
+        }
         if !(self.lift_height > 0.0) {
             return bad("lift_height", "expected a positive height in metres");
         }

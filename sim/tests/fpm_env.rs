@@ -159,6 +159,14 @@ fn a_bad_config_names_its_field_and_an_unreachable_home_is_refused() {
         Arc::new(ArmModel::from_urdf_file(&asset_path(&FpmEnvConfig::default().arm_urdf)).unwrap());
     for (cfg, field) in [
         (
+            {
+                let mut c = FpmEnvConfig::default();
+                c.physics.actuators.root_control = unidex_sim::hand::RootControl::Target;
+                c
+            },
+            "physics.actuators.root_control",
+        ),
+        (
             FpmEnvConfig {
                 control_hz: 0.0,
                 ..Default::default()

@@ -56,6 +56,60 @@ pub struct ActuatorConfig {
     pub root_angular_damping: f32,
     /// Friction coefficient of the hand's skin. Default 1.0.
     pub hand_friction: f32,
+    /// What the six root actions command ([`RootControl`]). Default `"wrench"`.
+    #[serde(skip_serializing_if = "RootControl::is_wrench")]
+    pub root_control: RootControl,
+    /// With `root_control = "target"`: speed of the wrist target at |a| = 1 (m/s). Default 0.5.
+    #[serde(skip_serializing_if = "is_default_target_speed")]
+    pub root_target_speed: f32,
+    /// With `root_control = "target"`: turn rate of the wrist target at |a| = 1 (rad/s).
+    /// Default 1.5.
+    #[serde(skip_serializing_if = "is_default_target_rate")]
+    pub root_target_rate: f32,
+    /// With `root_control = "target"`: position gain from the target's lead to the root force
+    /// (N/m), clipped at `root_max_force`. Default 300.
+    #[serde(skip_serializing_if = "is_default_kp")]
+    pub root_kp: f32,
+    /// With `root_control = "target"`: rotation gain from the target's lead (rotation vector,
+    /// rad) to the root torque (N m/rad), clipped at `root_max_torque`. Default 0.5.
+    #[serde(skip_serializing_if = "is_default_kp_rot")]
+    pub root_kp_rot: f32,
+}
+
+/// How the root actions `a[0..6]` drive the palm.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RootControl {
+    /// A world-frame force `a[0..3]·root_max_force` and torque `a[3..6]·root_max_torque` (with
+    /// heavy `root_*_damping` a velocity-like command, as in the released code).
+    #[default]
+    Wrench,
+    /// A wrist pose target that the actions move (`a[0..3]·root_target_speed` m/s,
+    /// `a[3..6]·root_target_rate` rad/s, world frame; zero keeps it), tracked by a P controller
+    /// on every physics step (`root_kp`, `root_kp_rot`, clipped at the max force and torque) with
+    /// the palm's damping as the D term; the target leads the palm by at most 5 cm and 0.3 rad
+    /// (anti-windup against contacts). Zero action holds the pose, so a grasp is held without
+    /// bang-bang commands. Not in the papers or the released code.
+    Target,
+}
+
+impl RootControl {
+    fn is_wrench(&self) -> bool {
+        *self == RootControl::Wrench
+    }
+}
+
+fn is_default_target_speed(v: &f32) -> bool {
+    *v == 0.5
+}
+fn is_default_target_rate(v: &f32) -> bool {
+    *v == 1.5
+}
+fn is_default_kp(v: &f32) -> bool {
+    *v == 300.0
+}
+fn is_default_kp_rot(v: &f32) -> bool {
+    *v == 0.5
 }
 
 impl Default for ActuatorConfig {
@@ -68,6 +122,11 @@ impl Default for ActuatorConfig {
             root_linear_damping: 8.0,
             root_angular_damping: 8.0,
             hand_friction: 1.0,
+            root_control: RootControl::Wrench,
+            root_target_speed: 0.5,
+            root_target_rate: 1.5,
+            root_kp: 300.0,
+            root_kp_rot: 0.5,
         }
     }
 }

@@ -149,6 +149,13 @@ impl FpmEnvConfig {
                 return Err(bad(field, format!("{v}: expected a finite value > 0")));
             }
         }
+        if self.physics.actuators.root_control != crate::hand::RootControl::Wrench {
+            return Err(bad(
+                "physics.actuators.root_control",
+                "\"target\": the arm drives the hand's root here; expected \"wrench\" (the default)"
+                    .into(),
+            ));
+        }
         if self.episode_length == 0 {
             return Err(bad("episode_length", "expected at least 1 step".into()));
         }

@@ -9,7 +9,7 @@ use sha2::{Digest, Sha256};
 
 use crate::config::EnvConfig;
 use crate::error::{Result, SimError};
-use crate::hand::HandModel;
+use crate::hand::{ActuatorConfig, HandModel, RootControl};
 use crate::observation::{layout, ACTION_DIM, GEOMETRY_DIM, NUM_FINGER_JOINTS, OBS_DIM};
 use crate::reward::{grasp_reward, RewardInput, RewardTerms};
 use crate::task::{Task, TaskObject};
@@ -41,6 +41,8 @@ pub struct GraspEnv {
     succeeded: bool,
     last_action: [f32; ACTION_DIM],
     root_wrench: [f32; 6],
+    /// The wrist pose target of `root_control = "target"` (set to the palm's pose at reset).
+    root_target: Pose,
     geometry: [f32; GEOMETRY_DIM],
     settled: BTreeMap<([u8; 32], [u32; 4]), Pose>,
 }
@@ -48,6 +50,69 @@ pub struct GraspEnv {
 /// Scales an action in (-1, 1) to a finger joint PD target (rad) (B.1).
 pub fn finger_target(a: f32, lower: f32, upper: f32) -> f32 {
     lower + 0.5 * (a.clamp(-1.0, 1.0) + 1.0) * (upper - lower)
+}
+
+/// Largest lead of the wrist target over the palm (m) under `root_control = "target"`.
+pub const ROOT_TARGET_MAX_LEAD: f32 = 0.05;
+/// Largest rotational lead (rad).
+pub const ROOT_TARGET_MAX_TURN: f32 = 0.3;
+
+/// Moves the wrist target of `root_control = "target"` by one control step of `dt` s: translation
+/// `a[0..3]·root_target_speed·dt`, rotation `a[3..6]·root_target_rate·dt` (world frame), then
+/// pulls it back to within [`ROOT_TARGET_MAX_LEAD`] / [`ROOT_TARGET_MAX_TURN`] of the palm.
+pub fn move_root_target(
+    target: Pose,
+    palm: Pose,
+    a: &[f32],
+    dt: f32,
+    act: &ActuatorConfig,
+) -> Pose {
+    let v = Vector::new(a[0], a[1], a[2]) * (act.root_target_speed * dt);
+    let w = Vector::new(a[3], a[4], a[5]) * (act.root_target_rate * dt);
+    let mut p = target.translation + v;
+    let lead = p - palm.translation;
+    if lead.length() > ROOT_TARGET_MAX_LEAD {
+        p = palm.translation + lead * (ROOT_TARGET_MAX_LEAD / lead.length());
+    }
+    let mut q = (Rotation::from_scaled_axis(w) * target.rotation).normalize();
+    let turn = rotation_vector(q * palm.rotation.inverse());
+    if turn.length() > ROOT_TARGET_MAX_TURN {
+        q = (Rotation::from_scaled_axis(turn * (ROOT_TARGET_MAX_TURN / turn.length()))
+            * palm.rotation)
+            .normalize();
+    }
+    Pose::from_parts(p, q)
+}
+
+/// The rotation vector (axis × angle, angle in [0, π]) of `q`, whichever of ±q it is given.
+fn rotation_vector(q: Rotation) -> Vector {
+    if q.w < 0.0 {
+        (-q).to_scaled_axis()
+    } else {
+        q.to_scaled_axis()
+    }
+}
+
+/// The root force and torque that pull the palm toward `target` (P control, clipped to the
+/// actuator limits; the palm's damping is the D term).
+pub fn track_root_target(target: Pose, palm: Pose, act: &ActuatorConfig) -> (Vector, Vector) {
+    let clip = |v: Vector, max: f32| {
+        let n = v.length();
+        if n > max {
+            v * (max / n)
+        } else {
+            v
+        }
+    };
+    let force = clip(
+        (target.translation - palm.translation) * act.root_kp,
+        act.root_max_force,
+    );
+    let torque = clip(
+        rotation_vector(target.rotation * palm.rotation.inverse()) * act.root_kp_rot,
+        act.root_max_torque,
+    );
+    (force, torque)
 }
 
 /// Inverse of [`finger_target`].
@@ -68,6 +133,7 @@ impl GraspEnv {
             succeeded: false,
             last_action: [0.0; ACTION_DIM],
             root_wrench: [0.0; 6],
+            root_target: Pose::IDENTITY,
             geometry: [0.0; GEOMETRY_DIM],
             settled: BTreeMap::new(),
         }
@@ -138,6 +204,7 @@ impl GraspEnv {
         self.step = 0;
         self.succeeded = false;
         self.root_wrench = [0.0; 6];
+        self.root_target = palm;
         self.last_action = [0.0; ACTION_DIM];
         for (j, joint) in self.model.joints.iter().enumerate() {
             self.last_action[6 + j] = finger_action(q0[j], joint.lower, joint.upper);
@@ -204,8 +271,14 @@ impl GraspEnv {
             *o = v.clamp(-1.0, 1.0);
         }
         let act = self.cfg.physics.actuators;
-        let force = Vector::new(a[0], a[1], a[2]) * act.root_max_force;
-        let torque = Vector::new(a[3], a[4], a[5]) * act.root_max_torque;
+        let mut force = Vector::new(a[0], a[1], a[2]) * act.root_max_force;
+        let mut torque = Vector::new(a[3], a[4], a[5]) * act.root_max_torque;
+        let target_control = act.root_control == RootControl::Target;
+        if target_control {
+            let dt = 1.0 / self.cfg.control_hz;
+            let palm = *world.physics.bodies[world.hand.bodies[0]].position();
+            self.root_target = move_root_target(self.root_target, palm, &a, dt, &act);
+        }
         for (j, joint) in self.model.joints.iter().enumerate() {
             world.hand.set_joint_target(
                 &mut world.physics,
@@ -214,6 +287,10 @@ impl GraspEnv {
             );
         }
         for _ in 0..self.cfg.substeps() {
+            if target_control {
+                let palm = *world.physics.bodies[world.hand.bodies[0]].position();
+                (force, torque) = track_root_target(self.root_target, palm, &act);
+            }
             world
                 .hand
                 .apply_root_wrench(&mut world.physics, force, torque);
@@ -252,6 +329,12 @@ impl GraspEnv {
             },
             obs,
         ))
+    }
+
+    /// The wrist pose target of `root_control = "target"` (the palm's start pose after reset;
+    /// unused with the wrench root).
+    pub fn root_target(&self) -> Pose {
+        self.root_target
     }
 
     /// World positions of the five fingertips (m).
@@ -318,6 +401,20 @@ impl GraspEnv {
         let w = world_ref(&self.world);
         let mut h = Sha256::new();
         h.update((self.step as u64).to_le_bytes());
+        if self.cfg.physics.actuators.root_control == RootControl::Target {
+            let t = self.root_target;
+            for x in [
+                t.translation.x,
+                t.translation.y,
+                t.translation.z,
+                t.rotation.x,
+                t.rotation.y,
+                t.rotation.z,
+                t.rotation.w,
+            ] {
+                h.update(x.to_bits().to_le_bytes());
+            }
+        }
         for (_, b) in w.physics.bodies.iter() {
             let p = b.position();
             let v = b.linvel();

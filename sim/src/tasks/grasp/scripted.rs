@@ -232,6 +232,21 @@ impl ScriptedGrasp {
             w.physics.bodies[w.hand.bodies[0]].angvel()
         };
         let tq = (-1.0 * err - 0.05 * angvel) / act.root_max_torque;
+        let (f, tq) = if act.root_control == crate::hand::RootControl::Target {
+            // The actions move the env's wrist target: step it toward this step's wrist goal and
+            // the palm-down, yawed orientation within one control step.
+            let dt = 1.0 / env.config().control_hz;
+            let now = env.root_target();
+            let lin = (target - now.translation) / (act.root_target_speed * dt);
+            let want = yaw_rot * palm_down_pose(Vector::ZERO).rotation;
+            let mut turn = want * now.rotation.inverse();
+            if turn.w < 0.0 {
+                turn = -turn;
+            }
+            (lin, turn.to_scaled_axis() / (act.root_target_rate * dt))
+        } else {
+            (f, tq)
+        };
         let mut a = [0.0f32; ACTION_DIM];
         for (i, v) in [f.x, f.y, f.z, tq.x, tq.y, tq.z].into_iter().enumerate() {
             a[i] = v.clamp(-1.0, 1.0);

@@ -31,6 +31,8 @@ pub struct Bridge {
     /// The kernel the C host chose (`unidex_best_kernel()`).
     pub kernel: u32,
     fault: Option<Fault>,
+    /// The request being written (reused: no allocation per tick).
+    out: Vec<u8>,
 }
 
 fn bridge_error(exe: &Path, message: String) -> TrainError {
@@ -66,6 +68,7 @@ impl Bridge {
             from,
             kernel: 0,
             fault: None,
+            out: Vec::with_capacity(20 + 4 * OBS_DIM),
         };
         let mut m = Vec::with_capacity(4096 + blob.len());
         let u32s = |m: &mut Vec<u8>, v: &[u32]| v.iter().for_each(|x| m.extend(x.to_le_bytes()));
@@ -131,6 +134,22 @@ impl Bridge {
             .map_err(|e| self.io("a request", e))
     }
 
+    /// Sends the request built in `self.out`.
+    fn send_out(&mut self) -> Result<()> {
+        let out = std::mem::take(&mut self.out);
+        let r = self.send(&out);
+        self.out = out;
+        r
+    }
+
+    /// Starts a request `op` in `self.out`, then the `u64`s and `f32`s given.
+    fn request(&mut self, op: u32, words: &[u64], floats: &[f32]) {
+        self.out.clear();
+        self.out.extend(op.to_le_bytes());
+        words.iter().for_each(|w| self.out.extend(w.to_le_bytes()));
+        floats.iter().for_each(|x| self.out.extend(x.to_le_bytes()));
+    }
+
     fn bytes<const K: usize>(&mut self) -> Result<[u8; K]> {
         let mut b = [0u8; K];
         self.from
@@ -164,11 +183,8 @@ impl Bridge {
 
     /// `unidex_controller_start` at `now_ns` from the measured `pose`.
     pub fn start_at(&mut self, now_ns: u64, pose: &[f32; ACTION_DIM]) -> Result<()> {
-        let mut m = Vec::with_capacity(12 + 4 * ACTION_DIM);
-        m.extend(OP_START.to_le_bytes());
-        m.extend(now_ns.to_le_bytes());
-        pose.iter().for_each(|x| m.extend(x.to_le_bytes()));
-        self.send(&m)?;
+        self.request(OP_START, &[now_ns], pose);
+        self.send_out()?;
         self.status("START").map(|_| ())
     }
 
@@ -179,12 +195,8 @@ impl Bridge {
         stamp_ns: u64,
         values: &[f32; OBS_DIM],
     ) -> Result<Command<ACTION_DIM>> {
-        let mut m = Vec::with_capacity(20 + 4 * OBS_DIM);
-        m.extend(OP_TICK.to_le_bytes());
-        m.extend(now_ns.to_le_bytes());
-        m.extend(stamp_ns.to_le_bytes());
-        values.iter().for_each(|x| m.extend(x.to_le_bytes()));
-        self.send(&m)?;
+        self.request(OP_TICK, &[now_ns, stamp_ns], values);
+        self.send_out()?;
         self.status("TICK")?;
         let stamp = u64::from_le_bytes(self.bytes()?);
         let position = self.f32s()?;

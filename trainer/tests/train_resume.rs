@@ -49,6 +49,21 @@ fn metrics_without_timing(run: &Path) -> Vec<String> {
         .collect()
 }
 
+/// `cfg` stopped after `stop` iterations and resumed ends with the weights and metrics of the
+/// uninterrupted run in `full`; `plain` (the same config without the option under test) trains
+/// other weights.
+fn resumes_to(full: &Path, cfg: &TrainConfig, stop: usize, plain: &TrainConfig) {
+    let dir = full.parent().unwrap();
+    let part = dir.join("part");
+    train_ppo(cfg, &part, false, Some(stop), &mut Quiet).unwrap();
+    train_ppo(cfg, &part, true, None, &mut Quiet).unwrap();
+    assert_eq!(weights_hash(full), weights_hash(&part));
+    assert_eq!(metrics_without_timing(full), metrics_without_timing(&part));
+    let p = dir.join("plain");
+    train_ppo(plain, &p, false, None, &mut Quiet).unwrap();
+    assert_ne!(weights_hash(full), weights_hash(&p));
+}
+
 #[test]
 fn same_seed_gives_identical_weights_on_one_and_two_threads() {
     let dir = tempfile::tempdir().unwrap();
@@ -309,16 +324,9 @@ fn correlated_noise_training_killed_mid_episode_resumes_bit_identically() {
     assert_eq!(state.noise.len(), cfg.ppo.num_envs * 24);
     assert!(state.noise.iter().all(|v| v.is_finite()) && state.noise.iter().any(|&v| v != 0.0));
 
-    let part = dir.path().join("part");
-    train_ppo(&cfg, &part, false, Some(5), &mut Quiet).unwrap();
-    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
-    assert_eq!(weights_hash(&full), weights_hash(&part));
-    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
     let mut white = cfg.clone();
     white.ppo.noise_correlation = None;
-    let w = dir.path().join("white");
-    train_ppo(&white, &w, false, None, &mut Quiet).unwrap();
-    assert_ne!(weights_hash(&full), weights_hash(&w));
+    resumes_to(&full, &cfg, 5, &white);
     let mut bad = cfg.clone();
     bad.ppo.noise_correlation = Some(1.0);
     let e = bad.validate("bad.toml").unwrap_err().to_string();
@@ -368,17 +376,10 @@ fn lift_curriculum_training_killed_mid_episode_resumes_bit_identically() {
     );
     assert!(logged.windows(2).all(|w| w[0] <= w[1]), "{logged:?}");
 
-    let part = dir.path().join("part");
-    train_ppo(&cfg, &part, false, Some(5), &mut Quiet).unwrap();
-    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
-    assert_eq!(weights_hash(&full), weights_hash(&part));
-    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
     let mut plain = cfg.clone();
     plain.ppo.lift_height_start = None;
     plain.ppo.lift_ramp_steps = 0;
-    let p = dir.path().join("plain");
-    train_ppo(&plain, &p, false, None, &mut Quiet).unwrap();
-    assert_ne!(weights_hash(&full), weights_hash(&p));
+    resumes_to(&full, &cfg, 5, &plain);
 }
 
 /// The switched learning-rate floor (`ppo.lr_min_explore`): the floor is `lr_min_explore` until
@@ -428,16 +429,9 @@ fn the_switched_lr_floor_is_logged_latched_and_resumes_bit_identically() {
     let at = state["lr_floor"]["switched_at"].as_u64().unwrap();
     assert_eq!(at, metrics[switch - 1]["env_steps"].as_u64().unwrap());
 
-    let part = dir.path().join("part");
-    train_ppo(&cfg, &part, false, Some(3), &mut Quiet).unwrap();
-    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
-    assert_eq!(weights_hash(&full), weights_hash(&part));
-    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
     let mut plain = cfg.clone();
     plain.ppo.lr_min_explore = None;
-    let p = dir.path().join("plain");
-    train_ppo(&plain, &p, false, None, &mut Quiet).unwrap();
-    assert_ne!(weights_hash(&full), weights_hash(&p));
+    resumes_to(&full, &cfg, 3, &plain);
 }
 
 /// The σ ceiling (`ppo.std_final`): σ falls with the env steps to at most `std_final`, a stopped
@@ -465,17 +459,10 @@ fn the_std_ceiling_binds_and_resumes_bit_identically() {
     let (_, ac, _) = RunDir::new(&full).load_policy().unwrap();
     assert!(ac.std().iter().all(|&s| s <= 0.3 + 1e-6), "{:?}", ac.std());
 
-    let part = dir.path().join("part");
-    train_ppo(&cfg, &part, false, Some(3), &mut Quiet).unwrap();
-    train_ppo(&cfg, &part, true, None, &mut Quiet).unwrap();
-    assert_eq!(weights_hash(&full), weights_hash(&part));
-    assert_eq!(metrics_without_timing(&full), metrics_without_timing(&part));
     let mut plain = cfg.clone();
     plain.ppo.std_final = None;
     plain.ppo.std_anneal_steps = 0;
-    let p = dir.path().join("plain");
-    train_ppo(&plain, &p, false, None, &mut Quiet).unwrap();
-    assert_ne!(weights_hash(&full), weights_hash(&p));
+    resumes_to(&full, &cfg, 3, &plain);
 }
 
 /// Value normalisation (`ppo.normalize_value`): the return statistics are part of the checkpoint

@@ -124,28 +124,11 @@ impl FpmConfig {
             ));
         }
         cfg.ppo.validate(source)?;
-        // Options of the grasp trainer's loop that the expert's loop does not implement.
-        if cfg.ppo.lift_height_start.is_some() {
+        if let Some((field, what)) = cfg.ppo.grasp_only_option() {
             return Err(bad(
                 source,
-                "ppo.lift_height_start",
-                "the lift-target curriculum is a grasp-task option; not used by the FPM expert"
-                    .into(),
-            ));
-        }
-        if cfg.ppo.std_final.is_some() {
-            return Err(bad(
-                source,
-                "ppo.std_final",
-                "the σ ceiling is a grasp-trainer option; not used by the FPM expert".into(),
-            ));
-        }
-        if cfg.ppo.lr_min_explore.is_some() {
-            return Err(bad(
-                source,
-                "ppo.lr_min_explore",
-                "the switched learning-rate floor is a grasp-trainer option; not used by the FPM expert"
-                    .into(),
+                field,
+                format!("{what} is a grasp-trainer option; not used by the FPM expert"),
             ));
         }
         cfg.env.validate()?;

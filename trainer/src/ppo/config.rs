@@ -221,6 +221,21 @@ impl PpoConfig {
         )
     }
 
+    /// The first option set here that only the grasp trainer's loop implements (the lift-target
+    /// curriculum, the switched learning-rate floor, the σ ceiling), as `(field, what it is)`;
+    /// a loop without them (the FPM expert) refuses such a config rather than ignore it.
+    pub fn grasp_only_option(&self) -> Option<(&'static str, &'static str)> {
+        if self.lift_height_start.is_some() {
+            Some(("ppo.lift_height_start", "the lift-target curriculum"))
+        } else if self.lr_min_explore.is_some() {
+            Some(("ppo.lr_min_explore", "the switched learning-rate floor"))
+        } else if self.std_final.is_some() {
+            Some(("ppo.std_final", "the σ ceiling"))
+        } else {
+            None
+        }
+    }
+
     /// Checks value ranges; errors name the field.
     pub fn validate(&self, source_name: &str) -> Result<()> {
         let bad = |field: &str, message: &str| {

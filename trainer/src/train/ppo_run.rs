@@ -248,7 +248,7 @@ pub fn ppo_iteration(
     };
     clock.iteration += 1;
     clock.env_steps += st.env_steps as u64;
-    if let Some(caps) = cfg.std_cap_at(clock.env_steps, ac.std().len()) {
+    if let Some(caps) = cfg.std_cap_at(clock.env_steps, ac.log_std.value.as_slice().len()) {
         ac.cap_std(&caps);
     }
     let update_s = t_update.elapsed().as_secs_f64();

@@ -45,6 +45,13 @@ pub struct RewardConfig {
     /// hand that commands a lift while wedged against an object that does not move (the exploit
     /// found in docs/results.md); our addition, not the paper's.
     pub lift_min_rise: f32,
+    /// Weight of the action-rate penalty `−w·‖a_t − a_{t−1}‖²` over all 24 clipped action channels
+    /// (the first step against the reset action: root 0, fingers at their start pose), paid with
+    /// either kind. A policy whose mean action is bang-bang (saturated root commands flipping sign
+    /// every step, the chatter found in docs/results.md) is charged up to 4·w per channel and step;
+    /// a real hand cannot follow such commands. Our addition (common in legged-robot PPO), not in
+    /// the paper or the released code. Default 0 (off).
+    pub w_action_rate: f32,
     /// The released reward's terms.
     pub released: ReleasedRewardConfig,
 }
@@ -60,6 +67,7 @@ impl Default for RewardConfig {
             lambda_f1: 0.3,
             lambda_0: 0.05,
             lift_min_rise: 0.0,
+            w_action_rate: 0.0,
             released: ReleasedRewardConfig::default(),
         }
     }
@@ -248,6 +256,12 @@ impl EnvConfig {
         }
         if !(self.reward.lift_min_rise >= 0.0 && self.reward.lift_min_rise.is_finite()) {
             return bad("reward.lift_min_rise", "expected a rise >= 0 in metres");
+        }
+        if !(self.reward.w_action_rate >= 0.0 && self.reward.w_action_rate.is_finite()) {
+            return bad(
+                "reward.w_action_rate",
+                "expected a weight >= 0 (0 turns the action-rate penalty off)",
+            );
         }
         let r = &self.reward.released;
         if !(r.rise_low >= 0.0 && r.rise_high >= r.rise_low && r.rise_high.is_finite()) {

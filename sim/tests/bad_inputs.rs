@@ -71,6 +71,13 @@ fn unknown_or_mistyped_config_fields_are_named() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("`episode_length`"), "{e}");
+    let e = EnvConfig::from_toml_str("[reward]\nw_action_rate = -0.1", "quick.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("reward.w_action_rate") && e.contains(">= 0"),
+        "{e}"
+    );
     let ok = EnvConfig::from_toml_str(
         "episode_length = 50\n[reward]\nw_reach = 0.25",
         "quick.toml",

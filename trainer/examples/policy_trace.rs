@@ -3,6 +3,9 @@
 //! finger action (−1 open … 1 closed), and the reward terms.
 //!
 //! `cargo run --release -p unidex-trainer --example policy_trace -- RUN_DIR [task index] [lift step]`
+//! (`TRACE_ALL=1` prints every step). The last line counts the steps whose clipped root command
+//! flipped sign against the step before (by more than 1 on some root channel): the bang-bang
+//! chatter of docs/results.md.
 //!
 //! With a lift step, from that control step on the root command is overridden to straight up
 //! (a_z = 1, the other five root channels 0) while the fingers keep the policy's actions: does the
@@ -33,14 +36,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         env.target().z
     );
     println!(" step  wrist_x  wrist_y  wrist_z  obj_z  Σtip_d   a_x   a_y   a_z  fingers  reach   lift   move");
+    let (mut flips, mut prev_root) = (0usize, None::<[f32; 6]>);
     for t in 0..cfg.env.episode_length {
         let mut a = ac.mean_action(&obs, faer::Par::Seq);
+        let root: [f32; 6] = std::array::from_fn(|i| a[i].clamp(-1.0, 1.0));
+        if let Some(p) = prev_root {
+            flips += root.iter().zip(&p).any(|(x, y)| (x - y).abs() > 1.0) as usize;
+        }
+        prev_root = Some(root);
         if lift_from.is_some_and(|s| t >= s) {
             a[..6].copy_from_slice(&[0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
         }
         let (r, o) = env.step(&a)?;
         obs = o;
-        if t % 10 == 0 || r.done {
+        if t % 10 == 0 || r.done || std::env::var("TRACE_ALL").is_ok() {
             let tips = env.fingertip_positions();
             let obj = rapier3d::math::Vector::new(
                 obs[layout::OBJ_POS.start],
@@ -65,5 +74,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
     }
+    println!(
+        "root command flips: {flips} of {} steps",
+        cfg.env.episode_length - 1
+    );
     Ok(())
 }

@@ -148,6 +148,7 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
             update_s: (dt - st.sim_s - st.policy_s).max(0.0),
             lift_height: None,
             lr_floor: None,
+            kl_target: None,
         };
         let mut line = serde_json::to_value(&m).expect("metrics serialise");
         line["action_loss"] = serde_json::json!(loss.action);

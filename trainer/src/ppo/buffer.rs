@@ -53,6 +53,15 @@ impl RolloutBuffer {
         }
     }
 
+    /// The samples one step before and one step after sample `i` in the same env and episode,
+    /// where they are in this rollout (`None` at the rollout's ends and across an episode end).
+    pub fn episode_neighbours(&self, i: usize) -> [Option<usize>; 2] {
+        let (t, n) = (i / self.envs, self.envs);
+        let prev = (t > 0 && !self.dones[i - n]).then(|| i - n);
+        let next = (t + 1 < self.steps && !self.dones[i]).then_some(i + n);
+        [prev, next]
+    }
+
     /// Forgets the previous rollout (keeps the allocations).
     pub fn clear(&mut self) {
         self.obs.clear();
@@ -93,5 +102,23 @@ impl RolloutBuffer {
     /// True when nothing is stored.
     pub fn is_empty(&self) -> bool {
         self.log_prob.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn episode_neighbours_stay_inside_the_rollout_and_the_episode() {
+        // 3 steps × 2 envs, step-major; env 0's episode ends after step 1.
+        let mut buf = RolloutBuffer::new(3, 2, 1, 1);
+        buf.dones = vec![false, false, true, false, false, false];
+        assert_eq!(buf.episode_neighbours(0), [None, Some(2)]);
+        assert_eq!(buf.episode_neighbours(2), [Some(0), None]);
+        assert_eq!(buf.episode_neighbours(4), [None, None]);
+        assert_eq!(buf.episode_neighbours(1), [None, Some(3)]);
+        assert_eq!(buf.episode_neighbours(3), [Some(1), Some(5)]);
+        assert_eq!(buf.episode_neighbours(5), [Some(3), None]);
     }
 }

@@ -30,6 +30,16 @@ pub struct PpoConfig {
     /// action), and a channel whose mean sits past the clip no longer explores. Isaac Gym's PPO
     /// (rl_games) has it as `bounds_loss_coef`; not in the paper or the released code. Default 0.
     pub bounds_loss_coef: f32,
+    /// Weight `c_s` of the temporal smoothness loss `c_s (1/B) Σ_i Σ_{k ∈ {i−1, i+1}} ‖μ(s_i) −
+    /// μ_old(s_k)‖²` over the neighbouring steps `k` of the same episode within the rollout, with
+    /// the neighbours' means as collected (no gradient through them). It pulls each mean action
+    /// toward its neighbours' and so damps a mean action that flips sign from step to step: the
+    /// bang-bang chatter of the one-task policies (docs/results.md), which the exploration noise
+    /// hides in training and the mean-action policy (and a real hand) cannot hide. The temporal
+    /// term of CAPS (Mysore et al. 2021, "Regularizing action policies for smooth control"), here
+    /// against the collected means; not in the paper or the released code. Default 0.
+    #[serde(default)]
+    pub smoothness_coef: f32,
     /// Value-loss coefficient. Default 1.0 (the released code: 2.0).
     pub value_coef: f32,
     /// Clip the value loss (`max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²)`); `false` gives
@@ -128,6 +138,20 @@ pub struct PpoConfig {
     /// `std_final` is set. Default 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub std_anneal_steps: u64,
+    /// KL-target anneal once the task is found (not in the papers or the released code): when set,
+    /// from the iteration at which the mean sticky training success reaches `lr_switch_success`
+    /// (the switch of [`super::LrFloor`]) the KL-adaptive schedule's target falls geometrically,
+    /// `kl(s) = desired_kl · (desired_kl_final / desired_kl)^min(1, (s − s_switch) / kl_anneal_steps)`.
+    /// The adaptive rate holds every update at about the KL target for the whole run (measured:
+    /// 0.02 per minibatch from the first iteration to the last, whatever the floor), so the policy
+    /// never settles; this lets it settle once it succeeds, as a decaying learning rate does in
+    /// plain PPO. Expected `0 < desired_kl_final <= desired_kl`. Default unset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub desired_kl_final: Option<f32>,
+    /// Env steps over which the KL target falls to `desired_kl_final` after the switch. Expected
+    /// > 0 when `desired_kl_final` is set. Default 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub kl_anneal_steps: u64,
     /// Env steps (summed over envs) over which the lift target rises from `lift_height_start` to
     /// the env's `lift_height`. Expected > 0 when `lift_height_start` is set. Default 0.
     #[serde(skip_serializing_if = "is_zero")]
@@ -158,6 +182,7 @@ impl Default for PpoConfig {
             gae_lambda: 0.95,
             entropy_coef: 0.0,
             bounds_loss_coef: 0.0,
+            smoothness_coef: 0.0,
             value_coef: 1.0,
             clip_value: true,
             normalize_value: false,
@@ -182,6 +207,8 @@ impl Default for PpoConfig {
             lift_ramp_steps: 0,
             std_final: None,
             std_anneal_steps: 0,
+            desired_kl_final: None,
+            kl_anneal_steps: 0,
         }
     }
 }
@@ -221,6 +248,26 @@ impl PpoConfig {
         )
     }
 
+    /// The KL target of the update after `env_steps` env steps when the success switch latched at
+    /// `switched_at` ([`PpoConfig::desired_kl_final`]; `desired_kl` without it or before the
+    /// switch), in `f64` so every machine computes the same bits.
+    pub fn desired_kl_at(&self, switched_at: Option<u64>, env_steps: u64) -> f32 {
+        match (self.desired_kl_final, switched_at) {
+            (Some(last), Some(at)) => {
+                let f = (env_steps.saturating_sub(at) as f64 / self.kl_anneal_steps.max(1) as f64)
+                    .min(1.0);
+                let first = self.desired_kl as f64;
+                (first * (last as f64 / first).powf(f)) as f32
+            }
+            _ => self.desired_kl,
+        }
+    }
+
+    /// Whether the success switch of [`super::LrFloor`] is watched: some option acts on it.
+    pub fn watches_success_switch(&self) -> bool {
+        self.lr_min_explore.is_some() || self.desired_kl_final.is_some()
+    }
+
     /// The first option set here that only the grasp trainer's loop implements (the lift-target
     /// curriculum, the switched learning-rate floor, the σ ceiling), as `(field, what it is)`;
     /// a loop without them (the FPM expert) refuses such a config rather than ignore it.
@@ -231,6 +278,8 @@ impl PpoConfig {
             Some(("ppo.lr_min_explore", "the switched learning-rate floor"))
         } else if self.std_final.is_some() {
             Some(("ppo.std_final", "the σ ceiling"))
+        } else if self.desired_kl_final.is_some() {
+            Some(("ppo.desired_kl_final", "the KL-target anneal"))
         } else {
             None
         }
@@ -293,6 +342,12 @@ impl PpoConfig {
         if !(self.bounds_loss_coef >= 0.0 && self.bounds_loss_coef.is_finite()) {
             return bad("bounds_loss_coef", "expected a finite weight >= 0");
         }
+        if !(self.smoothness_coef >= 0.0 && self.smoothness_coef.is_finite()) {
+            return bad(
+                "smoothness_coef",
+                "expected a finite weight >= 0 (0 turns it off)",
+            );
+        }
         if self
             .noise_correlation
             .is_some_and(|r| !(0.0..1.0).contains(&r))
@@ -347,6 +402,21 @@ impl PpoConfig {
                 "expected > 0 with std_final, and 0 without it",
             );
         }
+        if self
+            .desired_kl_final
+            .is_some_and(|k| !(k > 0.0 && k <= self.desired_kl && k.is_finite()))
+        {
+            return bad(
+                "desired_kl_final",
+                "expected 0 < desired_kl_final <= desired_kl (the adaptive schedule needs desired_kl > 0)",
+            );
+        }
+        if self.desired_kl_final.is_some() != (self.kl_anneal_steps > 0) {
+            return bad(
+                "kl_anneal_steps",
+                "expected > 0 with desired_kl_final, and 0 without it",
+            );
+        }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad("hidden", "expected at least one positive layer width");
         }
@@ -369,6 +439,59 @@ mod tests {
             assert!(e.contains("ppo.num_envs") && e.contains("c.toml"), "{e}");
         }
         assert!(PpoConfig::default().validate("c.toml").is_ok());
+    }
+
+    #[test]
+    fn the_kl_target_falls_geometrically_after_the_switch_and_bad_settings_name_their_field() {
+        let cfg = PpoConfig {
+            desired_kl: 0.016,
+            desired_kl_final: Some(0.002),
+            kl_anneal_steps: 1000,
+            ..PpoConfig::default()
+        };
+        assert!(cfg.validate("c.toml").is_ok());
+        assert!(cfg.watches_success_switch());
+        // Before the switch, and without the option: the configured target.
+        assert_eq!(cfg.desired_kl_at(None, 5000), 0.016);
+        assert_eq!(PpoConfig::default().desired_kl_at(Some(0), 5000), 0.016);
+        // Switched at 2000: 0.016 there, the geometric mean half-way, 0.002 from 3000 on.
+        assert_eq!(cfg.desired_kl_at(Some(2000), 2000), 0.016);
+        let mid = cfg.desired_kl_at(Some(2000), 2500);
+        assert!((mid - (0.016f32 * 0.002).sqrt()).abs() < 1e-7, "{mid}");
+        assert_eq!(cfg.desired_kl_at(Some(2000), 3000), 0.002);
+        assert_eq!(cfg.desired_kl_at(Some(2000), 9000), 0.002);
+        for (last, steps, field) in [
+            (Some(0.0), 1000, "ppo.desired_kl_final"),
+            (Some(0.05), 1000, "ppo.desired_kl_final"),
+            (Some(f32::NAN), 1000, "ppo.desired_kl_final"),
+            (Some(0.002), 0, "ppo.kl_anneal_steps"),
+            (None, 1000, "ppo.kl_anneal_steps"),
+        ] {
+            let bad = PpoConfig {
+                desired_kl_final: last,
+                kl_anneal_steps: steps,
+                ..cfg.clone()
+            };
+            let e = bad.validate("c.toml").unwrap_err().to_string();
+            assert!(e.contains(field) && e.contains("c.toml"), "{e}");
+        }
+    }
+
+    #[test]
+    fn loss_weights_must_be_finite_and_non_negative_naming_their_field() {
+        for (bounds, smooth, field) in [
+            (-1.0, 0.0, "ppo.bounds_loss_coef"),
+            (0.0, -0.1, "ppo.smoothness_coef"),
+            (0.0, f32::INFINITY, "ppo.smoothness_coef"),
+        ] {
+            let cfg = PpoConfig {
+                bounds_loss_coef: bounds,
+                smoothness_coef: smooth,
+                ..PpoConfig::default()
+            };
+            let e = cfg.validate("c.toml").unwrap_err().to_string();
+            assert!(e.contains(field) && e.contains("c.toml"), "{e}");
+        }
     }
 
     #[test]

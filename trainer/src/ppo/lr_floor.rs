@@ -36,9 +36,10 @@ impl LrFloor {
     /// Folds in the `episodes` training episodes that ended in one iteration, `sticky` of them
     /// successful at some step: with `a = 1 − exp(−episodes / τ)` (τ = `cfg.lr_switch_episodes`),
     /// `m ← m + a·(sticky / episodes − m)`; latches the switch at `env_steps` once `m` reaches
-    /// `cfg.lr_switch_success`. A no-op without `cfg.lr_min_explore` or after the switch.
+    /// `cfg.lr_switch_success`. A no-op when no option watches the switch (`cfg.lr_min_explore`,
+    /// `cfg.desired_kl_final`) or after it.
     pub fn observe(&mut self, cfg: &PpoConfig, episodes: usize, sticky: usize, env_steps: u64) {
-        if cfg.lr_min_explore.is_none() || self.switched_at.is_some() || episodes == 0 {
+        if !cfg.watches_success_switch() || self.switched_at.is_some() || episodes == 0 {
             return;
         }
         let rate = sticky as f64 / episodes as f64;

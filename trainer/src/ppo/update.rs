@@ -32,6 +32,33 @@ pub struct UpdateStats {
     /// executes its clip whatever the noise, so it no longer explores).
     #[serde(default)]
     pub saturated_mean: f32,
+    /// Chatter of the mean action: the fraction of (step, channel) pairs of the rollout, consecutive
+    /// steps of one episode, whose clipped means differ by more than `clip_actions` (half the
+    /// range; a bang-bang mean flipping between ±1 every step scores 1 on that channel).
+    #[serde(default)]
+    pub mean_chatter: f32,
+    /// Temporal smoothness loss of the minibatches (0 unless `smoothness_coef > 0`).
+    #[serde(default)]
+    pub smoothness_loss: f32,
+}
+
+/// [`UpdateStats::mean_chatter`] of `buf`.
+fn mean_chatter(buf: &RolloutBuffer, clip: f32) -> f32 {
+    let ad = buf.act_dim;
+    let (mut flips, mut pairs) = (0usize, 0usize);
+    for i in 0..buf.len() {
+        if let [_, Some(k)] = buf.episode_neighbours(i) {
+            let (a, b) = (
+                &buf.mean[i * ad..(i + 1) * ad],
+                &buf.mean[k * ad..(k + 1) * ad],
+            );
+            for (x, y) in a.iter().zip(b) {
+                flips += ((x.clamp(-clip, clip) - y.clamp(-clip, clip)).abs() > clip) as usize;
+            }
+            pairs += ad;
+        }
+    }
+    flips as f32 / pairs.max(1) as f32
 }
 
 /// Fisher–Yates shuffle of `0..n` from `rng`.
@@ -61,6 +88,8 @@ fn normalize_advantages(adv: &mut [f32]) {
 /// `L = −(1/B) Σ min(r A, clip(r, 1 − ε, 1 + ε) A)`
 /// ` + c_v (1/B) Σ max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²) − c_e H[π]`
 /// ` + c_b (1/B) Σ Σ_j (max(|μ_j| − c_a, 0))²` (the bounds loss, `cfg.bounds_loss_coef`)
+/// ` + c_s (1/B) Σ_i Σ_k ‖μ(s_i) − μ_old(s_k)‖²` over the same-episode neighbours `k` of each
+/// sample (the temporal smoothness loss, `cfg.smoothness_coef`)
 /// (with `cfg.clip_value = false` the value term is `c_v (1/B) Σ (V − R)²`),
 /// gradients by hand (`∂ log π/∂μ = (a − μ)/σ²`, `∂ log π/∂ log σ = ((a − μ)/σ)² − 1`), global-norm
 /// clipping and Adam. When `cfg.desired_kl > 0` the learning rate is divided by 1.5 when the minibatch KL
@@ -80,6 +109,7 @@ pub fn ppo_update(
         .iter()
         .filter(|m| m.abs() > cfg.clip_actions)
         .count();
+    let chatter = mean_chatter(buf, cfg.clip_actions);
     buf.compute_returns(cfg.gamma, cfg.gae_lambda)?;
     normalize_advantages(&mut buf.advantages);
     if let Some(vn) = ac.value_norm.as_mut() {
@@ -105,6 +135,7 @@ pub fn ppo_update(
             let norm = adam.step(ac);
             stats.policy_loss += loss.policy as f32;
             stats.value_loss += loss.value as f32;
+            stats.smoothness_loss += loss.smoothness as f32;
             stats.kl += loss.kl as f32;
             stats.grad_norm += norm;
             clipped += loss.clipped;
@@ -114,11 +145,13 @@ pub fn ppo_update(
     let c = count as f32;
     stats.policy_loss /= c;
     stats.value_loss /= c;
+    stats.smoothness_loss /= c;
     stats.kl /= c;
     stats.grad_norm /= c;
     stats.clip_fraction = clipped as f32 / (count * mb) as f32;
     stats.learning_rate = adam.lr;
     stats.saturated_mean = saturated as f32 / buf.mean.len().max(1) as f32;
+    stats.mean_chatter = chatter;
     let std = ac.std();
     stats.mean_std = std.iter().sum::<f32>() / std.len() as f32;
     Ok(stats)
@@ -134,7 +167,11 @@ pub struct MinibatchLoss {
     /// Action-bounds loss `(1/B) Σ_i Σ_j (max(|μ_ij| − clip_actions, 0))²` (0 unless
     /// `bounds_loss_coef > 0`).
     pub bounds: f64,
-    /// `c_v · value + policy − c_e · H + c_b · bounds`, the loss the gradients are of.
+    /// Temporal smoothness loss `(1/B) Σ_i Σ_k ‖μ(s_i) − μ_old(s_k)‖²` (0 unless
+    /// `smoothness_coef > 0`).
+    pub smoothness: f64,
+    /// `c_v · value + policy − c_e · H + c_b · bounds + c_s · smoothness`, the loss the gradients
+    /// are of.
     pub total: f64,
     /// `KL(π_old ‖ π)` of the minibatch.
     pub kl: f64,
@@ -234,6 +271,16 @@ pub fn minibatch_loss_and_grad(
             dmu.row_mut(r)[j] = g;
             dlog_std[j] += dlp * (d * d * inv_var - 1.0);
         }
+        if cfg.smoothness_coef > 0.0 {
+            for k in buf.episode_neighbours(i).into_iter().flatten() {
+                let old = &buf.mean[k * ad..(k + 1) * ad];
+                for (j, &o) in old.iter().enumerate() {
+                    let diff = mu.get(r, j) - o;
+                    out.smoothness += (diff * diff) as f64;
+                    dmu.row_mut(r)[j] += cfg.smoothness_coef * 2.0 * diff * inv_b;
+                }
+            }
+        }
         let (vo, ret) = match vnorm {
             Some((m, s)) => ((buf.values[i] - m) / s, (buf.returns[i] - m) / s),
             None => (buf.values[i], buf.returns[i]),
@@ -258,13 +305,15 @@ pub fn minibatch_loss_and_grad(
     out.policy /= b as f64;
     out.value /= b as f64;
     out.bounds /= b as f64;
+    out.smoothness /= b as f64;
     out.kl /= b as f64;
     let entropy: f64 = log_std
         .iter()
         .map(|&l| l as f64 + 0.5 + super::LN_SQRT_2PI as f64)
         .sum();
     out.total = out.policy + cfg.value_coef as f64 * out.value - cfg.entropy_coef as f64 * entropy
-        + cfg.bounds_loss_coef as f64 * out.bounds;
+        + cfg.bounds_loss_coef as f64 * out.bounds
+        + cfg.smoothness_coef as f64 * out.smoothness;
     out
 }
 
@@ -431,6 +480,7 @@ mod tests {
             // A tight action range, so that some means lie beyond it and the bounds loss is checked.
             clip_actions: 0.05,
             bounds_loss_coef: 0.5,
+            smoothness_coef: 0.3,
             ..Default::default()
         };
         let (od, ad, n) = (4, 3, 12);
@@ -444,7 +494,10 @@ mod tests {
                 *v += 0.3 * (crate::nn::normal(&mut rng) as f32);
             }
         });
-        let mut buf = RolloutBuffer::new(1, n, od, ad);
+        // 3 steps × 4 envs; env 1's episode ends after step 0, so its steps 0 and 1 are no
+        // neighbours of the smoothness loss.
+        let mut buf = RolloutBuffer::new(3, 4, od, ad);
+        buf.dones = (0..n).map(|i| i == 1).collect();
         let r = |rng: &mut ChaCha8Rng| crate::nn::normal(rng) as f32;
         buf.obs = (0..n * od).map(|_| r(&mut rng)).collect();
         buf.actions = (0..n * ad).map(|_| r(&mut rng)).collect();
@@ -470,6 +523,7 @@ mod tests {
             base.clipped
         );
         assert!(base.bounds > 0.0, "no mean beyond the action range");
+        assert!(base.smoothness > 0.0, "no smoothness loss");
         let mut grads: Vec<(String, Vec<f32>)> = Vec::new();
         ac.visit_params("", &mut |name, p| {
             grads.push((name.into(), p.grad.as_slice().to_vec()))

@@ -58,6 +58,9 @@ pub struct IterationMetrics {
     /// until the switch, `lr_min` after it); absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lr_floor: Option<f32>,
+    /// The KL target this update used, with `ppo.desired_kl_final`; absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kl_target: Option<f32>,
 }
 
 /// Receives progress (the CLI draws a progress bar; tests ignore it).
@@ -237,14 +240,16 @@ pub fn ppo_iteration(
     let step_reward = buf.rewards.iter().map(|&r| r as f64).sum::<f64>() / buf.rewards.len() as f64;
     let t_update = Instant::now();
     let floor = clock.lr_floor.floor(cfg);
-    let update = if floor == cfg.lr_min {
+    let kl_target = cfg.desired_kl_at(clock.lr_floor.switched_at, clock.env_steps);
+    let update = if floor == cfg.lr_min && kl_target == cfg.desired_kl {
         ppo_update(ac, adam, buf, cfg, rng, par)?
     } else {
-        let explore = PpoConfig {
+        let scheduled = PpoConfig {
             lr_min: floor,
+            desired_kl: kl_target,
             ..cfg.clone()
         };
-        ppo_update(ac, adam, buf, &explore, rng, par)?
+        ppo_update(ac, adam, buf, &scheduled, rng, par)?
     };
     clock.iteration += 1;
     clock.env_steps += st.env_steps as u64;
@@ -271,6 +276,7 @@ pub fn ppo_iteration(
         update_s,
         lift_height,
         lr_floor: cfg.lr_min_explore.map(|_| floor),
+        kl_target: cfg.desired_kl_final.map(|_| kl_target),
     })
 }
 

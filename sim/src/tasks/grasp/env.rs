@@ -297,7 +297,7 @@ impl GraspEnv {
             world.step();
         }
         self.root_wrench = [force.x, force.y, force.z, torque.x, torque.y, torque.z];
-        self.last_action = a;
+        let prev_action = std::mem::replace(&mut self.last_action, a);
         self.step += 1;
         let obs = self.observe();
         // The fingertip positions were just written into the observation.
@@ -317,7 +317,11 @@ impl GraspEnv {
             a_z: a[2],
             rise,
         };
-        let reward = grasp_reward(&self.cfg.reward, &input);
+        let reward = grasp_reward(&self.cfg.reward, &input).with_action_rate(
+            self.cfg.reward.w_action_rate,
+            &a,
+            &prev_action,
+        );
         let success = (obj - self.target).length() < self.cfg.reward.lambda_0;
         self.succeeded |= success;
         Ok((

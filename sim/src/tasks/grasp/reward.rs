@@ -5,7 +5,7 @@ use rapier3d::math::{Pose, Vector};
 
 use crate::config::{LiftGate, RewardConfig, RewardKind};
 
-/// The reward of one step, by component (`total = reach + lift + moving`).
+/// The reward of one step, by component (`total = reach + lift + moving + action_rate`).
 ///
 /// For `paper` the components are eqs. 6, 7 and 8. For `released`: `reach` is the distance part
 /// `−w_tips·d_tips − w_palm·d_palm`, `lift` the gated `hand_up` term, `moving` the flag-gated goal
@@ -19,8 +19,24 @@ pub struct RewardTerms {
     /// Moving: r_move = −ω_m d_obj (+ 1/(1 + ω_b d_obj) if d_obj < λ_0) (eq. 8), or the released
     /// goal term plus bonus.
     pub moving: f32,
-    /// Sum of the three (eq. 9).
+    /// The action-rate penalty `−w_action_rate·‖a_t − a_{t−1}‖²` (≤ 0; 0 when the weight is 0, as
+    /// in eq. 9 and the released code).
+    pub action_rate: f32,
+    /// Sum of the components (eq. 9 when `action_rate` is 0).
     pub total: f32,
+}
+
+impl RewardTerms {
+    /// These terms with the action-rate penalty of `a` after `prev` added (both clipped actions):
+    /// `action_rate = −w·Σ_i (a_i − prev_i)²`, folded into `total`. `w = 0` leaves them unchanged.
+    pub fn with_action_rate(mut self, w: f32, a: &[f32], prev: &[f32]) -> Self {
+        if w > 0.0 {
+            let rate: f32 = a.iter().zip(prev).map(|(x, y)| (x - y) * (x - y)).sum();
+            self.action_rate = -w * rate;
+            self.total += self.action_rate;
+        }
+        self
+    }
 }
 
 /// What a reward is computed from, all in the world frame (m).
@@ -77,6 +93,7 @@ pub fn paper_reward(cfg: &RewardConfig, input: &RewardInput<'_>) -> RewardTerms 
         reach,
         lift,
         moving,
+        action_rate: 0.0,
         total: reach + lift + moving,
     }
 }
@@ -124,6 +141,7 @@ pub fn released_reward(cfg: &RewardConfig, input: &RewardInput<'_>) -> RewardTer
         reach,
         lift,
         moving,
+        action_rate: 0.0,
         total: reach + lift + moving,
     }
 }
@@ -330,5 +348,24 @@ mod tests {
         // The settled gate on the same resting box pays nothing.
         cfg.released.lift_gate = LiftGate::Settled;
         assert_eq!(at(&cfg, 0.03, 0.0, 1.0, 0.3).lift, 0.0);
+    }
+
+    #[test]
+    fn action_rate_penalty_is_the_weighted_squared_change_folded_into_the_total() {
+        let base = RewardTerms {
+            reach: -0.2,
+            lift: 0.1,
+            moving: 0.5,
+            action_rate: 0.0,
+            total: 0.4,
+        };
+        let (a, prev) = ([1.0, -1.0, 0.5], [-1.0, -1.0, 0.0]);
+        // (2² + 0² + 0.5²) = 4.25, weighted 0.01.
+        let r = base.with_action_rate(0.01, &a, &prev);
+        assert!(close(r.action_rate, -0.0425), "{r:?}");
+        assert!(close(r.total, 0.4 - 0.0425), "{r:?}");
+        assert_eq!((r.reach, r.lift, r.moving), (-0.2, 0.1, 0.5));
+        // Weight 0: unchanged, bit for bit.
+        assert_eq!(base.with_action_rate(0.0, &a, &prev), base);
     }
 }

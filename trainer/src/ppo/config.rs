@@ -40,6 +40,12 @@ pub struct PpoConfig {
     /// against the collected means; not in the paper or the released code. Default 0.
     #[serde(default)]
     pub smoothness_coef: f32,
+    /// Apply the smoothness loss only from the success switch of [`super::LrFloor`] on (the mean
+    /// sticky training success reaching `lr_switch_success`): measured, the loss from the first
+    /// iteration kept the one-task policy from finding the lift (docs/results.md), while the
+    /// chatter it removes is what drops the object once found. Default false (from the start).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub smoothness_after_switch: bool,
     /// Value-loss coefficient. Default 1.0 (the released code: 2.0).
     pub value_coef: f32,
     /// Clip the value loss (`max((V − R)², (V_old + clip(V − V_old, ±ε) − R)²)`); `false` gives
@@ -138,6 +144,14 @@ pub struct PpoConfig {
     /// `std_final` is set. Default 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub std_anneal_steps: u64,
+    /// Start the σ ceiling's fall at the success switch of [`super::LrFloor`] instead of at step 0
+    /// (`s` above counts env steps from the switch; no ceiling before it). Meant to leave the
+    /// search for the lift untouched (measured: the ceiling from step 0 kept a seed from finding
+    /// it) and then to make the mean action hold what the noisy policy holds: a finger's contact
+    /// force is zero short of the object and grows past it, so the noisy policy squeezes harder on
+    /// average than its mean (docs/results.md). Default false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub std_anneal_after_switch: bool,
     /// KL-target anneal once the task is found (not in the papers or the released code): when set,
     /// from the iteration at which the mean sticky training success reaches `lr_switch_success`
     /// (the switch of [`super::LrFloor`]) the KL-adaptive schedule's target falls geometrically,
@@ -183,6 +197,7 @@ impl Default for PpoConfig {
             entropy_coef: 0.0,
             bounds_loss_coef: 0.0,
             smoothness_coef: 0.0,
+            smoothness_after_switch: false,
             value_coef: 1.0,
             clip_value: true,
             normalize_value: false,
@@ -207,6 +222,7 @@ impl Default for PpoConfig {
             lift_ramp_steps: 0,
             std_final: None,
             std_anneal_steps: 0,
+            std_anneal_after_switch: false,
             desired_kl_final: None,
             kl_anneal_steps: 0,
         }
@@ -231,9 +247,21 @@ impl PpoConfig {
     /// The σ ceiling of each of `act_dim` channels after `env_steps` env steps
     /// ([`PpoConfig::std_final`]; `None` without it), in `f64` so every machine computes the same
     /// bits.
-    pub fn std_cap_at(&self, env_steps: u64, act_dim: usize) -> Option<Vec<f32>> {
+    /// With `std_anneal_after_switch` the fall starts at `switched_at` (no ceiling before it).
+    pub fn std_cap_at(
+        &self,
+        switched_at: Option<u64>,
+        env_steps: u64,
+        act_dim: usize,
+    ) -> Option<Vec<f32>> {
         let last = self.std_final? as f64;
-        let f = (env_steps as f64 / self.std_anneal_steps.max(1) as f64).min(1.0);
+        let from = if self.std_anneal_after_switch {
+            switched_at?
+        } else {
+            0
+        };
+        let s = env_steps.saturating_sub(from);
+        let f = (s as f64 / self.std_anneal_steps.max(1) as f64).min(1.0);
         let n_root = super::ROOT_CHANNELS.min(act_dim);
         Some(
             (0..act_dim)
@@ -265,7 +293,20 @@ impl PpoConfig {
 
     /// Whether the success switch of [`super::LrFloor`] is watched: some option acts on it.
     pub fn watches_success_switch(&self) -> bool {
-        self.lr_min_explore.is_some() || self.desired_kl_final.is_some()
+        self.lr_min_explore.is_some()
+            || self.desired_kl_final.is_some()
+            || self.smoothness_after_switch
+            || self.std_anneal_after_switch
+    }
+
+    /// The smoothness weight of the next update: `smoothness_coef`, or 0 before the switch with
+    /// `smoothness_after_switch`.
+    pub fn smoothness_coef_at(&self, switched_at: Option<u64>) -> f32 {
+        if self.smoothness_after_switch && switched_at.is_none() {
+            0.0
+        } else {
+            self.smoothness_coef
+        }
     }
 
     /// The first option set here that only the grasp trainer's loop implements (the lift-target
@@ -280,6 +321,11 @@ impl PpoConfig {
             Some(("ppo.std_final", "the σ ceiling"))
         } else if self.desired_kl_final.is_some() {
             Some(("ppo.desired_kl_final", "the KL-target anneal"))
+        } else if self.smoothness_after_switch {
+            Some((
+                "ppo.smoothness_after_switch",
+                "the smoothness loss from the success switch",
+            ))
         } else {
             None
         }
@@ -348,6 +394,12 @@ impl PpoConfig {
                 "expected a finite weight >= 0 (0 turns it off)",
             );
         }
+        if self.smoothness_after_switch && self.smoothness_coef == 0.0 {
+            return bad(
+                "smoothness_after_switch",
+                "has no effect without smoothness_coef > 0",
+            );
+        }
         if self
             .noise_correlation
             .is_some_and(|r| !(0.0..1.0).contains(&r))
@@ -395,6 +447,9 @@ impl PpoConfig {
         }
         if self.std_final.is_some_and(|s| !(s > 0.0 && s.is_finite())) {
             return bad("std_final", "expected a positive σ");
+        }
+        if self.std_anneal_after_switch && self.std_final.is_none() {
+            return bad("std_anneal_after_switch", "has no effect without std_final");
         }
         if self.std_final.is_some() != (self.std_anneal_steps > 0) {
             return bad(
@@ -478,6 +533,29 @@ mod tests {
     }
 
     #[test]
+    fn the_smoothness_loss_can_wait_for_the_switch() {
+        let cfg = PpoConfig {
+            smoothness_coef: 0.1,
+            smoothness_after_switch: true,
+            ..PpoConfig::default()
+        };
+        assert!(cfg.validate("c.toml").is_ok() && cfg.watches_success_switch());
+        assert_eq!(cfg.smoothness_coef_at(None), 0.0);
+        assert_eq!(cfg.smoothness_coef_at(Some(10)), 0.1);
+        let always = PpoConfig {
+            smoothness_after_switch: false,
+            ..cfg.clone()
+        };
+        assert_eq!(always.smoothness_coef_at(None), 0.1);
+        let idle = PpoConfig {
+            smoothness_coef: 0.0,
+            ..cfg
+        };
+        let e = idle.validate("c.toml").unwrap_err().to_string();
+        assert!(e.contains("ppo.smoothness_after_switch"), "{e}");
+    }
+
+    #[test]
     fn loss_weights_must_be_finite_and_non_negative_naming_their_field() {
         for (bounds, smooth, field) in [
             (-1.0, 0.0, "ppo.bounds_loss_coef"),
@@ -531,13 +609,30 @@ mod tests {
             ..PpoConfig::default()
         };
         assert!(cfg.validate("c.toml").is_ok());
-        assert_eq!(PpoConfig::default().std_cap_at(10, 24), None);
-        let at = |s| cfg.std_cap_at(s, 24).unwrap();
+        assert_eq!(PpoConfig::default().std_cap_at(None, 10, 24), None);
+        let at = |s| cfg.std_cap_at(None, s, 24).unwrap();
         assert_eq!(at(0)[0], 0.4);
         assert_eq!(at(0)[6], 0.8);
         assert!((at(500)[0] - 0.3).abs() < 1e-6 && (at(500)[23] - 0.5).abs() < 1e-6);
         assert_eq!(at(1000), vec![0.2; 24]);
         assert_eq!(at(9000), vec![0.2; 24]);
+        // From the switch: no ceiling before it, then the same fall counted from the switch step.
+        let after = PpoConfig {
+            std_anneal_after_switch: true,
+            ..cfg.clone()
+        };
+        assert!(after.validate("c.toml").is_ok() && after.watches_success_switch());
+        assert_eq!(after.std_cap_at(None, 5000, 24), None);
+        assert_eq!(after.std_cap_at(Some(4000), 4000, 24), Some(at(0)));
+        assert_eq!(after.std_cap_at(Some(4000), 4500, 24), Some(at(500)));
+        let e = PpoConfig {
+            std_anneal_after_switch: true,
+            ..PpoConfig::default()
+        }
+        .validate("c.toml")
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("ppo.std_anneal_after_switch"), "{e}");
         for (last, steps, field) in [
             (Some(0.0), 1000, "ppo.std_final"),
             (Some(f32::NAN), 1000, "ppo.std_final"),

@@ -240,20 +240,27 @@ pub fn ppo_iteration(
     let step_reward = buf.rewards.iter().map(|&r| r as f64).sum::<f64>() / buf.rewards.len() as f64;
     let t_update = Instant::now();
     let floor = clock.lr_floor.floor(cfg);
-    let kl_target = cfg.desired_kl_at(clock.lr_floor.switched_at, clock.env_steps);
-    let update = if floor == cfg.lr_min && kl_target == cfg.desired_kl {
+    let switched_at = clock.lr_floor.switched_at;
+    let kl_target = cfg.desired_kl_at(switched_at, clock.env_steps);
+    let smoothness = cfg.smoothness_coef_at(switched_at);
+    let update = if floor == cfg.lr_min
+        && kl_target == cfg.desired_kl
+        && smoothness == cfg.smoothness_coef
+    {
         ppo_update(ac, adam, buf, cfg, rng, par)?
     } else {
         let scheduled = PpoConfig {
             lr_min: floor,
             desired_kl: kl_target,
+            smoothness_coef: smoothness,
             ..cfg.clone()
         };
         ppo_update(ac, adam, buf, &scheduled, rng, par)?
     };
     clock.iteration += 1;
     clock.env_steps += st.env_steps as u64;
-    if let Some(caps) = cfg.std_cap_at(clock.env_steps, ac.log_std.value.as_slice().len()) {
+    let act_dim = ac.log_std.value.as_slice().len();
+    if let Some(caps) = cfg.std_cap_at(clock.lr_floor.switched_at, clock.env_steps, act_dim) {
         ac.cap_std(&caps);
     }
     let update_s = t_update.elapsed().as_secs_f64();

@@ -434,6 +434,71 @@ fn the_switched_lr_floor_is_logged_latched_and_resumes_bit_identically() {
     resumes_to(&full, &cfg, 3, &plain);
 }
 
+/// The options that wait for the success switch — the KL-target anneal (`ppo.desired_kl_final`),
+/// the smoothness loss with `smoothness_after_switch` and the σ ceiling with
+/// `std_anneal_after_switch` — leave the updates before it untouched (the same KL target, no
+/// smoothness loss, no ceiling), act from it (watched without `lr_min_explore`), and a run stopped
+/// before the switch resumes to the uninterrupted weights and metrics.
+#[test]
+fn the_options_after_the_success_switch_act_from_it_and_resume_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny();
+    cfg.ppo.num_envs = 8;
+    cfg.ppo.desync_episodes = true;
+    cfg.ppo.lift_height_start = Some(0.001);
+    cfg.ppo.lift_ramp_steps = 1 << 40;
+    cfg.ppo.lr_switch_episodes = 40.0;
+    cfg.ppo.desired_kl_final = Some(cfg.ppo.desired_kl / 8.0);
+    cfg.ppo.kl_anneal_steps = 2 * (cfg.ppo.num_envs * cfg.ppo.rollout_steps) as u64;
+    cfg.ppo.smoothness_coef = 0.1;
+    cfg.ppo.smoothness_after_switch = true;
+    cfg.ppo.std_final = Some(0.3);
+    cfg.ppo.std_anneal_steps = 2 * (cfg.ppo.num_envs * cfg.ppo.rollout_steps) as u64;
+    cfg.ppo.std_anneal_after_switch = true;
+    cfg.train.iterations = 11;
+    cfg.train.checkpoint_every = 3;
+    cfg.validate("after-switch").unwrap();
+    let full = dir.path().join("full");
+    train_ppo(&cfg, &full, false, None, &mut Quiet).unwrap();
+    let metrics = RunDir::new(&full).read_metrics().unwrap();
+    let kl: Vec<f64> = metrics
+        .iter()
+        .map(|m| m["kl_target"].as_f64().unwrap())
+        .collect();
+    let smooth = |i: usize| metrics[i]["smoothness_loss"].as_f64().unwrap();
+    let first = cfg.ppo.desired_kl as f64;
+    // The first update after the switch has the smoothness loss and the anneal's first target
+    // (`desired_kl`: no env steps since the switch yet); the targets fall from the next on.
+    let switch = (0..kl.len())
+        .position(|i| smooth(i) > 0.0)
+        .expect("no switch");
+    assert!(switch > 3, "switched before iteration {switch}: {kl:?}");
+    assert!((0..=switch).all(|i| kl[i] == first), "{kl:?}");
+    assert!((switch..kl.len()).all(|i| smooth(i) > 0.0));
+    assert!((switch + 1..kl.len()).all(|i| kl[i] < first), "{kl:?}");
+    assert_eq!(kl[kl.len() - 1], cfg.ppo.desired_kl_final.unwrap() as f64);
+    let (_, ac, _) = RunDir::new(&full).load_policy().unwrap();
+    assert!(ac.std().iter().all(|&s| s <= 0.3 + 1e-6), "{:?}", ac.std());
+
+    let mut plain = cfg.clone();
+    plain.ppo.desired_kl_final = None;
+    plain.ppo.kl_anneal_steps = 0;
+    plain.ppo.smoothness_coef = 0.0;
+    plain.ppo.smoothness_after_switch = false;
+    plain.ppo.std_final = None;
+    plain.ppo.std_anneal_steps = 0;
+    plain.ppo.std_anneal_after_switch = false;
+    // Before the switch the plain run is the same run, iteration for iteration.
+    let p = dir.path().join("plain-prefix");
+    train_ppo(&plain, &p, false, Some(switch - 1), &mut Quiet).unwrap();
+    let plain_metrics = RunDir::new(&p).read_metrics().unwrap();
+    for (a, b) in metrics.iter().zip(&plain_metrics) {
+        assert_eq!(a["policy_loss"], b["policy_loss"]);
+        assert_eq!(a["mean_std"], b["mean_std"]);
+    }
+    resumes_to(&full, &cfg, 3, &plain);
+}
+
 /// The σ ceiling (`ppo.std_final`): σ falls with the env steps to at most `std_final`, a stopped
 /// run resumes to the uninterrupted weights and metrics, and the ceiling changes what is learned.
 #[test]

@@ -382,6 +382,19 @@ fn lift_curriculum_training_killed_mid_episode_resumes_bit_identically() {
     resumes_to(&full, &cfg, 5, &plain);
 }
 
+/// The tiny config with a lift target of 1 mm (the lift-target curriculum held at its start), so the
+/// resting object is a success and the success switch of the options that watch it falls inside a
+/// run of about ten iterations.
+fn switching_tiny() -> TrainConfig {
+    let mut cfg = tiny();
+    cfg.ppo.num_envs = 8;
+    cfg.ppo.desync_episodes = true;
+    cfg.ppo.lift_height_start = Some(0.001);
+    cfg.ppo.lift_ramp_steps = 1 << 40;
+    cfg.ppo.lr_switch_episodes = 40.0;
+    cfg
+}
+
 /// The switched learning-rate floor (`ppo.lr_min_explore`): the floor is `lr_min_explore` until
 /// the mean sticky training success reaches `lr_switch_success`, then `lr_min`, latched. A lift
 /// target of 1 mm (the lift-target curriculum held at its start) makes the resting object a
@@ -391,13 +404,8 @@ fn lift_curriculum_training_killed_mid_episode_resumes_bit_identically() {
 #[test]
 fn the_switched_lr_floor_is_logged_latched_and_resumes_bit_identically() {
     let dir = tempfile::tempdir().unwrap();
-    let mut cfg = tiny();
-    cfg.ppo.num_envs = 8;
-    cfg.ppo.desync_episodes = true;
-    cfg.ppo.lift_height_start = Some(0.001);
-    cfg.ppo.lift_ramp_steps = 1 << 40;
+    let mut cfg = switching_tiny();
     cfg.ppo.lr_min_explore = Some(cfg.ppo.learning_rate);
-    cfg.ppo.lr_switch_episodes = 40.0;
     cfg.ppo.desired_kl = 1e-5; // every minibatch divides the rate, so the floor binds
     cfg.train.iterations = 9;
     cfg.train.checkpoint_every = 3;
@@ -442,12 +450,7 @@ fn the_switched_lr_floor_is_logged_latched_and_resumes_bit_identically() {
 #[test]
 fn the_options_after_the_success_switch_act_from_it_and_resume_bit_identically() {
     let dir = tempfile::tempdir().unwrap();
-    let mut cfg = tiny();
-    cfg.ppo.num_envs = 8;
-    cfg.ppo.desync_episodes = true;
-    cfg.ppo.lift_height_start = Some(0.001);
-    cfg.ppo.lift_ramp_steps = 1 << 40;
-    cfg.ppo.lr_switch_episodes = 40.0;
+    let mut cfg = switching_tiny();
     cfg.ppo.desired_kl_final = Some(cfg.ppo.desired_kl / 8.0);
     cfg.ppo.kl_anneal_steps = 2 * (cfg.ppo.num_envs * cfg.ppo.rollout_steps) as u64;
     cfg.ppo.smoothness_coef = 0.1;

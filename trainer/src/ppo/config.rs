@@ -1,7 +1,10 @@
 //! PPO hyper-parameters (UniDexGrasp++ Table 5).
 
+use std::borrow::Cow;
+
 use serde::{Deserialize, Serialize};
 
+use super::LrFloor;
 use crate::error::{Result, TrainError};
 
 /// PPO settings; defaults are the paper's Table 5 values.
@@ -276,6 +279,29 @@ impl PpoConfig {
         )
     }
 
+    /// The settings of the next update after `env_steps` env steps with the success switch in
+    /// `switch`: the learning-rate floor ([`LrFloor::floor`]), the KL target
+    /// ([`PpoConfig::desired_kl_at`]) and the smoothness weight ([`PpoConfig::smoothness_coef_at`])
+    /// as scheduled; `self` unchanged (borrowed) where no schedule moves them.
+    pub fn scheduled(&self, switch: &LrFloor, env_steps: u64) -> Cow<'_, PpoConfig> {
+        let lr_min = switch.floor(self);
+        let desired_kl = self.desired_kl_at(switch.switched_at, env_steps);
+        let smoothness_coef = self.smoothness_coef_at(switch.switched_at);
+        if lr_min == self.lr_min
+            && desired_kl == self.desired_kl
+            && smoothness_coef == self.smoothness_coef
+        {
+            Cow::Borrowed(self)
+        } else {
+            Cow::Owned(PpoConfig {
+                lr_min,
+                desired_kl,
+                smoothness_coef,
+                ..self.clone()
+            })
+        }
+    }
+
     /// The KL target of the update after `env_steps` env steps when the success switch latched at
     /// `switched_at` ([`PpoConfig::desired_kl_final`]; `desired_kl` without it or before the
     /// switch), in `f64` so every machine computes the same bits.
@@ -483,6 +509,12 @@ impl PpoConfig {
 mod tests {
     use super::*;
 
+    /// `cfg` fails validation with an error naming `field` and the config file.
+    fn assert_refused(cfg: &PpoConfig, field: &str) {
+        let e = cfg.validate("c.toml").unwrap_err().to_string();
+        assert!(e.contains(field) && e.contains("c.toml"), "{e}");
+    }
+
     #[test]
     fn a_batch_too_large_or_overflowing_is_refused_naming_num_envs() {
         for num_envs in [usize::MAX / 2, MAX_BATCH] {
@@ -490,8 +522,7 @@ mod tests {
                 num_envs,
                 ..PpoConfig::default()
             };
-            let e = cfg.validate("c.toml").unwrap_err().to_string();
-            assert!(e.contains("ppo.num_envs") && e.contains("c.toml"), "{e}");
+            assert_refused(&cfg, "ppo.num_envs");
         }
         assert!(PpoConfig::default().validate("c.toml").is_ok());
     }
@@ -527,8 +558,7 @@ mod tests {
                 kl_anneal_steps: steps,
                 ..cfg.clone()
             };
-            let e = bad.validate("c.toml").unwrap_err().to_string();
-            assert!(e.contains(field) && e.contains("c.toml"), "{e}");
+            assert_refused(&bad, field);
         }
     }
 
@@ -567,8 +597,7 @@ mod tests {
                 smoothness_coef: smooth,
                 ..PpoConfig::default()
             };
-            let e = cfg.validate("c.toml").unwrap_err().to_string();
-            assert!(e.contains(field) && e.contains("c.toml"), "{e}");
+            assert_refused(&cfg, field);
         }
     }
 
@@ -594,8 +623,7 @@ mod tests {
                 lr_switch_episodes: episodes,
                 ..PpoConfig::default()
             };
-            let e = bad.validate("c.toml").unwrap_err().to_string();
-            assert!(e.contains(field) && e.contains("c.toml"), "{e}");
+            assert_refused(&bad, field);
         }
     }
 
@@ -644,8 +672,7 @@ mod tests {
                 std_anneal_steps: steps,
                 ..PpoConfig::default()
             };
-            let e = bad.validate("c.toml").unwrap_err().to_string();
-            assert!(e.contains(field) && e.contains("c.toml"), "{e}");
+            assert_refused(&bad, field);
         }
     }
 
@@ -674,8 +701,7 @@ mod tests {
                 lift_ramp_steps: steps,
                 ..PpoConfig::default()
             };
-            let e = bad.validate("c.toml").unwrap_err().to_string();
-            assert!(e.contains(field) && e.contains("c.toml"), "{e}");
+            assert_refused(&bad, field);
         }
     }
 }

@@ -6,6 +6,10 @@
 //! bounds the KL-adaptive rate below by `ppo.lr_min_explore` until an exponential mean of the
 //! training episodes' sticky success reaches `ppo.lr_switch_success`, then by `ppo.lr_min` for the
 //! rest of the run (latched: a later dip does not raise it again).
+//!
+//! Its switch is also the "task found" signal of the options that wait for it (the KL-target
+//! anneal, `smoothness_after_switch`, `std_anneal_after_switch`: [`PpoConfig::watches_success_switch`]),
+//! which read `switched_at` through [`PpoConfig::scheduled`] and [`PpoConfig::std_cap_at`].
 
 use serde::{Deserialize, Serialize};
 

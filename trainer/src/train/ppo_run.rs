@@ -239,24 +239,8 @@ pub fn ppo_iteration(
     let st: EpisodeStats = runner.collect(ac, set, buf, rng, cfg, par)?;
     let step_reward = buf.rewards.iter().map(|&r| r as f64).sum::<f64>() / buf.rewards.len() as f64;
     let t_update = Instant::now();
-    let floor = clock.lr_floor.floor(cfg);
-    let switched_at = clock.lr_floor.switched_at;
-    let kl_target = cfg.desired_kl_at(switched_at, clock.env_steps);
-    let smoothness = cfg.smoothness_coef_at(switched_at);
-    let update = if floor == cfg.lr_min
-        && kl_target == cfg.desired_kl
-        && smoothness == cfg.smoothness_coef
-    {
-        ppo_update(ac, adam, buf, cfg, rng, par)?
-    } else {
-        let scheduled = PpoConfig {
-            lr_min: floor,
-            desired_kl: kl_target,
-            smoothness_coef: smoothness,
-            ..cfg.clone()
-        };
-        ppo_update(ac, adam, buf, &scheduled, rng, par)?
-    };
+    let scheduled = cfg.scheduled(&clock.lr_floor, clock.env_steps);
+    let update = ppo_update(ac, adam, buf, &scheduled, rng, par)?;
     clock.iteration += 1;
     clock.env_steps += st.env_steps as u64;
     let act_dim = ac.log_std.value.as_slice().len();
@@ -282,8 +266,8 @@ pub fn ppo_iteration(
         policy_s: st.policy_s,
         update_s,
         lift_height,
-        lr_floor: cfg.lr_min_explore.map(|_| floor),
-        kl_target: cfg.desired_kl_final.map(|_| kl_target),
+        lr_floor: cfg.lr_min_explore.map(|_| scheduled.lr_min),
+        kl_target: cfg.desired_kl_final.map(|_| scheduled.desired_kl),
     })
 }
 

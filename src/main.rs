@@ -214,7 +214,8 @@ enum Command {
         #[arg(long)]
         stage: Option<String>,
     },
-    /// Evaluate a run's newest checkpoint on the train / unseen-object / unseen-category splits.
+    /// Evaluate a run's policy (its selected snapshot with `train.select_every`, else its newest
+    /// checkpoint) on the train / unseen-object / unseen-category splits.
     Eval {
         /// Run folder of `unidex train`.
         #[arg(long)]

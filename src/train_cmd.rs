@@ -158,10 +158,16 @@ pub fn train(config: Option<&Path>, out: &Path, resume: bool, executor: Executor
     if !summary.eval.is_empty() {
         print!("{}", eval_markdown(&summary.eval));
     }
+    if let Some(v) = &summary.selected {
+        print!(
+            "{}",
+            unidex_trainer::train::selection::selection_note(v, summary.validation_env_steps)
+        );
+    }
     Ok(())
 }
 
-/// Runs `unidex eval`: the newest checkpoint of a run (or the folder `checkpoint`, with the run's config
+/// Runs `unidex eval`: the policy of a run (its selected snapshot, else its newest checkpoint) (or the folder `checkpoint`, with the run's config
 /// and encoder) on the three splits, with `rotations` drop poses per object if given.
 pub fn eval(run: &Path, checkpoint: Option<&Path>, rotations: Option<usize>) -> Result<()> {
     use unidex_sim::objects::Split;

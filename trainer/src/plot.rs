@@ -179,20 +179,33 @@ pub fn learning_curve(
     } else {
         (r0 - 1.0, r0 + 1.0)
     };
+    // Snapshot selection's validations (mean action), as markers beside the training curve.
+    let validation: Vec<(f64, f64)> = metrics
+        .iter()
+        .filter_map(|m| {
+            Some((
+                m["env_steps"].as_f64()?,
+                100.0 * m["validation_success"].as_f64()?,
+            ))
+        })
+        .collect();
+    let mut success = vec![Series {
+        name: name.into(),
+        points: smooth(1),
+        markers: false,
+    }];
+    if !validation.is_empty() {
+        success.push(Series {
+            name: "validation (mean action)".into(),
+            points: validation,
+            markers: true,
+        });
+    }
     plot_panels(
         path,
         "env steps",
         &[
-            (
-                "train success rate",
-                "success (%)",
-                (0.0, 100.0),
-                vec![Series {
-                    name: name.into(),
-                    points: smooth(1),
-                    markers: false,
-                }],
-            ),
+            ("train success rate", "success (%)", (0.0, 100.0), success),
             (
                 "mean episode reward",
                 "reward",

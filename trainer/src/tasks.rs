@@ -63,6 +63,10 @@ impl Default for TaskSetConfig {
     }
 }
 
+/// The jitter stream of the validation episodes of snapshot selection (the evaluation splits
+/// use streams 0-2, one per split of [`EVAL_SPLITS`]).
+pub const VALIDATION_STREAM: u64 = 16;
+
 /// The evaluation splits of Table 1.
 pub const EVAL_SPLITS: [Split; 3] = [
     Split::Train,
@@ -219,30 +223,53 @@ impl TaskSetConfig {
     /// The evaluation task set of `split`: the split's tasks (for `Train`, [`Self::train_eval`]),
     /// each repeated `eval_repeats` times with its own hand start jitter.
     pub fn eval_set(&self, split: Split, train: &TaskSet, source: &str) -> Result<TaskSet> {
-        let mut set = match split {
+        let set = match split {
             Split::Train => self.train_eval(train),
             s => self.build(s, source)?,
         };
         let [shift, angle] = self.eval_start_jitter;
         if self.eval_repeats > 1 || shift > 0.0 || angle > 0.0 {
-            let mut rng = ChaCha8Rng::seed_from_u64(self.rotation_seed ^ 0x0057_A127);
-            rng.set_stream(EVAL_SPLITS.iter().position(|&s| s == split).unwrap_or(0) as u64);
-            let jittered = |t: Task, rng: &mut ChaCha8Rng| {
-                if shift > 0.0 || angle > 0.0 {
-                    t.with_start_jitter(shift, angle.to_radians(), rng)
-                } else {
-                    t
-                }
-            };
-            set.tasks = set
+            let stream = EVAL_SPLITS.iter().position(|&s| s == split).unwrap_or(0) as u64;
+            let tasks = set
                 .tasks
                 .iter()
                 .flat_map(|&t| std::iter::repeat_n(t, self.eval_repeats))
-                .map(|t| jittered(t, &mut rng))
                 .collect();
-            set.features = None;
+            return Ok(self.jittered(set, tasks, stream));
         }
         Ok(set)
+    }
+
+    /// The validation episodes of snapshot selection (`train.select_every`): `episodes` episodes
+    /// of the training-evaluation tasks ([`Self::train_eval`]) in turn, each start jittered by
+    /// `eval_start_jitter` from a stream of its own ([`VALIDATION_STREAM`]), so no validation
+    /// start is one of the evaluation's.
+    pub fn validation_set(&self, train: &TaskSet, episodes: usize) -> TaskSet {
+        let set = self.train_eval(train);
+        let n = set.tasks.len().max(1);
+        let tasks = (0..episodes).map(|i| set.tasks[i % n]).collect();
+        self.jittered(set, tasks, VALIDATION_STREAM)
+    }
+
+    /// `set` with `tasks` in place of its own, each start jittered by `eval_start_jitter` drawn
+    /// from `stream` of the evaluation seed (geometry features dropped: one per task is
+    /// recomputed by the caller).
+    fn jittered(&self, mut set: TaskSet, tasks: Vec<Task>, stream: u64) -> TaskSet {
+        let [shift, angle] = self.eval_start_jitter;
+        let mut rng = ChaCha8Rng::seed_from_u64(self.rotation_seed ^ 0x0057_A127);
+        rng.set_stream(stream);
+        set.tasks = tasks
+            .into_iter()
+            .map(|t| {
+                if shift > 0.0 || angle > 0.0 {
+                    t.with_start_jitter(shift, angle.to_radians(), &mut rng)
+                } else {
+                    t
+                }
+            })
+            .collect();
+        set.features = None;
+        set
     }
 
     /// Evaluation tasks of the training objects: the same objects with fresh rotations, or the

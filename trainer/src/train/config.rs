@@ -24,6 +24,18 @@ pub struct LoopConfig {
     pub evaluate: bool,
     /// Parallel envs used for evaluation (0: same as `ppo.num_envs`).
     pub eval_envs: usize,
+    /// Snapshot selection: every `select_every` iterations (and after the last one) the
+    /// mean-action policy runs `select_episodes` validation episodes of the training tasks,
+    /// and the best of these snapshots (most successes at the last step; the later on ties) is
+    /// the run's policy: the final evaluation, `unidex eval`, `export` and the students read it.
+    /// 0 (the default) keeps the newest checkpoint as the policy. See [`super::selection`].
+    pub select_every: usize,
+    /// Validation episodes per snapshot: the training tasks in turn, each start jittered by
+    /// `tasks.eval_start_jitter` from a stream of its own (never the evaluation's starts).
+    pub select_episodes: usize,
+    /// The first iteration at which a snapshot is validated (validations fall on the multiples
+    /// of `select_every` from here on).
+    pub select_from: usize,
 }
 
 impl Default for LoopConfig {
@@ -34,6 +46,9 @@ impl Default for LoopConfig {
             keep_checkpoints: 3,
             evaluate: true,
             eval_envs: 0,
+            select_every: 0,
+            select_episodes: 32,
+            select_from: 0,
         }
     }
 }
@@ -191,6 +206,30 @@ impl TrainConfig {
         }
         if l.keep_checkpoints == 0 {
             return bad("train.keep_checkpoints", "expected at least 1".into());
+        }
+        if l.select_every > 0 {
+            if l.select_episodes == 0 {
+                return bad(
+                    "train.select_episodes",
+                    "expected at least 1 validation episode per snapshot".into(),
+                );
+            }
+            if self.pipeline.is_some() {
+                return bad(
+                    "train.select_every",
+                    "snapshot selection is for one PPO run; a pipeline evaluates every generalist (set 0)"
+                        .into(),
+                );
+            }
+            if l.select_from > l.iterations {
+                return bad(
+                    "train.select_from",
+                    format!(
+                        "{} is past train.iterations ({}): only the last policy would be validated",
+                        l.select_from, l.iterations
+                    ),
+                );
+            }
         }
         if let Some(p) = &self.pipeline {
             p.validate(self, source)?;

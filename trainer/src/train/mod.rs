@@ -5,6 +5,7 @@ mod geometry_stage;
 mod ppo_run;
 pub mod run_dir;
 pub mod runner_file;
+pub mod selection;
 mod teacher;
 mod warm_start;
 

@@ -16,6 +16,7 @@ use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
 
 use super::run_dir::{RngState, RunDir, TrainState, STATE_FORMAT, STATE_VERSION};
 use super::runner_file::{restore_runner_from, save_runner_into};
+use super::selection::{self, Selection};
 use super::TrainConfig;
 use crate::nn::Adam;
 use crate::ppo::{ppo_update, ActorCritic, LrFloor, PpoConfig, RolloutBuffer, UpdateStats};
@@ -61,6 +62,10 @@ pub struct IterationMetrics {
     /// The KL target this update used, with `ppo.desired_kl_final`; absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub kl_target: Option<f32>,
+    /// The mean-action success on the validation episodes of snapshot selection, at the
+    /// iterations that validate (`train.select_every`); absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub validation_success: Option<f64>,
 }
 
 /// Receives progress (the CLI draws a progress bar; tests ignore it).
@@ -153,6 +158,11 @@ pub struct TrainSummary {
     pub wall_s: f64,
     /// Per-split evaluation, when enabled.
     pub eval: Vec<SplitResult>,
+    /// The best validated snapshot so far, with `train.select_every` (evaluated and reported when
+    /// the run completes; without selection the last policy is).
+    pub selected: Option<super::selection::Validation>,
+    /// Control steps of the validation episodes (0 without selection; not in `env_steps`).
+    pub validation_env_steps: u64,
 }
 
 /// Loads the hand model named by the env config.
@@ -268,6 +278,7 @@ pub fn ppo_iteration(
         lift_height,
         lr_floor: cfg.lr_min_explore.map(|_| scheduled.lr_min),
         kl_target: cfg.desired_kl_final.map(|_| scheduled.desired_kl),
+        validation_success: None,
     })
 }
 
@@ -306,7 +317,13 @@ pub(super) fn save_ppo_checkpoint_with(
     cfg: &TrainConfig,
     extra: &dyn Fn(&Path) -> Result<()>,
 ) -> Result<std::path::PathBuf> {
-    let state = TrainState {
+    let state = train_state(ac, rng, clock);
+    run.save_with(ac, adam, &state, cfg, cfg.train.keep_checkpoints, extra)
+}
+
+/// The `state.json` of a PPO loop at `clock`.
+fn train_state(ac: &ActorCritic, rng: &ChaCha8Rng, clock: PpoClock) -> TrainState {
+    TrainState {
         format: STATE_FORMAT.into(),
         version: STATE_VERSION,
         iteration: clock.iteration,
@@ -316,8 +333,7 @@ pub(super) fn save_ppo_checkpoint_with(
         value_norm: ac.value_norm.clone(),
         rng: RngState::of(rng),
         lr_floor: clock.lr_floor,
-    };
-    run.save_with(ac, adam, &state, cfg, cfg.train.keep_checkpoints, extra)
+    }
 }
 
 /// Trains a PPO policy as `cfg` says, in `run_dir`. With `resume`, continues from the newest complete
@@ -401,6 +417,7 @@ fn train_inner(
         run.truncate_metrics(0)?;
     }
 
+    let mut selection = Selection::open(&run, cfg, &train_set, resume)?;
     let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, model.clone());
     if let Some(dir) = &resumed_from {
         restore_runner_from(dir, &mut runner, &train_set)?;
@@ -449,7 +466,7 @@ fn train_inner(
             ac.set_std(warm.ppo_std);
             progress.message("warm start done: PPO takes over");
         }
-        let m = ppo_iteration(
+        let mut m = ppo_iteration(
             &mut runner,
             &mut ac,
             &mut adam,
@@ -460,6 +477,28 @@ fn train_inner(
             &mut clock,
             par,
         )?;
+        if let Some(sel) = selection
+            .as_mut()
+            .filter(|_| selection::due(cfg, clock.iteration))
+        {
+            // Before the checkpoint: a kill in between re-validates this snapshot on resume.
+            let state = train_state(&ac, &rng, clock);
+            let v = sel.validate(
+                &run,
+                cfg,
+                &mut ac,
+                encoder.as_mut(),
+                model.clone(),
+                &state,
+                par,
+            )?;
+            m.validation_success = Some(v.success_rate());
+            let best = sel.best().expect("a validated snapshot");
+            progress.message(&format!(
+                "validation at iteration {}: {}/{} (best: iteration {}, {}/{})",
+                v.iteration, v.successes, v.episodes, best.iteration, best.successes, best.episodes
+            ));
+        }
         log_iteration(&run, &m, clock.wall_s)?;
         progress.iteration(&m);
         let iteration = clock.iteration;
@@ -477,6 +516,23 @@ fn train_inner(
         let curve = run.root.join("learning_curve.png");
         crate::plot::learning_curve(&curve, "PPO", &run.read_metrics()?, 4)?;
     }
+    let selected = selection.as_ref().and_then(Selection::best);
+    let validation_steps = selection::validation_env_steps(cfg, iteration);
+    if iteration == total {
+        if let Some((v, dir)) = selection
+            .as_ref()
+            .map(|_| selection::load_best(&run))
+            .transpose()?
+            .flatten()
+        {
+            // The run's policy is the selected snapshot from here on.
+            RunDir::load_from(&dir, &mut ac, None)?;
+            progress.message(&format!(
+                "selected the snapshot of iteration {} ({}/{} validation episodes)",
+                v.iteration, v.successes, v.episodes
+            ));
+        }
+    }
     let mut eval = Vec::new();
     if iteration == total && cfg.train.evaluate {
         progress.message("evaluating on the three splits");
@@ -489,13 +545,16 @@ fn train_inner(
             &source,
             par,
         )?;
-        write_eval(&run, &eval)?;
+        let note = selected.map(|v| selection::selection_note(&v, validation_steps));
+        write_eval(&run, &eval, note.as_deref())?;
     }
     Ok(TrainSummary {
         iterations: iteration,
         env_steps,
         wall_s,
         eval,
+        selected,
+        validation_env_steps: validation_steps,
     })
 }
 
@@ -585,8 +644,10 @@ pub fn eval_markdown(eval: &[SplitResult]) -> String {
     s
 }
 
-fn write_eval(run: &RunDir, eval: &[SplitResult]) -> Result<()> {
-    super::run_dir::write_atomic(&run.root.join("eval.md"), eval_markdown(eval).as_bytes())?;
+fn write_eval(run: &RunDir, eval: &[SplitResult], note: Option<&str>) -> Result<()> {
+    let mut md = eval_markdown(eval);
+    md.push_str(note.unwrap_or_default());
+    super::run_dir::write_atomic(&run.root.join("eval.md"), md.as_bytes())?;
     let json = serde_json::to_vec_pretty(eval).expect("eval serialises");
     super::run_dir::write_atomic(&run.root.join("eval.json"), &json)
 }

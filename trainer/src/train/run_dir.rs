@@ -6,6 +6,9 @@
 //! RUN_DIR/checkpoints/iter-000050/          one complete checkpoint:
 //!     model.safetensors                       actor, critic, log σ and Adam state
 //!     state.json                              iteration, counters, normaliser, RNG position
+//! RUN_DIR/best/iter-000900/                 the selected snapshot (`train.select_every`): weights,
+//!     model.safetensors, state.json           normaliser, state and its validation record
+//!     validation.json
 //! RUN_DIR/eval.md, eval.json                success per split after the run
 //! RUN_DIR/learning_curve.png
 //! ```
@@ -316,9 +319,18 @@ impl RunDir {
             .map(|&i| self.checkpoint_path(i)))
     }
 
-    /// The run's config and the policy of its newest complete checkpoint (normaliser included).
+    /// The run's config and its policy (normaliser included): the selected snapshot
+    /// (`RUN/best/`, [`super::selection`]) when the run selects one and has validated one, else
+    /// the newest complete checkpoint.
     pub fn load_policy(&self) -> Result<(TrainConfig, ActorCritic, TrainState)> {
         let cfg = self.load_config()?;
+        if cfg.train.select_every > 0 {
+            if let Some((_, dir)) = super::selection::load_best(self)? {
+                let (mut ac, _) = crate::train::fresh_model(&cfg);
+                let state = Self::load_from(&dir, &mut ac, None)?;
+                return Ok((cfg, ac, state));
+            }
+        }
         let dir = self.latest()?.ok_or_else(|| TrainError::RunDir {
             path: self.root.clone(),
             message: if cfg.pipeline.is_some() {

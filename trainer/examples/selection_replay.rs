@@ -42,7 +42,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             };
             let mut rows = Vec::new();
             let last = iterations.last().copied();
-        for &i in iterations.iter().filter(|&&i| i >= from || Some(i) == last) {
+            for &i in iterations.iter().filter(|&&i| i >= from || Some(i) == last) {
                 let (mut ac, _) = fresh_model(&cfg);
                 RunDir::load_from(&run.checkpoint_path(i), &mut ac, None)?;
                 let v = successes(&mut ac, &validation)?;

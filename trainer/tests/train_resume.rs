@@ -443,8 +443,8 @@ fn the_switched_lr_floor_is_logged_latched_and_resumes_bit_identically() {
 }
 
 /// The options that wait for the success switch — the KL-target anneal (`ppo.desired_kl_final`),
-/// the smoothness loss with `smoothness_after_switch` and the σ ceiling with
-/// `std_anneal_after_switch` — leave the updates before it untouched (the same KL target, no
+/// the discount rise (`ppo.gamma_final`), the smoothness loss with `smoothness_after_switch` and
+/// the σ ceiling with `std_anneal_after_switch` — leave the updates before it untouched (the same KL target, no
 /// smoothness loss, no ceiling), act from it (watched without `lr_min_explore`), and a run stopped
 /// before the switch resumes to the uninterrupted weights and metrics.
 #[test]
@@ -458,6 +458,8 @@ fn the_options_after_the_success_switch_act_from_it_and_resume_bit_identically()
     cfg.ppo.std_final = Some(0.3);
     cfg.ppo.std_anneal_steps = 2 * (cfg.ppo.num_envs * cfg.ppo.rollout_steps) as u64;
     cfg.ppo.std_anneal_after_switch = true;
+    cfg.ppo.gamma_final = Some(0.99);
+    cfg.ppo.gamma_anneal_steps = 2 * (cfg.ppo.num_envs * cfg.ppo.rollout_steps) as u64;
     cfg.train.iterations = 11;
     cfg.train.checkpoint_every = 3;
     cfg.validate("after-switch").unwrap();
@@ -480,6 +482,18 @@ fn the_options_after_the_success_switch_act_from_it_and_resume_bit_identically()
     assert!((switch..kl.len()).all(|i| smooth(i) > 0.0));
     assert!((switch + 1..kl.len()).all(|i| kl[i] < first), "{kl:?}");
     assert_eq!(kl[kl.len() - 1], cfg.ppo.desired_kl_final.unwrap() as f64);
+    // The discount: γ before the switch and at it, rising after it, `gamma_final` at the end.
+    let gamma: Vec<f64> = metrics
+        .iter()
+        .map(|m| m["gamma"].as_f64().unwrap())
+        .collect();
+    let g0 = cfg.ppo.gamma as f64;
+    assert!((0..=switch).all(|i| gamma[i] == g0), "{gamma:?}");
+    assert!(
+        (switch + 1..gamma.len()).all(|i| gamma[i] > g0),
+        "{gamma:?}"
+    );
+    assert_eq!(gamma[gamma.len() - 1], 0.99f32 as f64);
     let (_, ac, _) = RunDir::new(&full).load_policy().unwrap();
     assert!(ac.std().iter().all(|&s| s <= 0.3 + 1e-6), "{:?}", ac.std());
 
@@ -491,6 +505,8 @@ fn the_options_after_the_success_switch_act_from_it_and_resume_bit_identically()
     plain.ppo.std_final = None;
     plain.ppo.std_anneal_steps = 0;
     plain.ppo.std_anneal_after_switch = false;
+    plain.ppo.gamma_final = None;
+    plain.ppo.gamma_anneal_steps = 0;
     // Before the switch the plain run is the same run, iteration for iteration.
     let p = dir.path().join("plain-prefix");
     train_ppo(&plain, &p, false, Some(switch - 1), &mut Quiet).unwrap();

@@ -149,6 +149,7 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
             lift_height: None,
             lr_floor: None,
             kl_target: None,
+            gamma: None,
             validation_success: None,
         };
         let mut line = serde_json::to_value(&m).expect("metrics serialise");

@@ -169,6 +169,20 @@ pub struct PpoConfig {
     /// > 0 when `desired_kl_final` is set. Default 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub kl_anneal_steps: u64,
+    /// A longer discount once the task is found (not in the papers or the released code): when
+    /// set, from the success switch of [`super::LrFloor`] (as `desired_kl_final`) the discount
+    /// used by GAE and by the time-limit bootstrap rises linearly,
+    /// `γ(s) = gamma + (gamma_final − gamma)·min(1, (s − s_switch) / gamma_anneal_steps)`.
+    /// Why: with γ = 0.96 a step 70 control steps before a slip carries 0.96⁷⁰ ≈ 0.06 of it, so
+    /// the grasp chosen at the lift is hardly credited with the drop at the end of the
+    /// episode; γ = 0.99 from the start kept the one-task policy from finding the lift
+    /// (docs/results.md). Expected `gamma <= gamma_final <= 1`. Default unset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gamma_final: Option<f32>,
+    /// Env steps over which γ rises to `gamma_final` after the switch. Expected > 0 when
+    /// `gamma_final` is set. Default 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub gamma_anneal_steps: u64,
     /// Env steps (summed over envs) over which the lift target rises from `lift_height_start` to
     /// the env's `lift_height`. Expected > 0 when `lift_height_start` is set. Default 0.
     #[serde(skip_serializing_if = "is_zero")]
@@ -228,6 +242,8 @@ impl Default for PpoConfig {
             std_anneal_after_switch: false,
             desired_kl_final: None,
             kl_anneal_steps: 0,
+            gamma_final: None,
+            gamma_anneal_steps: 0,
         }
     }
 }
@@ -281,15 +297,18 @@ impl PpoConfig {
 
     /// The settings of the next update after `env_steps` env steps with the success switch in
     /// `switch`: the learning-rate floor ([`LrFloor::floor`]), the KL target
-    /// ([`PpoConfig::desired_kl_at`]) and the smoothness weight ([`PpoConfig::smoothness_coef_at`])
-    /// as scheduled; `self` unchanged (borrowed) where no schedule moves them.
+    /// ([`PpoConfig::desired_kl_at`]), the smoothness weight ([`PpoConfig::smoothness_coef_at`])
+    /// and the discount ([`PpoConfig::gamma_at`]) as scheduled; `self` unchanged (borrowed) where
+    /// no schedule moves them.
     pub fn scheduled(&self, switch: &LrFloor, env_steps: u64) -> Cow<'_, PpoConfig> {
         let lr_min = switch.floor(self);
         let desired_kl = self.desired_kl_at(switch.switched_at, env_steps);
         let smoothness_coef = self.smoothness_coef_at(switch.switched_at);
+        let gamma = self.gamma_at(switch.switched_at, env_steps);
         if lr_min == self.lr_min
             && desired_kl == self.desired_kl
             && smoothness_coef == self.smoothness_coef
+            && gamma == self.gamma
         {
             Cow::Borrowed(self)
         } else {
@@ -297,8 +316,25 @@ impl PpoConfig {
                 lr_min,
                 desired_kl,
                 smoothness_coef,
+                gamma,
                 ..self.clone()
             })
+        }
+    }
+
+    /// The discount of the rollout and update after `env_steps` env steps when the success
+    /// switch latched at `switched_at` ([`PpoConfig::gamma_final`]; `gamma` without it or before
+    /// the switch), in `f64` so every machine computes the same bits.
+    pub fn gamma_at(&self, switched_at: Option<u64>, env_steps: u64) -> f32 {
+        match (self.gamma_final, switched_at) {
+            (Some(last), Some(at)) => {
+                let f = (env_steps.saturating_sub(at) as f64
+                    / self.gamma_anneal_steps.max(1) as f64)
+                    .min(1.0);
+                let first = self.gamma as f64;
+                (first + (last as f64 - first) * f) as f32
+            }
+            _ => self.gamma,
         }
     }
 
@@ -321,6 +357,7 @@ impl PpoConfig {
     pub fn watches_success_switch(&self) -> bool {
         self.lr_min_explore.is_some()
             || self.desired_kl_final.is_some()
+            || self.gamma_final.is_some()
             || self.smoothness_after_switch
             || self.std_anneal_after_switch
     }
@@ -347,6 +384,11 @@ impl PpoConfig {
             Some(("ppo.std_final", "the σ ceiling"))
         } else if self.desired_kl_final.is_some() {
             Some(("ppo.desired_kl_final", "the KL-target anneal"))
+        } else if self.gamma_final.is_some() {
+            Some((
+                "ppo.gamma_final",
+                "the discount rise from the success switch",
+            ))
         } else if self.smoothness_after_switch {
             Some((
                 "ppo.smoothness_after_switch",
@@ -498,6 +540,21 @@ impl PpoConfig {
                 "expected > 0 with desired_kl_final, and 0 without it",
             );
         }
+        if self
+            .gamma_final
+            .is_some_and(|g| !(g >= self.gamma && g <= 1.0))
+        {
+            return bad(
+                "gamma_final",
+                "expected gamma <= gamma_final <= 1 (the discount rises after the switch)",
+            );
+        }
+        if self.gamma_final.is_some() != (self.gamma_anneal_steps > 0) {
+            return bad(
+                "gamma_anneal_steps",
+                "expected > 0 with gamma_final, and 0 without it",
+            );
+        }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return bad("hidden", "expected at least one positive layer width");
         }
@@ -556,6 +613,41 @@ mod tests {
             let bad = PpoConfig {
                 desired_kl_final: last,
                 kl_anneal_steps: steps,
+                ..cfg.clone()
+            };
+            assert_refused(&bad, field);
+        }
+    }
+
+    #[test]
+    fn the_discount_rises_linearly_after_the_switch_and_bad_settings_name_their_field() {
+        let cfg = PpoConfig {
+            gamma: 0.96,
+            gamma_final: Some(0.99),
+            gamma_anneal_steps: 1000,
+            ..PpoConfig::default()
+        };
+        assert!(cfg.validate("c.toml").is_ok() && cfg.watches_success_switch());
+        assert_eq!(cfg.gamma_at(None, 5000), 0.96);
+        assert_eq!(PpoConfig::default().gamma_at(Some(0), 5000), 0.96);
+        assert_eq!(cfg.gamma_at(Some(2000), 2000), 0.96);
+        let mid = cfg.gamma_at(Some(2000), 2500);
+        assert!((mid - 0.975).abs() < 1e-6, "{mid}");
+        assert_eq!(cfg.gamma_at(Some(2000), 3000), 0.99);
+        assert_eq!(cfg.gamma_at(Some(2000), 9000), 0.99);
+        // The scheduled config carries it (and borrows before the switch).
+        let before = cfg.scheduled(&super::super::LrFloor::default(), 5000);
+        assert!(matches!(before, Cow::Borrowed(_)));
+        for (last, steps, field) in [
+            (Some(0.9), 1000, "ppo.gamma_final"),
+            (Some(1.01), 1000, "ppo.gamma_final"),
+            (Some(f32::NAN), 1000, "ppo.gamma_final"),
+            (Some(0.99), 0, "ppo.gamma_anneal_steps"),
+            (None, 1000, "ppo.gamma_anneal_steps"),
+        ] {
+            let bad = PpoConfig {
+                gamma_final: last,
+                gamma_anneal_steps: steps,
                 ..cfg.clone()
             };
             assert_refused(&bad, field);

@@ -62,6 +62,9 @@ pub struct IterationMetrics {
     /// The KL target this update used, with `ppo.desired_kl_final`; absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub kl_target: Option<f32>,
+    /// The discount this iteration used, with `ppo.gamma_final`; absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gamma: Option<f32>,
     /// The mean-action success on the validation episodes of snapshot selection, at the
     /// iterations that validate (`train.select_every`); absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -246,10 +249,12 @@ pub fn ppo_iteration(
     let t0 = Instant::now();
     let lift_height = runner.lift_height_at(cfg, clock.env_steps);
     runner.set_lift_height(lift_height);
-    let st: EpisodeStats = runner.collect(ac, set, buf, rng, cfg, par)?;
+    // The settings scheduled from the success switch and the env steps (the discount also
+    // bootstraps the rollout's time-limit ends).
+    let scheduled = cfg.scheduled(&clock.lr_floor, clock.env_steps);
+    let st: EpisodeStats = runner.collect(ac, set, buf, rng, &scheduled, par)?;
     let step_reward = buf.rewards.iter().map(|&r| r as f64).sum::<f64>() / buf.rewards.len() as f64;
     let t_update = Instant::now();
-    let scheduled = cfg.scheduled(&clock.lr_floor, clock.env_steps);
     let update = ppo_update(ac, adam, buf, &scheduled, rng, par)?;
     clock.iteration += 1;
     clock.env_steps += st.env_steps as u64;
@@ -278,6 +283,7 @@ pub fn ppo_iteration(
         lift_height,
         lr_floor: cfg.lr_min_explore.map(|_| scheduled.lr_min),
         kl_target: cfg.desired_kl_final.map(|_| scheduled.desired_kl),
+        gamma: cfg.gamma_final.map(|_| scheduled.gamma),
         validation_success: None,
     })
 }

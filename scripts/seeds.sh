@@ -28,11 +28,12 @@ for seed in "$@"; do
   [ -f "$run/eval.json" ] || "$bin" train --config "$cfg" --out "$run" "${resume[@]}"
 done
 python3 - "$out" "$@" <<'EOF' | tee "$out/seeds.md"
-import json, sys
+import glob, json, sys, tomllib
 out, seeds = sys.argv[1], sys.argv[2:]
 print("| seed | first sticky success in training | training success >= 20% / >= 50% / >= 80% | "
-      "training success at the end | eval train, last step (sticky) | env steps | wall |")
-print("|---:|---:|---|---:|---:|---:|---:|")
+      "training success at the end | eval train, last step (sticky) | policy evaluated | env steps "
+      "(training + validation) | wall |")
+print("|---:|---:|---|---:|---:|---|---:|---:|")
 hits = 0
 for s in seeds:
     run = f"{out}/seed-{s}"
@@ -44,9 +45,20 @@ for s in seeds:
     reach = " / ".join(first(lambda r, t=t: r["success_rate"] >= t) for t in (0.2, 0.5, 0.8))
     train = next(x for x in json.load(open(f"{run}/eval.json")) if x["split"] == "train")
     hits += train["success_rate"] >= 0.8
+    # Snapshot selection (train.select_every): the evaluated policy is the kept snapshot, and the
+    # validation episodes are env steps too.
+    best = sorted(glob.glob(f"{run}/best/iter-*/validation.json"))
+    policy, validation = f"last (iteration {rows[-1]['iteration']})", 0
+    if best:
+        v = json.load(open(best[-1]))
+        policy = f"iteration {v['iteration']} ({v['successes']}/{v['episodes']} validation)"
+        cfg = tomllib.load(open(f"{run}/config.toml", "rb"))
+        length = cfg.get("env", {}).get("episode_length", 200)
+        validation = sum("validation_success" in r for r in rows) * v["episodes"] * length
+    steps = rows[-1]["env_steps"]
     print(f"| {s} | {first(lambda r: r['sticky_success_rate'] > 0)} | {reach} | "
           f"{ev[-1]['success_rate']:.0%} | **{train['success_rate']:.0%}** "
-          f"({train['sticky_success_rate']:.0%}) | {rows[-1]['env_steps'] / 1e6:.2f} M | "
-          f"{rows[-1]['wall_s']:.0f} s |")
+          f"({train['sticky_success_rate']:.0%}) | {policy} | {(steps + validation) / 1e6:.3f} M "
+          f"({steps / 1e6:.3f} + {validation / 1e6:.3f}) | {rows[-1]['wall_s']:.0f} s |")
 print(f"\n{hits} of {len(seeds)} seeds reach >= 80% (eval train, last step).")
 EOF

@@ -2,11 +2,12 @@
 //! checkpoints a run kept: for each one, the mean-action success on the validation episodes and
 //! on the evaluation's training split (`tasks.eval_repeats` jittered starts), then the snapshot
 //! selection would pick with the given schedule and its evaluation figure, beside the last
-//! checkpoint's (checkpoints before `from` are skipped). Training is unchanged by selection, so a run trained without it but keeping every
+//! checkpoint's (checkpoints before `from` are skipped; with `end`, the run is read as if it
+//! had stopped after `end` iterations: the checkpoints after it are ignored). Training is unchanged by selection, so a run trained without it but keeping every
 //! checkpoint it validates (`train.keep_checkpoints`) shows what selection gives.
 //!
 //! `cargo run --release -p unidex-trainer --example selection_replay -- RUN_DIR [episodes 32]
-//! [every 50] [from 0]`
+//! [every 50] [from 0] [end]`
 
 use unidex_sim::objects::Split;
 use unidex_trainer::runner::{EnvRunner, MeanAction};
@@ -17,19 +18,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
     let root = std::path::PathBuf::from(
         args.get(1)
-            .ok_or("usage: selection_replay RUN_DIR [episodes] [every] [from]")?,
+            .ok_or("usage: selection_replay RUN_DIR [episodes] [every] [from] [end]")?,
     );
     let arg = |i: usize, d: usize| -> Result<usize, std::num::ParseIntError> {
         args.get(i).map_or(Ok(d), |s| s.parse())
     };
-    let (episodes, every, from) = (arg(2, 32)?, arg(3, 50)?, arg(4, 0)?);
+    let (episodes, every, from, end) = (arg(2, 32)?, arg(3, 50)?, arg(4, 0)?, arg(5, usize::MAX)?);
     let run = RunDir::new(&root);
     let cfg = run.load_config()?;
     let model = load_hand(&cfg)?;
     let train = cfg.tasks.build(Split::Train, "run")?;
     let validation = cfg.tasks.validation_set(&train, episodes);
     let eval = cfg.tasks.eval_set(EVAL_SPLITS[0], &train, "run")?;
-    let iterations = run.checkpoint_iterations()?;
+    let mut iterations = run.checkpoint_iterations()?;
+    iterations.retain(|&i| i <= end);
     let rows = with_threads(
         cfg.threads,
         |par| -> Result<Vec<_>, Box<dyn std::error::Error + Send + Sync>> {

@@ -292,3 +292,19 @@ fn selection_settings_are_checked() {
     let cfg = TrainConfig::from_toml_str("[train]\nselect_every = 50\n", "sel.toml").unwrap();
     assert_eq!((cfg.train.select_episodes, cfg.train.select_from), (32, 0));
 }
+
+#[test]
+fn the_committed_one_task_recipe_stays_within_two_million_env_steps_with_its_validations() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/ppo-one-task.toml");
+    let cfg = TrainConfig::from_toml_file(&path).unwrap();
+    assert!(
+        cfg.train.select_every > 0,
+        "the recipe selects its snapshot"
+    );
+    let l = &cfg.train;
+    let training = (l.iterations * cfg.ppo.num_envs * cfg.ppo.rollout_steps) as u64;
+    let validation = selection::validation_env_steps(&cfg, l.iterations);
+    // Issue 13's budget (≤ 2 M env steps) counts the validation episodes too.
+    assert_eq!((training, validation), (1_843_200, 147_200));
+    assert!(training + validation <= 2_000_000);
+}

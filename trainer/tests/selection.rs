@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
-use sha2::{Digest, Sha256};
-use unidex_trainer::nn::Parameters;
+mod common;
+
 use unidex_trainer::ppo::ActorCritic;
 use unidex_trainer::tasks::EVAL_SPLITS;
 use unidex_trainer::train::selection::{self, load_best, Selection, Validation, BEST_DIR};
@@ -28,18 +28,7 @@ fn selecting() -> TrainConfig {
 }
 
 fn params_hash(ac: &ActorCritic) -> String {
-    let mut h = Sha256::new();
-    ac.visit_params("", &mut |name, p| {
-        h.update(name.as_bytes());
-        for v in p.value.as_slice() {
-            h.update(v.to_bits().to_le_bytes());
-        }
-    });
-    for (m, v) in ac.norm.mean.iter().zip(&ac.norm.var) {
-        h.update(m.to_bits().to_le_bytes());
-        h.update(v.to_bits().to_le_bytes());
-    }
-    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    common::policy_hash(ac)
 }
 
 /// The weights of the run's newest checkpoint (whatever its policy is).
@@ -53,21 +42,12 @@ fn last_checkpoint_hash(run: &Path) -> String {
 
 /// The metrics lines without timing fields and, with `strip_validation`, without the validation.
 fn metrics(run: &Path, strip_validation: bool) -> Vec<String> {
-    RunDir::new(run)
-        .read_metrics()
-        .unwrap()
-        .into_iter()
-        .map(|mut v| {
-            let o = v.as_object_mut().unwrap();
-            for k in ["wall_s", "steps_per_s", "sim_s", "policy_s", "update_s"] {
-                o.remove(k);
-            }
-            if strip_validation {
-                o.remove("validation_success");
-            }
-            v.to_string()
-        })
-        .collect()
+    let drop: &[&str] = if strip_validation {
+        &["validation_success"]
+    } else {
+        &[]
+    };
+    common::metrics_without(run, drop)
 }
 
 #[test]

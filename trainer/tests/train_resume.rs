@@ -4,8 +4,9 @@
 
 use std::path::Path;
 
+mod common;
+
 use sha2::{Digest, Sha256};
-use unidex_trainer::nn::Parameters;
 use unidex_trainer::train::{train_ppo, Quiet, RunDir, TrainConfig};
 
 fn tiny() -> TrainConfig {
@@ -19,34 +20,14 @@ fn tiny() -> TrainConfig {
 fn weights_hash(run: &Path) -> String {
     let (_, ac, state) = RunDir::new(run).load_policy().unwrap();
     let mut h = Sha256::new();
-    ac.visit_params("", &mut |name, p| {
-        h.update(name.as_bytes());
-        for v in p.value.as_slice() {
-            h.update(v.to_bits().to_le_bytes());
-        }
-    });
-    for (m, v) in state.norm.mean.iter().zip(&state.norm.var) {
-        h.update(m.to_bits().to_le_bytes());
-        h.update(v.to_bits().to_le_bytes());
-    }
+    common::hash_policy(&mut h, &ac);
     h.update(state.rng.word_pos.as_bytes());
     h.update(state.iteration.to_le_bytes());
-    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    common::hex(h)
 }
 
 fn metrics_without_timing(run: &Path) -> Vec<String> {
-    RunDir::new(run)
-        .read_metrics()
-        .unwrap()
-        .into_iter()
-        .map(|mut v| {
-            let o = v.as_object_mut().unwrap();
-            for k in ["wall_s", "steps_per_s", "sim_s", "policy_s", "update_s"] {
-                o.remove(k);
-            }
-            v.to_string()
-        })
-        .collect()
+    common::metrics_without(run, &[])
 }
 
 /// `cfg` stopped after `stop` iterations and resumed ends with the weights and metrics of the

@@ -809,11 +809,7 @@ fn train_inner(
         None
     };
     progress.message("evaluating the diffusion student, the baselines and the teacher");
-    let n = if tcfg.train.eval_envs == 0 {
-        tcfg.ppo.num_envs
-    } else {
-        tcfg.train.eval_envs
-    };
+    let n = tcfg.eval_envs();
     let mut eval = DiffusionEval {
         demos: demos.len(),
         diffusion: Vec::new(),

@@ -111,6 +111,15 @@ impl TrainConfig {
         toml::to_string(self).expect("TrainConfig serialises to TOML")
     }
 
+    /// Parallel envs of an evaluation: `train.eval_envs`, or `ppo.num_envs` when that is 0.
+    pub fn eval_envs(&self) -> usize {
+        if self.train.eval_envs == 0 {
+            self.ppo.num_envs
+        } else {
+            self.train.eval_envs
+        }
+    }
+
     /// Iterations per episode (`episode_length / rollout_steps`).
     pub fn iterations_per_episode(&self) -> usize {
         self.env.episode_length / self.ppo.rollout_steps

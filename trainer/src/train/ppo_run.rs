@@ -575,11 +575,7 @@ pub fn evaluate_splits(
     source: &str,
     par: Par,
 ) -> Result<Vec<SplitResult>> {
-    let n = if cfg.train.eval_envs == 0 {
-        cfg.ppo.num_envs
-    } else {
-        cfg.train.eval_envs
-    };
+    let n = cfg.eval_envs();
     let mut out = Vec::new();
     for split in EVAL_SPLITS {
         let mut set = cfg.tasks.eval_set(split, train_set, source)?;

@@ -157,11 +157,7 @@ impl Selection {
                 )?);
             }
         }
-        let n = if cfg.train.eval_envs == 0 {
-            cfg.ppo.num_envs
-        } else {
-            cfg.train.eval_envs
-        };
+        let n = cfg.eval_envs();
         let mut runner = EnvRunner::new(n.min(self.set.tasks.len()), &cfg.env, model);
         let (st, _) = runner.evaluate_tasks(&mut MeanAction { ac, par }, &self.set)?;
         let v = Validation {

@@ -315,11 +315,7 @@ fn train_inner(
         .collect();
     crate::plot::distillation_curve(&out.join("learning_curve.png"), "vision student", &lines)?;
     progress.message("evaluating the vision student and its teacher");
-    let n = if tcfg.train.eval_envs == 0 {
-        tcfg.ppo.num_envs
-    } else {
-        tcfg.train.eval_envs
-    };
+    let n = tcfg.eval_envs();
     let mut eval = VisionEval {
         student: Vec::new(),
         teacher: Vec::new(),

@@ -139,6 +139,10 @@ pub struct RunnerState {
     /// The lift height (m) of each env's current episode with the lift-target curriculum
     /// (`PpoConfig::lift_height_start`); empty otherwise (every episode the env's own height).
     pub lift_heights: Vec<f32>,
+    /// The hand's start offset of each env's current episode (`Task::start_offset`: m and rad) with
+    /// the training start jitter (`PpoConfig::start_jitter`); empty otherwise (every episode from
+    /// its task's own start).
+    pub start_offsets: Vec<[f32; 6]>,
 }
 
 impl RunnerState {
@@ -178,6 +182,7 @@ impl EnvRunner {
                 actions: vec![Vec::new(); n],
                 noise: Vec::new(),
                 lift_heights: Vec::new(),
+                start_offsets: Vec::new(),
             },
             episode_length: cfg.episode_length,
             base_lift_height: cfg.lift_height,
@@ -246,14 +251,18 @@ impl EnvRunner {
             && (state.noise.is_empty() || state.noise.len() == n * ACTION_DIM)
             && (state.lift_heights.is_empty()
                 || (state.lift_heights.len() == n
-                    && state.lift_heights.iter().all(|h| *h > 0.0 && h.is_finite())));
+                    && state.lift_heights.iter().all(|h| *h > 0.0 && h.is_finite())))
+            && (state.start_offsets.is_empty()
+                || (state.start_offsets.len() == n
+                    && state.start_offsets.iter().flatten().all(|v| v.is_finite())));
         if !ok {
             return Err(crate::TrainError::Shape {
                 what: "runner state",
                 message: format!(
                     "expected {n} envs with task ids below {}, steps <= lengths <= {}, \
-                     steps × {ACTION_DIM} actions each, no noise or {ACTION_DIM} values per env \
-                     and no lift heights or a positive one per env",
+                     steps × {ACTION_DIM} actions each, no noise or {ACTION_DIM} values per env, \
+                     no lift heights or a positive one per env and no start offsets or six finite \
+                     values per env",
                     set.tasks.len(),
                     self.episode_length
                 ),
@@ -262,6 +271,7 @@ impl EnvRunner {
         let mask: Vec<bool> = state.steps.iter().map(|&s| s > 0).collect();
         self.state.task_ids.copy_from_slice(&state.task_ids);
         self.state.lift_heights.clone_from(&state.lift_heights);
+        self.state.start_offsets.clone_from(&state.start_offsets);
         self.reset_masked(&mask, set)?;
         let replayed: Vec<Result<f64>> = self
             .envs
@@ -316,16 +326,31 @@ impl EnvRunner {
     }
 
     /// Resets env `i` to task `ids[i]` of `set`, with its geometry feature when the set has them.
+    /// Resets every env to its task of `ids`, from the task's own start (no training jitter).
     fn reset(&mut self, ids: &[usize], set: &TaskSet) -> Result<()> {
         self.state.task_ids.copy_from_slice(ids);
+        self.state.start_offsets.clear();
         self.reset_masked(&vec![true; ids.len()], set)
     }
 
     /// Resets every env `e` with `mask[e]` to its task `self.state.task_ids[e]` of `set` (with its
-    /// geometry feature when the set has them, and the lift height `self.state.lift_heights[e]`, or
-    /// the env config's without a curriculum) and zeroes its episode reward.
+    /// geometry feature when the set has them, the lift height `self.state.lift_heights[e]`, or
+    /// the env config's without a curriculum, and the start offset `self.state.start_offsets[e]`
+    /// in place of the task's own with the training start jitter) and zeroes its episode reward.
     fn reset_masked(&mut self, mask: &[bool], set: &TaskSet) -> Result<()> {
-        let tasks: Vec<Task> = self.state.task_ids.iter().map(|&i| set.tasks[i]).collect();
+        let tasks: Vec<Task> = self
+            .state
+            .task_ids
+            .iter()
+            .enumerate()
+            .map(|(e, &i)| match self.state.start_offsets.get(e) {
+                Some(&start_offset) => Task {
+                    start_offset,
+                    ..set.tasks[i]
+                },
+                None => set.tasks[i],
+            })
+            .collect();
         for e in (0..mask.len()).filter(|&e| mask[e]) {
             let h = self
                 .state
@@ -358,7 +383,7 @@ impl EnvRunner {
     /// Collects `buf.steps` steps of every env with actions sampled from `ac` (PPO's rollout phase).
     ///
     /// An env between episodes first resets to a task drawn uniformly from `set` with `rng` (envs in
-    /// order). On the runner's very first reset with `cfg.desync_episodes`, each env's first episode
+    /// order), then, with `cfg.start_jitter`, draws its start offset from `rng` (envs in order). On the runner's very first reset with `cfg.desync_episodes`, each env's first episode
     /// is cut to `episode_length − k` steps with `k` uniform in `[0, episode_length)`. With
     /// `cfg.normalize_observations` the normaliser is updated with each step's raw observations
     /// before they are normalised. A time-limit end adds `γ V(s_final)` to the last reward (the
@@ -390,6 +415,15 @@ impl EnvRunner {
                     self.state.lift_heights.resize(n, h);
                     for e in (0..n).filter(|&e| mask[e]) {
                         self.state.lift_heights[e] = h;
+                    }
+                }
+                if let Some([shift, degrees]) = cfg.start_jitter {
+                    self.state.start_offsets.resize(n, [0.0; 6]);
+                    for e in (0..n).filter(|&e| mask[e]) {
+                        let task = set.tasks[self.state.task_ids[e]];
+                        self.state.start_offsets[e] = task
+                            .with_start_jitter(shift, degrees.to_radians(), rng)
+                            .start_offset;
                     }
                 }
                 if !self.state.started && cfg.desync_episodes {

@@ -363,6 +363,39 @@ fn lift_curriculum_training_killed_mid_episode_resumes_bit_identically() {
     resumes_to(&full, &cfg, 5, &plain);
 }
 
+/// The training start jitter (`ppo.start_jitter`, with desynchronised episodes so that a checkpoint
+/// falls in mid-episode): each env's start offset is part of the checkpoint, within the jitter's
+/// bounds and different from env to env; a run killed there resumes to the uninterrupted weights and
+/// metrics, and the jitter changes what is learned.
+#[test]
+fn start_jitter_training_killed_mid_episode_resumes_bit_identically() {
+    use unidex_trainer::train::runner_file::{load_runner_state, runner_path};
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny();
+    cfg.ppo.num_envs = 8;
+    cfg.ppo.start_jitter = Some([0.01, 3.0]);
+    cfg.ppo.desync_episodes = true;
+    cfg.train.iterations = 9;
+    cfg.train.checkpoint_every = 3;
+    cfg.train.keep_checkpoints = 3;
+    cfg.validate("jitter").unwrap();
+    let full = dir.path().join("full");
+    train_ppo(&cfg, &full, false, None, &mut Quiet).unwrap();
+    let state = load_runner_state(&runner_path(&RunDir::new(&full).checkpoint_path(3))).unwrap();
+    let o = &state.start_offsets;
+    assert_eq!(o.len(), cfg.ppo.num_envs);
+    let norm = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    assert!(
+        o.iter()
+            .all(|v| norm(&v[..3]) <= 0.01 + 1e-6 && norm(&v[3..]) <= 3f32.to_radians() + 1e-6)
+            && o.windows(2).all(|w| w[0] != w[1]),
+        "{o:?}"
+    );
+    let mut plain = cfg.clone();
+    plain.ppo.start_jitter = None;
+    resumes_to(&full, &cfg, 5, &plain);
+}
+
 /// The tiny config with a lift target of 1 mm (the lift-target curriculum held at its start), so the
 /// resting object is a success and the success switch of the options that watch it falls inside a
 /// run of about ten iterations.

@@ -464,6 +464,7 @@ mod tests {
             ),
             ("lr_min_explore = 1e-5", "ppo.lr_min_explore"),
             ("std_final = 0.2\nstd_anneal_steps = 100", "ppo.std_final"),
+            ("start_jitter = [0.01, 3.0]", "ppo.start_jitter"),
         ] {
             let e = FpmConfig::from_toml_str(&format!("{base}{line}\n"), "f.toml")
                 .unwrap_err()

@@ -179,6 +179,15 @@ pub struct PpoConfig {
     /// (docs/results.md). Expected `gamma <= gamma_final <= 1`. Default unset.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub gamma_final: Option<f32>,
+    /// Training start jitter `[m, degrees]` (not in the papers; the released code randomises the
+    /// object's pose instead): when set, every training episode starts the hand at an offset drawn
+    /// as evaluation draws its starts ([`unidex_sim::Task::with_start_jitter`]: a shift of up to
+    /// `m` metres and a rotation of up to `degrees` about the wrist), from the rollout's stream, so
+    /// the stochastic policy trains on the spread of starts its mean action is evaluated on
+    /// (`tasks.eval_start_jitter`). Expected `m >= 0` and `0 <= degrees <= 180`. Default unset
+    /// (every episode from the task's own start).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub start_jitter: Option<[f32; 2]>,
     /// Env steps over which γ rises to `gamma_final` after the switch. Expected > 0 when
     /// `gamma_final` is set. Default 0.
     #[serde(skip_serializing_if = "is_zero")]
@@ -244,6 +253,7 @@ impl Default for PpoConfig {
             kl_anneal_steps: 0,
             gamma_final: None,
             gamma_anneal_steps: 0,
+            start_jitter: None,
         }
     }
 }
@@ -394,6 +404,8 @@ impl PpoConfig {
                 "ppo.smoothness_after_switch",
                 "the smoothness loss from the success switch",
             ))
+        } else if self.start_jitter.is_some() {
+            Some(("ppo.start_jitter", "the training start jitter"))
         } else {
             None
         }
@@ -452,6 +464,14 @@ impl PpoConfig {
                 )
             }
             _ => {}
+        }
+        if let Some([m, deg]) = self.start_jitter {
+            if !(m >= 0.0 && m.is_finite() && (0.0..=180.0).contains(&deg)) {
+                return bad(
+                    "start_jitter",
+                    "expected [m >= 0, 0..=180 degrees] (the hand's start shift and rotation)",
+                );
+            }
         }
         if !(self.bounds_loss_coef >= 0.0 && self.bounds_loss_coef.is_finite()) {
             return bad("bounds_loss_coef", "expected a finite weight >= 0");
@@ -651,6 +671,30 @@ mod tests {
                 ..cfg.clone()
             };
             assert_refused(&bad, field);
+        }
+    }
+
+    #[test]
+    fn the_training_start_jitter_is_checked_naming_its_field() {
+        for (jitter, ok) in [
+            ([0.01, 3.0], true),
+            ([0.0, 0.0], true),
+            ([-0.01, 3.0], false),
+            ([f32::NAN, 3.0], false),
+            ([0.01, 181.0], false),
+            ([0.01, f32::INFINITY], false),
+        ] {
+            let cfg = PpoConfig {
+                start_jitter: Some(jitter),
+                ..PpoConfig::default()
+            };
+            match cfg.validate("c.toml") {
+                Ok(()) => assert!(ok, "{jitter:?} accepted"),
+                Err(e) => {
+                    let e = e.to_string();
+                    assert!(!ok && e.contains("ppo.start_jitter"), "{jitter:?}: {e}");
+                }
+            }
         }
     }
 

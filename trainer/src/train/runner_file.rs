@@ -55,6 +55,12 @@ pub fn save_runner_state(path: &Path, state: &RunnerState) -> Result<()> {
         .iter()
         .flat_map(|v| v.to_le_bytes())
         .collect();
+    let offsets: Vec<u8> = state
+        .start_offsets
+        .iter()
+        .flatten()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
     let n = state.task_ids.len();
     let mut tensors = vec![
         ("task_ids", view(Dtype::I64, vec![n], &ids)),
@@ -74,6 +80,13 @@ pub fn save_runner_state(path: &Path, state: &RunnerState) -> Result<()> {
         tensors.push((
             "lift_heights",
             view(Dtype::F32, vec![heights.len() / 4], &heights),
+        ));
+    }
+    // Only runs with the training start jitter have them.
+    if !offsets.is_empty() {
+        tensors.push((
+            "start_offsets",
+            view(Dtype::F32, vec![offsets.len() / 4], &offsets),
         ));
     }
     let meta = BTreeMap::from([
@@ -151,7 +164,23 @@ pub fn load_runner_state(path: &Path) -> Result<RunnerState> {
     } else {
         Vec::new()
     };
+    // Written only by runs with the training start jitter.
+    let offsets = if st.tensor("start_offsets").is_ok() {
+        floats("start_offsets")?
+    } else {
+        Vec::new()
+    };
     let n = task_ids.len();
+    if !(offsets.is_empty() || offsets.len() == n * 6) {
+        return Err(mismatch(format!(
+            "tensor start_offsets: {} values, expected {n} envs × 6",
+            offsets.len()
+        )));
+    }
+    let start_offsets: Vec<[f32; 6]> = offsets
+        .chunks_exact(6)
+        .map(|c| c.try_into().expect("6 values"))
+        .collect();
     if !(lift_heights.is_empty() || lift_heights.len() == n) {
         return Err(mismatch(format!(
             "tensor lift_heights: {} values, expected one per env ({n})",
@@ -187,6 +216,7 @@ pub fn load_runner_state(path: &Path) -> Result<RunnerState> {
         actions,
         noise,
         lift_heights,
+        start_offsets,
     })
 }
 
@@ -238,14 +268,19 @@ mod tests {
             ],
             noise: vec![],
             lift_heights: vec![],
+            start_offsets: vec![],
         };
-        // With correlated exploration noise the noise of every env round-trips too, and with the
-        // lift-target curriculum each env's lift height.
+        // With correlated exploration noise the noise of every env round-trips too, with the
+        // lift-target curriculum each env's lift height, and with the training start jitter each
+        // env's start offset.
         let noisy = RunnerState {
             noise: (0..3 * ACTION_DIM)
                 .map(|i| (i as f32 * 0.7).sin())
                 .collect(),
             lift_heights: vec![0.08, 0.1312345, 0.2],
+            start_offsets: (0..3)
+                .map(|e| std::array::from_fn(|k| (e * 6 + k) as f32 * -0.0013))
+                .collect(),
             ..state.clone()
         };
         save_runner_state(&path, &noisy).unwrap();
@@ -257,6 +292,16 @@ mod tests {
         save_runner_state(&path, &wrong).unwrap();
         let e = load_runner_state(&path).unwrap_err().to_string();
         assert!(e.contains("lift_heights") && e.contains(RUNNER_FILE), "{e}");
+        let wrong = RunnerState {
+            start_offsets: vec![[0.01; 6]],
+            ..state.clone()
+        };
+        save_runner_state(&path, &wrong).unwrap();
+        let e = load_runner_state(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("start_offsets") && e.contains(RUNNER_FILE),
+            "{e}"
+        );
         save_runner_state(&path, &state).unwrap();
         assert_eq!(load_runner_state(&path).unwrap(), state);
         let bytes = std::fs::read(&path).unwrap();

@@ -125,6 +125,28 @@ pub struct ReleasedRewardConfig {
     /// `lift_gate = "table"`. Default 0.2 (the release: 0.8).
     #[serde(skip_serializing_if = "is_default_table_high")]
     pub table_high: f32,
+    /// Weight of the grip term `w_grip·ā_fingers`, paid with both flags once the object's centre
+    /// has risen `grip_rise` above its settled height; `ā_fingers` is the mean of the 18 clipped
+    /// finger actions (−1 open … 1 closed). Not in the paper or the released code: there the
+    /// fingers are paid only through `−w_tips·Σ d_tip`, which stops falling at contact, so a
+    /// half-closed grasp that lets the lifted object slip earns as much as one that squeezes.
+    /// Gated on the rise, it pays nothing to a hand resting on a fallen object; it does act during
+    /// the search, on any 2 cm rise with both flags (measured: it changes the run before the first
+    /// sticky success and drives the finger means past the clip, `docs/results.md`). Default 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub w_grip: f32,
+    /// Rise of the object's centre above its settled height (m) from which the grip term is paid.
+    /// Default 0.02 (above a 6 cm box tipped onto an edge, about 1.2 cm).
+    #[serde(skip_serializing_if = "is_default_grip_rise")]
+    pub grip_rise: f32,
+}
+
+fn is_zero(v: &f32) -> bool {
+    *v == 0.0
+}
+
+fn is_default_grip_rise(v: &f32) -> bool {
+    *v == ReleasedRewardConfig::default().grip_rise
 }
 
 // Defaults are left out of serialised configs, so configs (and the files that embed them) written
@@ -172,6 +194,8 @@ impl Default for ReleasedRewardConfig {
             lift_gate: LiftGate::Settled,
             table_low: 0.03,
             table_high: 0.2,
+            w_grip: 0.0,
+            grip_rise: 0.02,
         }
     }
 }
@@ -274,6 +298,18 @@ impl EnvConfig {
             return bad(
                 "reward.released.table_high",
                 "expected 0 <= table_low <= table_high, finite metres above the table top",
+            );
+        }
+        if !(r.w_grip >= 0.0 && r.w_grip.is_finite()) {
+            return bad(
+                "reward.released.w_grip",
+                "expected a weight >= 0 (0 turns the grip term off)",
+            );
+        }
+        if !(r.grip_rise >= 0.0 && r.grip_rise.is_finite()) {
+            return bad(
+                "reward.released.grip_rise",
+                "expected a rise >= 0 in metres above the settled height",
             );
         }
         if !(r.tips_clip > 0.0 && r.palm_clip > 0.0 && r.tips_flag > 0.0 && r.palm_flag > 0.0) {

@@ -78,6 +78,18 @@ fn unknown_or_mistyped_config_fields_are_named() {
         e.contains("reward.w_action_rate") && e.contains(">= 0"),
         "{e}"
     );
+    for (line, field) in [
+        ("w_grip = -0.5", "reward.released.w_grip"),
+        ("grip_rise = -0.01", "reward.released.grip_rise"),
+    ] {
+        let e = EnvConfig::from_toml_str(&format!("[reward.released]\n{line}"), "quick.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("quick.toml") && e.contains(field) && e.contains(">= 0"),
+            "{e}"
+        );
+    }
     let ok = EnvConfig::from_toml_str(
         "episode_length = 50\n[reward]\nw_reach = 0.25",
         "quick.toml",

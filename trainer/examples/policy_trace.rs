@@ -1,6 +1,6 @@
 //! Prints what a trained policy does over one episode, every 10 control steps: wrist position, object
 //! height, the summed fingertip distance to the object (eq. 6), the root force commands, the mean
-//! finger action (−1 open … 1 closed), and the reward terms.
+//! finger action (−1 open … 1 closed, before the clip), and the reward terms.
 //!
 //! `cargo run --release -p unidex-trainer --example policy_trace -- RUN_DIR [task index] [lift step]`
 //! (`TRACE_ALL=1` prints every step). The last line counts the steps whose clipped root command
@@ -35,7 +35,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         object.name,
         env.target().z
     );
-    println!(" step  wrist_x  wrist_y  wrist_z  obj_z  Σtip_d   a_x   a_y   a_z  fingers  reach   lift   move");
+    println!(" step  wrist_x  wrist_y  wrist_z  obj_z  Σtip_d   a_x   a_y   a_z  fingers  reach   lift   move   grip");
     let (mut flips, mut prev_root) = (0usize, None::<[f32; 6]>);
     for t in 0..cfg.env.episode_length {
         let mut a = ac.mean_action(&obs, faer::Par::Seq);
@@ -59,7 +59,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let d: f32 = tips.iter().map(|p| (*p - obj).length()).sum();
             let fingers = a[6..].iter().sum::<f32>() / 18.0;
             println!(
-                "{t:5}  {:7.3}  {:7.3}  {:7.3}  {:5.3}  {d:6.3}  {:5.2} {:5.2} {:5.2}  {fingers:7.2}  {:5.2}  {:5.2}  {:5.2}{}",
+                "{t:5}  {:7.3}  {:7.3}  {:7.3}  {:5.3}  {d:6.3}  {:5.2} {:5.2} {:5.2}  {fingers:7.2}  {:5.2}  {:5.2}  {:5.2}  {:5.2}{}",
                 obs[layout::ROOT_POS.start],
                 obs[layout::ROOT_POS.start + 1],
                 obs[layout::ROOT_POS.start + 2],
@@ -70,6 +70,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 r.reward.reach,
                 r.reward.lift,
                 r.reward.moving,
+                r.reward.grip,
                 if r.success { "  success" } else { "" }
             );
         }

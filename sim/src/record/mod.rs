@@ -3,8 +3,9 @@
 //! Channels (JSON messages with JSON schemas, so Foxglove can plot and show them):
 //! - `/unidex/action`: `{step, action[24]}`, the clipped action applied at `step`.
 //! - `/unidex/observation`: `{step, obs[273]}`, the observation after the step.
-//! - `/unidex/reward`: `{step, reach, lift, moving, action_rate, total, success}` (eqs. 6-9; `action_rate` is
-//!   the optional action-rate penalty, 0 unless `reward.w_action_rate` is set).
+//! - `/unidex/reward`: `{step, reach, lift, moving, grip, action_rate, total, success}` (eqs. 6-9; `grip` is
+//!   the released reward's optional closure term, 0 unless `reward.released.w_grip` is set;
+//!   `action_rate` the optional action-rate penalty, 0 unless `reward.w_action_rate` is set).
 //! - `/unidex/state_hash`: `{step, hash}`, sha256 of the full body state (hex).
 //! - `/tf` (`foxglove.FrameTransforms`): the pose of every hand body and the object.
 //! - `/scene` (`foxglove.SceneUpdate`, once): hand shapes and object, locked to those frames.

@@ -204,7 +204,7 @@ impl EpisodeRecorder {
         self.write(
             "/unidex/reward",
             ns,
-            &json!({"step": step, "reach": r.reach, "lift": r.lift, "moving": r.moving, "action_rate": r.action_rate, "total": r.total, "success": result.success}),
+            &json!({"step": step, "reach": r.reach, "lift": r.lift, "moving": r.moving, "grip": r.grip, "action_rate": r.action_rate, "total": r.total, "success": result.success}),
         )?;
         self.write("/tf", ns, &foxglove::frame_transforms(env, ns))?;
         self.write_points(env, ns)?;

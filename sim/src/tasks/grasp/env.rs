@@ -316,6 +316,7 @@ impl GraspEnv {
             target: self.target,
             a_z: a[2],
             rise,
+            fingers: a[6..].iter().sum::<f32>() / NUM_FINGER_JOINTS as f32,
         };
         let reward = grasp_reward(&self.cfg.reward, &input).with_action_rate(
             self.cfg.reward.w_action_rate,

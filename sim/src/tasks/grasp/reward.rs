@@ -5,11 +5,11 @@ use rapier3d::math::{Pose, Vector};
 
 use crate::config::{LiftGate, RewardConfig, RewardKind};
 
-/// The reward of one step, by component (`total = reach + lift + moving + action_rate`).
+/// The reward of one step, by component (`total = reach + lift + moving + grip + action_rate`).
 ///
 /// For `paper` the components are eqs. 6, 7 and 8. For `released`: `reach` is the distance part
 /// `−w_tips·d_tips − w_palm·d_palm`, `lift` the gated `hand_up` term, `moving` the flag-gated goal
-/// term plus the bonus.
+/// term plus the bonus, `grip` the optional closure term once the object is lifted.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RewardTerms {
     /// Reaching: r_reach = -ω_r Σ‖x_finger − x_obj‖ (eq. 6), or the released distance terms.
@@ -19,10 +19,15 @@ pub struct RewardTerms {
     /// Moving: r_move = −ω_m d_obj (+ 1/(1 + ω_b d_obj) if d_obj < λ_0) (eq. 8), or the released
     /// goal term plus bonus.
     pub moving: f32,
+    /// The released reward's optional grip term `w_grip·ā_fingers` once the object has risen
+    /// `grip_rise` with both flags ([`crate::config::ReleasedRewardConfig::w_grip`]; 0 when the
+    /// weight is 0, as in the released code, and always 0 for `paper`).
+    #[serde(default)]
+    pub grip: f32,
     /// The action-rate penalty `−w_action_rate·‖a_t − a_{t−1}‖²` (≤ 0; 0 when the weight is 0, as
     /// in eq. 9 and the released code).
     pub action_rate: f32,
-    /// Sum of the components (eq. 9 when `action_rate` is 0).
+    /// Sum of the components (eq. 9 when `grip` and `action_rate` are 0).
     pub total: f32,
 }
 
@@ -54,6 +59,9 @@ pub struct RewardInput<'a> {
     pub a_z: f32,
     /// The object's height above its settled height.
     pub rise: f32,
+    /// The mean of the 18 clipped finger actions, in [-1, 1] (−1 every joint at its lower limit,
+    /// 1 at its upper: closed for the flexion joints). Read only by the grip term.
+    pub fingers: f32,
 }
 
 /// The reward of `cfg.kind` for one step.
@@ -93,6 +101,7 @@ pub fn paper_reward(cfg: &RewardConfig, input: &RewardInput<'_>) -> RewardTerms 
         reach,
         lift,
         moving,
+        grip: 0.0,
         action_rate: 0.0,
         total: reach + lift + moving,
     }
@@ -120,8 +129,11 @@ pub fn released_reward(cfg: &RewardConfig, input: &RewardInput<'_>) -> RewardTer
     let d_goal = (obj - input.target).length();
     let flagged = d_tips <= r.tips_flag && d_palm <= r.palm_flag;
     let reach = -r.w_tips * d_tips - r.w_palm * d_palm;
-    let (mut lift, mut moving) = (0.0, 0.0);
+    let (mut lift, mut moving, mut grip) = (0.0, 0.0, 0.0);
     if flagged {
+        if r.w_grip != 0.0 && input.rise >= r.grip_rise {
+            grip = r.w_grip * input.fingers;
+        }
         moving = r.goal_base - r.goal_slope * d_goal;
         if d_goal <= cfg.lambda_0 {
             moving += 1.0 / (1.0 + cfg.w_bonus * d_goal);
@@ -141,8 +153,9 @@ pub fn released_reward(cfg: &RewardConfig, input: &RewardInput<'_>) -> RewardTer
         reach,
         lift,
         moving,
+        grip,
         action_rate: 0.0,
-        total: reach + lift + moving,
+        total: reach + lift + moving + grip,
     }
 }
 
@@ -165,6 +178,7 @@ mod tests {
             target,
             a_z,
             rise,
+            fingers: 0.0,
         };
         let paper = RewardConfig {
             kind: RewardKind::Paper,
@@ -261,6 +275,7 @@ mod tests {
             target: obj + Vector::new(0.0, 0.0, d_goal),
             a_z,
             rise,
+            fingers: 0.0,
         };
         let r = grasp_reward(&cfg, &input);
         assert_eq!(r, released_reward(&cfg, &input));
@@ -315,6 +330,32 @@ mod tests {
         assert!(close(r.moving, 0.9 - 0.102), "{r:?}");
     }
 
+    /// `cfg`'s reward with the object's centre `centre_z` above the table (risen `rise` above its
+    /// settled height), the palm point on it (palm-down wrist), five tips at `tips / 5` from it
+    /// each, the target at 25 cm, the root command `a_z` and the mean finger action `fingers`.
+    fn palm_on_object(
+        cfg: &RewardConfig,
+        centre_z: f32,
+        rise: f32,
+        a_z: f32,
+        tips: f32,
+        fingers: f32,
+    ) -> RewardTerms {
+        let obj = Vector::new(0.0, 0.0, centre_z);
+        let wrist = obj - Vector::new(0.08, 0.0, -0.02);
+        let fingertips = [obj + Vector::new(tips / 5.0, 0.0, 0.0); 5];
+        let input = RewardInput {
+            fingertips: &fingertips,
+            palm: crate::world::palm_down_pose(wrist),
+            obj,
+            target: Vector::new(0.0, 0.0, 0.25),
+            a_z,
+            rise,
+            fingers,
+        };
+        grasp_reward(cfg, &input)
+    }
+
     /// The table gate (`lift_gate = "table"`, the released code): the thresholds are heights of
     /// the object's centre above the table top, so an object resting with its centre 3 cm or more
     /// above the table gets `0.1 + 0.1·a_z` as soon as both flags hold, before it rises.
@@ -323,18 +364,7 @@ mod tests {
         let mut cfg = RewardConfig::default();
         cfg.released.lift_gate = LiftGate::Table;
         let at = |cfg: &RewardConfig, centre_z: f32, rise: f32, a_z: f32, tips: f32| {
-            let obj = Vector::new(0.0, 0.0, centre_z);
-            let wrist = obj - Vector::new(0.08, 0.0, -0.02);
-            let fingertips = [obj + Vector::new(tips / 5.0, 0.0, 0.0); 5];
-            let input = RewardInput {
-                fingertips: &fingertips,
-                palm: crate::world::palm_down_pose(wrist),
-                obj,
-                target: Vector::new(0.0, 0.0, 0.25),
-                a_z,
-                rise,
-            };
-            released_reward(cfg, &input)
+            palm_on_object(cfg, centre_z, rise, a_z, tips, 0.0)
         };
         // A box of 6 cm at rest (centre 3 cm up, no rise): paid 0.1 + 0.1·a_z at once.
         assert!(close(at(&cfg, 0.03, 0.0, 1.0, 0.3).lift, 0.2));
@@ -350,12 +380,47 @@ mod tests {
         assert_eq!(at(&cfg, 0.03, 0.0, 1.0, 0.3).lift, 0.0);
     }
 
+    /// The grip term (`w_grip`, not in the release): `w_grip·ā_fingers` with both flags once the
+    /// object has risen `grip_rise`, folded into the total; nothing before the rise, without the
+    /// flags, with the weight 0 or for the paper reward.
+    #[test]
+    fn grip_term_pays_the_mean_finger_action_only_once_the_object_is_lifted() {
+        let mut cfg = RewardConfig::default();
+        cfg.released.w_grip = 0.5;
+        let at = |cfg: &RewardConfig, rise: f32, tips: f32, fingers: f32| {
+            palm_on_object(cfg, 0.03 + rise, rise, 0.0, tips, fingers)
+        };
+        // Lifted 5 cm, flagged, fingers at 0.6 on average: 0.5 × 0.6, in the total.
+        let r = at(&cfg, 0.05, 0.3, 0.6);
+        assert!(close(r.grip, 0.3), "{r:?}");
+        assert!(close(r.total, r.reach + r.lift + r.moving + 0.3), "{r:?}");
+        // An open hand is paid negatively: −0.5 × 0.4.
+        assert!(close(at(&cfg, 0.05, 0.3, -0.4).grip, -0.2));
+        // Below the 2 cm rise (a resting or tipped box), or without the tips flag: nothing.
+        assert_eq!(at(&cfg, 0.019, 0.3, 1.0).grip, 0.0);
+        assert_eq!(at(&cfg, 0.05, 0.7, 1.0).grip, 0.0);
+        // The other terms do not see it.
+        let mut off = cfg;
+        off.released.w_grip = 0.0;
+        let (on, off) = (at(&cfg, 0.05, 0.3, 0.6), at(&off, 0.05, 0.3, 0.6));
+        assert_eq!(
+            (on.reach, on.lift, on.moving),
+            (off.reach, off.lift, off.moving)
+        );
+        assert_eq!(off.grip, 0.0);
+        assert_eq!(off.total, off.reach + off.lift + off.moving);
+        // The paper reward has no grip term.
+        cfg.kind = RewardKind::Paper;
+        assert_eq!(at(&cfg, 0.05, 0.3, 1.0).grip, 0.0);
+    }
+
     #[test]
     fn action_rate_penalty_is_the_weighted_squared_change_folded_into_the_total() {
         let base = RewardTerms {
             reach: -0.2,
             lift: 0.1,
             moving: 0.5,
+            grip: 0.0,
             action_rate: 0.0,
             total: 0.4,
         };

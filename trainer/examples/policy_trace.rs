@@ -1,5 +1,7 @@
 //! Prints what a trained policy does over one episode, every 10 control steps: wrist position, object
-//! height, the summed fingertip distance to the object (eq. 6), the root force commands, the mean
+//! height, the summed fingertip distance to the object (eq. 6), the palm's tilt from palm-down
+//! (degrees: the angle between the palm normal, the hand's −y axis, and world −z), the root force
+//! commands, the mean
 //! finger action (−1 open … 1 closed, before the clip), and the reward terms.
 //!
 //! `cargo run --release -p unidex-trainer --example policy_trace -- RUN_DIR [task index] [lift step]`
@@ -35,7 +37,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         object.name,
         env.target().z
     );
-    println!(" step  wrist_x  wrist_y  wrist_z  obj_z  Σtip_d   a_x   a_y   a_z  fingers  reach   lift   move   grip");
+    println!(" step  wrist_x  wrist_y  wrist_z  obj_z  Σtip_d  tilt   a_x   a_y   a_z  fingers  reach   lift   move   grip");
     let (mut flips, mut prev_root) = (0usize, None::<[f32; 6]>);
     for t in 0..cfg.env.episode_length {
         let mut a = ac.mean_action(&obs, faer::Par::Seq);
@@ -58,8 +60,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
             let d: f32 = tips.iter().map(|p| (*p - obj).length()).sum();
             let fingers = a[6..].iter().sum::<f32>() / 18.0;
+            // Row-major R: the palm normal R·(0, −1, 0) against world −z is R[2][1].
+            let r21 = obs[layout::ROOT_ROT.start + 7].clamp(-1.0, 1.0);
+            let tilt = r21.acos().to_degrees();
             println!(
-                "{t:5}  {:7.3}  {:7.3}  {:7.3}  {:5.3}  {d:6.3}  {:5.2} {:5.2} {:5.2}  {fingers:7.2}  {:5.2}  {:5.2}  {:5.2}  {:5.2}{}",
+                "{t:5}  {:7.3}  {:7.3}  {:7.3}  {:5.3}  {d:6.3}  {tilt:4.0}  {:5.2} {:5.2} {:5.2}  {fingers:7.2}  {:5.2}  {:5.2}  {:5.2}  {:5.2}{}",
                 obs[layout::ROOT_POS.start],
                 obs[layout::ROOT_POS.start + 1],
                 obs[layout::ROOT_POS.start + 2],

@@ -1,8 +1,7 @@
 //! Prints what a trained policy does over one episode, every 10 control steps: wrist position, object
 //! height, the summed fingertip distance to the object (eq. 6), the palm's tilt from palm-down
 //! (degrees: the angle between the palm normal, the hand's −y axis, and world −z), the root force
-//! commands, the mean
-//! finger action (−1 open … 1 closed, before the clip), and the reward terms.
+//! commands, the mean finger action (−1 open … 1 closed, before the clip), and the reward terms.
 //!
 //! `cargo run --release -p unidex-trainer --example policy_trace -- RUN_DIR [task index] [lift step]`
 //! (`TRACE_ALL=1` prints every step). The last line counts the steps whose clipped root command

@@ -1,6 +1,7 @@
 //! `unidex demo`: a shipped policy through the runtime on a few tasks of each evaluation split of
 //! the run that made it (train / unseen objects / unseen categories), a success table, and the
-//! first episode of each split recorded to MCAP.
+//! first episode of each split recorded to MCAP, and the table as `OUT/demo.json` (which
+//! `unidex report` shows when OUT is `RUN/demo`).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -11,7 +12,9 @@ use unidex_sim::hand::HandModel;
 use unidex_sim::objects::Split;
 use unidex_sim::rollout::run_episode_with_points;
 use unidex_sim::GraspEnv;
+use unidex_trainer::report::{DemoSplit, DemoSummary, DEMO_SUMMARY};
 use unidex_trainer::tasks::{split_name, EVAL_SPLITS};
+use unidex_trainer::train::run_dir::write_atomic;
 
 use crate::export_cmd::run_config_path;
 use crate::policy_load::LoadedPolicy;
@@ -33,7 +36,8 @@ fn short(split: Split) -> &'static str {
 }
 
 /// Runs `episodes` tasks of each split (spread evenly over the split's evaluation tasks, with their
-/// start jitter) and records the first of each into `out/demo-<split>.mcap`.
+/// start jitter), records the first of each into `out/demo-<split>.mcap` and writes the table to
+/// `out/demo.json`.
 pub fn demo(policy: &Path, episodes: usize, out: &Path) -> Result<()> {
     let name = policy.display().to_string();
     let mut loaded = LoadedPolicy::load(&name, None)?;
@@ -86,6 +90,10 @@ pub fn demo(policy: &Path, episodes: usize, out: &Path) -> Result<()> {
     }
     println!("| split | episodes | success | first episode |");
     println!("|---|---:|---:|---|");
+    let mut summary = DemoSummary {
+        policy: name.clone(),
+        splits: Vec::new(),
+    };
     for (split, n, ok, record) in rows {
         println!(
             "| {} | {n} | {ok} ({:.0}%) | {} |",
@@ -93,6 +101,17 @@ pub fn demo(policy: &Path, episodes: usize, out: &Path) -> Result<()> {
             100.0 * ok as f64 / n.max(1) as f64,
             record.display()
         );
+        summary.splits.push(DemoSplit {
+            split: split_name(split).to_string(),
+            episodes: n,
+            successes: ok,
+            record: record
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        });
     }
+    let json = serde_json::to_vec_pretty(&summary).expect("JSON");
+    write_atomic(&out.join(DEMO_SUMMARY), &json)?;
     Ok(())
 }

@@ -2,7 +2,9 @@
 //! success per split and per category, its clusters with their categories and every stage with its
 //! env steps; a single run's report its curve and splits; the same folder always gives the same
 //! `report.md`; a folder that is not a run is an error naming what is missing. The per-category
-//! counts of `eval.json` add up to each split's episodes.
+//! counts of `eval.json` add up to each split's episodes. The run's exported blob demonstrated
+//! through the runtime into `RUN/demo` (`scripts/quick.sh`) appears in the report with the demo's
+//! own counts, and a damaged `demo.json` is an error naming it.
 
 use std::path::{Path, PathBuf};
 
@@ -132,6 +134,59 @@ fn a_single_run_report_and_a_folder_that_is_not_a_run() {
         "{md}"
     );
     assert_png(&run.join("report/curve.png"));
+    assert!(!md.contains("through the runtime"), "{md}");
+
+    // The exported blob through the runtime, as scripts/quick.sh runs it.
+    let blob = run.join("policy.udx");
+    run_ok(
+        unidex()
+            .args(["export", "--run"])
+            .arg(&run)
+            .arg("--out")
+            .arg(&blob),
+    );
+    let printed = run_ok(
+        unidex()
+            .args(["demo", "--episodes", "2", "--policy"])
+            .arg(&blob)
+            .arg("--out")
+            .arg(run.join("demo")),
+    );
+    let md = report(&run);
+    assert!(
+        md.contains("## The exported policy through the runtime"),
+        "{md}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("demo/demo.json")).unwrap()).unwrap();
+    let splits = summary["splits"].as_array().unwrap();
+    assert_eq!(splits.len(), 3, "{summary}");
+    for s in splits {
+        let (name, ok) = (
+            s["split"].as_str().unwrap(),
+            s["successes"].as_u64().unwrap(),
+        );
+        // The printed table and the report's row carry the same counts.
+        let row = format!("| {name} | 2 | {ok} (");
+        assert!(printed.contains(&row), "{row}: {printed}");
+        assert!(md.contains(&row), "{row}: {md}");
+        let record = s["record"].as_str().unwrap();
+        assert!(run.join("demo").join(record).exists(), "{record}");
+        assert!(md.contains(&format!("(../demo/{record})")), "{md}");
+    }
+    std::fs::write(run.join("demo/demo.json"), b"{\"policy\": 3}").unwrap();
+    let out = unidex()
+        .args(["report", "--run"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("demo.json") && err.contains("unidex demo"),
+        "{err}"
+    );
+
     let empty = dir.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
     let out = unidex()

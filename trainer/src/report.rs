@@ -5,13 +5,15 @@
 //! each, and env steps and wall time per stage.
 //!
 //! Everything is read back from the run folder (`config.toml`, `metrics.jsonl`, `eval.json`,
-//! `pipeline.json` and the stage folders); nothing is re-simulated, so a report of a finished run is
+//! `pipeline.json`, the stage folders, and `demo/demo.json` when `unidex demo --out RUN/demo` ran
+//! the run's exported blob through the runtime); nothing is re-simulated, so a report of a finished run is
 //! written in seconds and the same folder always gives the same `report.md`.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use serde::{Deserialize, Serialize};
 use unidex_sim::objects::Split;
 
 use crate::pipeline::{
@@ -21,6 +23,37 @@ use crate::plot::{learning_curve, plot_bars, BarGroup};
 use crate::train::run_dir::write_atomic;
 use crate::train::{RunDir, SplitResult, TrainConfig};
 use crate::{Result, TrainError};
+
+/// What `unidex demo` measured of an exported blob through the runtime (`OUT/demo.json`); a run's
+/// report shows it when the demo's `--out` was `RUN/demo`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DemoSummary {
+    /// The blob, as given on the command line.
+    pub policy: String,
+    /// One entry per evaluation split.
+    pub splits: Vec<DemoSplit>,
+}
+
+/// One split of a [`DemoSummary`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DemoSplit {
+    /// `train`, `unseen objects` or `unseen categories`.
+    pub split: String,
+    /// Episodes run (spread evenly over the split's evaluation tasks).
+    pub episodes: usize,
+    /// Episodes successful at their last step.
+    pub successes: usize,
+    /// The first episode's MCAP file, beside `demo.json`.
+    pub record: String,
+}
+
+/// The file name of a [`DemoSummary`] inside the demo's output folder.
+pub const DEMO_SUMMARY: &str = "demo.json";
+
+/// Where a run's report looks for the demo of its exported blob.
+pub fn demo_dir(run: &Path) -> PathBuf {
+    run.join("demo")
+}
 
 /// The report's folder inside run folder `run`.
 pub fn report_dir(run: &Path) -> PathBuf {
@@ -56,6 +89,42 @@ fn read_eval(dir: &Path) -> Result<Option<Vec<SplitResult>>> {
     serde_json::from_slice(&bytes)
         .map(Some)
         .map_err(|e| bad(&path, format!("not a valid evaluation file: {e}")))
+}
+
+/// The "through the runtime" section, when `RUN/demo/demo.json` exists.
+fn demo_section(md: &mut String, run: &Path) -> Result<()> {
+    let path = demo_dir(run).join(DEMO_SUMMARY);
+    if !path.exists() {
+        return Ok(());
+    }
+    let bytes = std::fs::read(&path).map_err(|source| TrainError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    let demo: DemoSummary = serde_json::from_slice(&bytes)
+        .map_err(|e| bad(&path, format!("not a valid `unidex demo` summary: {e}")))?;
+    let _ = writeln!(
+        md,
+        "## The exported policy through the runtime\n\n`{}` (int8) in the runtime's `Controller` \
+         at 1 kHz with the safety layer, on the evaluation tasks of each split (`unidex demo`; \
+         success at the last step):\n\n| split | episodes | success | first episode |\n\
+         |---|---:|---:|---|",
+        demo.policy
+    );
+    for s in &demo.splits {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} ({}) | [`{}`](../demo/{}) |",
+            s.split,
+            s.episodes,
+            s.successes,
+            pct(s.successes as f64 / s.episodes.max(1) as f64),
+            s.record,
+            s.record
+        );
+    }
+    md.push('\n');
+    Ok(())
 }
 
 fn hours(s: f64) -> String {
@@ -285,7 +354,7 @@ pub fn write_report(run: &Path) -> Result<Report> {
     let _ = writeln!(
         md,
         "| | |\n|---|---|\n| kind | {kind} |\n| seed | {} |\n| training categories | {} |\n\
-         | envs per update | {} |\n| env steps | {} |\n| training wall time | {} |\n",
+         | envs per update | {} |\n| env steps | {} |\n| {} | {} |\n",
         cfg.seed,
         if cfg.tasks.categories.is_empty() {
             "all seen categories".to_string()
@@ -294,6 +363,12 @@ pub fn write_report(run: &Path) -> Result<Report> {
         },
         cfg.ppo.num_envs,
         steps(total_steps),
+        if manifest.is_some() {
+            // Stages that ran side by side (the GiGSL specialists) overlap in this sum.
+            "wall time, summed over the stages"
+        } else {
+            "training wall time"
+        },
         hours(total_wall)
     );
     md.push_str("## Learning curve\n\n![learning curve](curve.png)\n\n");
@@ -301,6 +376,7 @@ pub fn write_report(run: &Path) -> Result<Report> {
         Some(e) => success_section(&mut md, &dir, e, &mut images)?,
         None => md.push_str("## Success per split\n\nNot evaluated yet (no `eval.json`).\n\n"),
     }
+    demo_section(&mut md, run)?;
     if let Some(m) = &manifest {
         cluster_section(&mut md, run, &cfg, m)?;
         md.push_str(

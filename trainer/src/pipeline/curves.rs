@@ -21,7 +21,8 @@ pub struct PipelineCurve {
     /// Each level's, each specialist batch's and each distillation's episode-end success, in stage
     /// order.
     pub rollouts: Vec<(f64, f64)>,
-    /// Each generalist's train-split success (mean action, fresh drop poses), `SG_1` first.
+    /// Each generalist's train-split success (mean action; fresh drop poses, or the training tasks
+    /// themselves with `tasks.eval_train_tasks`), `SG_1` first.
     pub generalists: Vec<(f64, f64)>,
 }
 
@@ -133,7 +134,7 @@ pub fn plot_pipeline_curves(path: &Path, runs: &[(String, PathBuf)]) -> Result<(
                 rollouts,
             ),
             (
-                "Generalists SG_i on the train split (mean action, fresh poses)",
+                "Generalists SG_i on the train split (mean action, the run's evaluation)",
                 "success (%)",
                 (0.0, 100.0),
                 generalists,

@@ -6,6 +6,12 @@
 # few hours on 2 cores; a killed run resumes when the script is run again with the same arguments.
 #   scripts/ablation-ppo.sh [OUT_DIR] [SEED] [VARIANT...]   (default runs/ablation-ppo, seed 5,
 #                                                          variants geo ocl none)
+# THREADS=N sets the runs' `threads` (the same bits on 1 and 2 threads), so that two variants can
+# run side by side on one thread each, which gives more env steps per second on 2 cores than one
+# run on both:
+#   THREADS=1 scripts/ablation-ppo.sh runs/ablation-ppo 5 geo &
+#   THREADS=1 scripts/ablation-ppo.sh runs/ablation-ppo 5 none ocl
+#   scripts/ablation-ppo.sh runs/ablation-ppo 5      (once both are done: the table of all three)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-runs/ablation-ppo}"
@@ -20,6 +26,7 @@ base=assets/configs/ablation-ppo-box.toml
 for variant in "${variants[@]}"; do
   cfg="$out/$variant.toml"
   sed -e "s/^seed = 5$/seed = $seed/" "$base" > "$cfg"
+  [ -n "${THREADS:-}" ] && sed -i -e "s/^threads = 2$/threads = $THREADS/" "$cfg"
   case "$variant" in
     geo) ;;
     ocl) sed -i -e 's/^curriculum = "geo"/curriculum = "ocl"/' \

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One training config on several seeds (issue 13, must-show 1: "for 3 seeds"), then a table of
-# every seed's eval row and training curve: the measured figure of docs/results.md, "The release's
-# lift gate with the damped root". Each run resumes if started (`unidex train --resume`), so the
+# every seed's eval row and training curve: the measured figures of docs/results.md, "PPO from
+# scratch (issue 13) — one task". Each run resumes if started (`unidex train --resume`), so the
 # script can be stopped and run again. About 9 minutes per seed alone on 2 cores for
 # assets/configs/ppo-one-task.toml.
 #   scripts/seeds.sh CONFIG OUT_DIR SEED...

@@ -32,6 +32,17 @@ fn report(run: &Path) -> String {
     std::fs::read_to_string(run.join("report/report.md")).unwrap()
 }
 
+/// `unidex report --run run` failing: its stderr.
+fn report_error(run: &Path) -> String {
+    let out = unidex()
+        .args(["report", "--run"])
+        .arg(run)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
 fn assert_png(path: &Path) {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     assert!(
@@ -175,13 +186,7 @@ fn a_single_run_report_and_a_folder_that_is_not_a_run() {
         assert!(md.contains(&format!("(../demo/{record})")), "{md}");
     }
     std::fs::write(run.join("demo/demo.json"), b"{\"policy\": 3}").unwrap();
-    let out = unidex()
-        .args(["report", "--run"])
-        .arg(&run)
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = report_error(&run);
     assert!(
         err.contains("demo.json") && err.contains("unidex demo"),
         "{err}"
@@ -189,13 +194,7 @@ fn a_single_run_report_and_a_folder_that_is_not_a_run() {
 
     let empty = dir.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
-    let out = unidex()
-        .args(["report", "--run"])
-        .arg(&empty)
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = report_error(&empty);
     assert!(
         err.contains("config.toml") && err.contains("not a run folder"),
         "{err}"

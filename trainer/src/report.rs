@@ -78,31 +78,30 @@ fn bad(path: &Path, message: impl Into<String>) -> TrainError {
 
 /// Reads `eval.json` of `dir` when it exists.
 fn read_eval(dir: &Path) -> Result<Option<Vec<SplitResult>>> {
-    let path = dir.join("eval.json");
+    read_json(&dir.join("eval.json"), "evaluation file")
+}
+
+/// Reads the JSON file `path` when it exists; a damaged one is an error naming it and `what` it
+/// should be.
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<Option<T>> {
     if !path.exists() {
         return Ok(None);
     }
-    let bytes = std::fs::read(&path).map_err(|source| TrainError::Io {
-        path: path.clone(),
+    let bytes = std::fs::read(path).map_err(|source| TrainError::Io {
+        path: path.to_path_buf(),
         source,
     })?;
     serde_json::from_slice(&bytes)
         .map(Some)
-        .map_err(|e| bad(&path, format!("not a valid evaluation file: {e}")))
+        .map_err(|e| bad(path, format!("not a valid {what}: {e}")))
 }
 
 /// The "through the runtime" section, when `RUN/demo/demo.json` exists.
 fn demo_section(md: &mut String, run: &Path) -> Result<()> {
     let path = demo_dir(run).join(DEMO_SUMMARY);
-    if !path.exists() {
+    let Some(demo) = read_json::<DemoSummary>(&path, "`unidex demo` summary")? else {
         return Ok(());
-    }
-    let bytes = std::fs::read(&path).map_err(|source| TrainError::Io {
-        path: path.clone(),
-        source,
-    })?;
-    let demo: DemoSummary = serde_json::from_slice(&bytes)
-        .map_err(|e| bad(&path, format!("not a valid `unidex demo` summary: {e}")))?;
+    };
     let _ = writeln!(
         md,
         "## The exported policy through the runtime\n\n`{}` (int8) in the runtime's `Controller` \

@@ -113,8 +113,14 @@ fn fingerprint(root: &Path) -> BTreeMap<String, String> {
             StageResult::Distill(r) => r.iterations,
             _ => continue,
         };
-        let dir = RunDir::new(&stage_dir(root, &s.name)).checkpoint_path(iterations);
-        add_checkpoint(&mut out, &s.name, &dir);
+        let run = RunDir::new(&stage_dir(root, &s.name));
+        add_checkpoint(&mut out, &s.name, &run.checkpoint_path(iterations));
+        if let StageResult::Ppo(r) = &s.result {
+            if let Some(best) = r.selected {
+                let key = format!("{}/best", s.name);
+                add_checkpoint(&mut out, &key, &run.best_path(best.iteration));
+            }
+        }
     }
     let published = RunDir::new(root).latest().unwrap().unwrap();
     add_checkpoint(&mut out, "published", &published);
@@ -250,8 +256,30 @@ fn the_tiny_pipeline_runs_every_stage() {
     let ckpt = |name: &str, it: usize| RunDir::new(&stage_dir(root, name)).checkpoint_path(it);
     let per_iteration = (cfg.ppo.num_envs * cfg.ppo.rollout_steps) as f64;
     let (l0, l1) = (ppo(&m, "004-level-0"), ppo(&m, "005-level-1"));
+    // Snapshot selection (`train.select_every`): every PPO stage validated its mean action and
+    // hands on its best snapshot, Adam included. No tiny stage ever succeeds, so each tie goes to
+    // the later snapshot: the last one, validated also where the saturation rule ended a level.
+    let handed = |name: &str| {
+        let r = ppo(&m, name);
+        let s = r
+            .selected
+            .unwrap_or_else(|| panic!("{name} selected no snapshot"));
+        assert_eq!(
+            (s.iteration, s.validation_success),
+            (r.iterations, 0.0),
+            "{name}"
+        );
+        let dir = RunDir::new(&stage_dir(root, name)).best_path(s.iteration);
+        assert!(dir.join("validation.json").exists(), "{name}");
+        assert_eq!(
+            adam_step(&dir),
+            adam_step(&ckpt(name, r.iterations)),
+            "{name}"
+        );
+        dir
+    };
     // The normaliser continues across warm starts: counts add up.
-    let base = norm_count(&ckpt("004-level-0", l0.iterations));
+    let base = norm_count(&handed("004-level-0"));
     assert_eq!(
         norm_count(&ckpt("005-level-1", l1.iterations)),
         base + per_iteration * l1.iterations as f64
@@ -266,12 +294,12 @@ fn the_tiny_pipeline_runs_every_stage() {
     let steps_per_iteration = (cfg.ppo.epochs * cfg.ppo.minibatches) as u64;
     assert_eq!(
         adam_step(&ckpt("005-level-1", l1.iterations)),
-        adam_step(&ckpt("004-level-0", l0.iterations)) + steps_per_iteration * l1.iterations as u64
+        adam_step(&handed("004-level-0")) + steps_per_iteration * l1.iterations as u64
     );
 
     // Specialists: each fine-tunes SG_i on exactly the tasks nearest to its centre.
     for (i, sg) in [
-        (1, ckpt("005-level-1", l1.iterations)),
+        (1, handed("005-level-1")),
         (2, ckpt("009-gigsl1-distill", p.distill_iterations)),
     ] {
         let first = if i == 1 { 7 } else { 11 };
@@ -282,6 +310,7 @@ fn the_tiny_pipeline_runs_every_stage() {
             assert_eq!(tasks_of(root, &name), want, "{name}");
             let r = ppo(&m, &name);
             assert_eq!(r.iterations, p.specialist_iterations);
+            handed(&name);
             assert_eq!(
                 norm_count(&ckpt(&name, r.iterations)),
                 norm_count(&sg) + per_iteration * r.iterations as f64,
@@ -297,7 +326,7 @@ fn the_tiny_pipeline_runs_every_stage() {
 
     // Distillation: the student starts from SG_i and ends with a wrapped 64-sample DAgger buffer.
     for (name, sg) in [
-        ("009-gigsl1-distill", ckpt("005-level-1", l1.iterations)),
+        ("009-gigsl1-distill", handed("005-level-1")),
         (
             "013-gigsl2-distill",
             ckpt("009-gigsl1-distill", p.distill_iterations),

@@ -193,7 +193,7 @@ fn a_snapshot_is_kept_only_when_it_beats_the_best() {
             successes,
             sticky_successes: successes,
         };
-        sel.offer(&run, &cfg, &ac, &state, v).unwrap()
+        sel.offer(&run, &cfg, &ac, None, &state, v).unwrap()
     };
     assert!(offer(4, 2));
     assert!(!offer(6, 1), "fewer successes");

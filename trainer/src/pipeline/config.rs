@@ -63,6 +63,11 @@ pub struct PipelineConfig {
     pub ocl_similar: usize,
     /// Most PPO iterations of one curriculum level. Default 2,500.
     pub level_iterations: usize,
+    /// Most PPO iterations of the first level (0: `level_iterations`). The first level learns one
+    /// task from a fresh network, an exploration problem whose time to the first lift varies by
+    /// seed (0.31 M to 1.31 M env steps over 14 seeds of the one-task recipe); the later levels
+    /// start from a policy that lifts. Not in the paper. Default 0.
+    pub first_level_iterations: usize,
     /// Iterations a level runs before its saturation rule may stop it. Default 500.
     pub level_min_iterations: usize,
     /// Iterations per success window of a level's saturation rule (a multiple of the iterations
@@ -76,6 +81,15 @@ pub struct PipelineConfig {
     /// least this (a fraction): a PPO level that has not lifted yet is flat at 0%, not saturated.
     /// Not in the paper. Default 0 (any success).
     pub level_success_floor: f64,
+    /// A level (and a specialist) also ends at the first validation of snapshot selection
+    /// (`train.select_every`: the mean-action policy on jittered starts of the stage's own tasks)
+    /// whose success is at least this (a fraction; 0: off). With selection on, every PPO stage
+    /// hands on its best validated snapshot, not its last one: the next level starts from it and
+    /// `SG_1` is the last level's. The stochastic training success the saturation rule reads runs
+    /// well behind the mean action on one task (the one-task recipe's seed 13: 68% against 85%),
+    /// so a level that has learned can still be far from its floor. Not in the paper. Needs
+    /// `train.select_every > 0`. Default 0.
+    pub level_validation_target: f64,
     /// Each curriculum level after the first continues the previous level's Adam (its moments,
     /// step count and KL-adapted learning rate) instead of a fresh one at `ppo.learning_rate`. A
     /// fresh Adam's first steps move every weight by about the learning rate, which took the
@@ -127,10 +141,12 @@ impl Default for PipelineConfig {
             curriculum_sizes: vec![1, 300, 900],
             ocl_similar: 5,
             level_iterations: 2500,
+            first_level_iterations: 0,
             level_min_iterations: 500,
             level_window: 50,
             level_saturation: crate::curriculum::SATURATION_THRESHOLD,
             level_success_floor: 0.0,
+            level_validation_target: 0.0,
             level_carry_optimizer: false,
             learner: Learner::Ppo,
             gigsl_iterations: 5,
@@ -213,6 +229,9 @@ impl PipelineConfig {
             }
         };
         episodes("level_iterations", self.level_iterations)?;
+        if self.first_level_iterations > 0 {
+            episodes("first_level_iterations", self.first_level_iterations)?;
+        }
         episodes("level_window", self.level_window)?;
         episodes("specialist_iterations", self.specialist_iterations)?;
         for (field, v) in [
@@ -230,6 +249,21 @@ impl PipelineConfig {
                     "{} must be a success fraction in [0, 1]",
                     self.level_success_floor
                 ),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.level_validation_target) {
+            return bad(
+                "level_validation_target",
+                format!(
+                    "{} must be a success fraction in [0, 1]",
+                    self.level_validation_target
+                ),
+            );
+        }
+        if self.level_validation_target > 0.0 && cfg.train.select_every == 0 {
+            return bad(
+                "level_validation_target",
+                "needs the validation of snapshot selection: set train.select_every > 0".into(),
             );
         }
         let (len, t) = (cfg.env.episode_length, self.dagger_rollout_steps);
@@ -324,6 +358,11 @@ mod tests {
         let e = err("level_success_floor = 1.5\n");
         assert!(
             e.contains("p.toml") && e.contains("pipeline.level_success_floor"),
+            "{e}"
+        );
+        let e = err("level_validation_target = 0.8\n");
+        assert!(
+            e.contains("pipeline.level_validation_target") && e.contains("train.select_every"),
             "{e}"
         );
         let e = err("dagger_rollout_steps = 5\n");

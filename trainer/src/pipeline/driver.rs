@@ -140,10 +140,17 @@ impl<'p> Driver<'p> {
         stages_dir(&self.root).join(name)
     }
 
-    /// The final checkpoint folder of a PPO or distillation stage.
+    /// The policy folder a PPO or distillation stage hands on: its final checkpoint, or a PPO
+    /// stage's selected snapshot (`train.select_every`).
     pub(crate) fn checkpoint(&self, rec: &StageRecord) -> Result<PathBuf> {
         let iterations = match &rec.result {
-            StageResult::Ppo(r) => r.iterations,
+            StageResult::Ppo(r) => {
+                let run = RunDir::new(&self.dir(&rec.name));
+                return Ok(match r.selected {
+                    Some(s) => run.best_path(s.iteration),
+                    None => run.checkpoint_path(r.iterations),
+                });
+            }
             StageResult::Distill(r) => r.iterations,
             other => {
                 return Err(TrainError::RunDir {

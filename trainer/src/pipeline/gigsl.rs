@@ -126,11 +126,14 @@ pub(crate) fn walk(d: &mut Driver, base: &Shared) -> Flow<Walked> {
         threshold: p.level_saturation,
         floor: p.level_success_floor,
     };
-    let level_iterations = p.level_iterations;
     let carry = p.level_carry_optimizer;
     let mut policy: Option<(PathBuf, String)> = None;
     for (l, tasks) in levels.iter().enumerate() {
         let init = policy.as_ref().map(|(dir, _)| dir.clone());
+        let level_iterations = match (l, p.first_level_iterations) {
+            (0, first) if first > 0 => first,
+            _ => p.level_iterations,
+        };
         let rec = d.stage(
             shared,
             &format!("level-{l}"),

@@ -32,6 +32,20 @@ pub struct PpoResult {
     pub saturated: bool,
     /// Training success over its last window of iterations (`None` if no episode ended there).
     pub last_success: Option<f64>,
+    /// With snapshot selection (`train.select_every`), the iteration of the validated snapshot it
+    /// hands on (`best/iter-<selected>`, the policy the next stage starts from) and its
+    /// mean-action validation success; absent without selection (the last checkpoint is handed on).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selected: Option<SelectedSnapshot>,
+}
+
+/// The validated snapshot a PPO stage hands on.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SelectedSnapshot {
+    /// Iterations completed when it was taken.
+    pub iteration: usize,
+    /// Its mean-action success on the stage's validation episodes (a fraction).
+    pub validation_success: f64,
 }
 
 /// What a distillation stage did.
@@ -94,11 +108,16 @@ impl StageResult {
             }
             StageResult::Curriculum { sizes } => format!("levels of {sizes:?} tasks"),
             StageResult::Ppo(r) => format!(
-                "{} iterations on {} tasks{}, training success {}",
+                "{} iterations on {} tasks{}, training success {}{}",
                 r.iterations,
                 r.tasks,
                 if r.saturated { " (saturated)" } else { "" },
-                pct(r.last_success)
+                pct(r.last_success),
+                r.selected.map_or(String::new(), |s| format!(
+                    "; hands on iteration {} (validation {})",
+                    s.iteration,
+                    pct(Some(s.validation_success))
+                ))
             ),
             StageResult::Distill(r) => format!(
                 "{} DAgger iterations from {} specialists, action loss {:.4}, value loss {:.4}",
@@ -351,6 +370,10 @@ mod tests {
                 env_steps: 128,
                 saturated: true,
                 last_success: Some(0.25),
+                selected: Some(SelectedSnapshot {
+                    iteration: 2,
+                    validation_success: 0.5,
+                }),
             }),
         };
         let mut m = Manifest::new(&a);

@@ -50,8 +50,8 @@ pub use curves::{pipeline_curve, plot_pipeline_curves, PipelineCurve};
 pub use geometry_stage::encoder_path;
 pub use level_rule::LevelRule;
 pub use manifest::{
-    config_sha256, first_difference, DistillResult, Manifest, PpoResult, StageRecord, StageResult,
-    MANIFEST_FORMAT, MANIFEST_VERSION, STAGE_FORMAT,
+    config_sha256, first_difference, DistillResult, Manifest, PpoResult, SelectedSnapshot,
+    StageRecord, StageResult, MANIFEST_FORMAT, MANIFEST_VERSION, STAGE_FORMAT,
 };
 pub use publish::{table1_markdown, GeneralistEval};
 pub use run::{

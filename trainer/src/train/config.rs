@@ -28,6 +28,7 @@ pub struct LoopConfig {
     /// mean-action policy runs `select_episodes` validation episodes of the training tasks,
     /// and the best of these snapshots (most successes at the last step; the later on ties) is
     /// the run's policy: the final evaluation, `unidex eval`, `export` and the students read it.
+    /// In a pipeline, every PPO stage validates so and hands on its best snapshot.
     /// 0 (the default) keeps the newest checkpoint as the policy. See [`super::selection`].
     pub select_every: usize,
     /// Validation episodes per snapshot: the training tasks in turn, each start jittered by
@@ -223,14 +224,9 @@ impl TrainConfig {
                     "expected at least 1 validation episode per snapshot".into(),
                 );
             }
-            if self.pipeline.is_some() {
-                return bad(
-                    "train.select_every",
-                    "snapshot selection is for one PPO run; a pipeline evaluates every generalist (set 0)"
-                        .into(),
-                );
-            }
-            if l.select_from > l.iterations {
+            // In a pipeline every PPO stage validates (`pipeline.level_validation_target`), each
+            // over its own iterations.
+            if self.pipeline.is_none() && l.select_from > l.iterations {
                 return bad(
                     "train.select_from",
                     format!(

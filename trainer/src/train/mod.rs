@@ -16,8 +16,8 @@ pub use geometry_stage::{
 };
 pub use ppo_run::{
     category_rows, eval_markdown, evaluate_splits, fresh_model, load_hand, log_iteration, par_for,
-    ppo_iteration, save_ppo_checkpoint, train_ppo, with_threads, CategoryResult, IterationMetrics,
-    PpoClock, Progress, Quiet, SplitResult, TrainSummary,
+    ppo_iteration, save_ppo_checkpoint, train_ppo, train_state, with_threads, CategoryResult,
+    IterationMetrics, PpoClock, Progress, Quiet, SplitResult, TrainSummary,
 };
 pub use run_dir::{RunDir, TrainState};
 pub use teacher::Teacher;

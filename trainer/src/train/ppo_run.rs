@@ -328,7 +328,8 @@ pub(super) fn save_ppo_checkpoint_with(
 }
 
 /// The `state.json` of a PPO loop at `clock`.
-fn train_state(ac: &ActorCritic, rng: &ChaCha8Rng, clock: PpoClock) -> TrainState {
+/// The `state.json` of a PPO checkpoint of `ac` after `clock`, with `rng`'s position.
+pub fn train_state(ac: &ActorCritic, rng: &ChaCha8Rng, clock: PpoClock) -> TrainState {
     TrainState {
         format: STATE_FORMAT.into(),
         version: STATE_VERSION,
@@ -493,6 +494,7 @@ fn train_inner(
                 &run,
                 cfg,
                 &mut ac,
+                None,
                 encoder.as_mut(),
                 model.clone(),
                 &state,

@@ -208,6 +208,14 @@ impl RunDir {
         self.checkpoints().join(format!("iter-{iteration:06}"))
     }
 
+    /// The folder of the selected snapshot taken after `iteration` iterations
+    /// (`train.select_every`; [`super::selection`]).
+    pub fn best_path(&self, iteration: usize) -> PathBuf {
+        self.root
+            .join(super::selection::BEST_DIR)
+            .join(format!("iter-{iteration:06}"))
+    }
+
     /// Iterations of every complete checkpoint, ascending.
     pub fn checkpoint_iterations(&self) -> Result<Vec<usize>> {
         numbered_folders(&self.checkpoints(), "iter-")

@@ -30,7 +30,7 @@ use unidex_sim::hand::HandModel;
 
 use super::run_dir::{commit_folder, write_atomic, RunDir, TrainState};
 use super::TrainConfig;
-use crate::nn::save_checkpoint;
+use crate::nn::{save_checkpoint, Adam};
 use crate::ppo::ActorCritic;
 use crate::runner::{EnvRunner, MeanAction};
 use crate::tasks::TaskSet;
@@ -134,13 +134,16 @@ impl Selection {
 
     /// Runs the validation episodes with the mean action of `ac` (its geometry features from
     /// `encoder` when the run has one) and keeps the snapshot in `run` when it beats the best;
-    /// `state` is what its `state.json` holds. Returns the validation.
+    /// `state` is what its `state.json` holds, `adam` the optimiser its weights file also keeps
+    /// (a pipeline stage's snapshot, which the next stage may continue; `None`: weights only).
+    /// Returns the validation.
     #[allow(clippy::too_many_arguments)]
     pub fn validate(
         &mut self,
         run: &RunDir,
         cfg: &TrainConfig,
         ac: &mut ActorCritic,
+        adam: Option<&Adam>,
         encoder: Option<&mut crate::geometry::PointCloudAe>,
         model: Arc<HandModel>,
         state: &TrainState,
@@ -167,7 +170,7 @@ impl Selection {
             successes: st.successes,
             sticky_successes: st.sticky_successes,
         };
-        self.offer(run, cfg, ac, state, v)?;
+        self.offer(run, cfg, ac, adam, state, v)?;
         Ok(v)
     }
 
@@ -182,13 +185,14 @@ impl Selection {
         run: &RunDir,
         cfg: &TrainConfig,
         ac: &ActorCritic,
+        adam: Option<&Adam>,
         state: &TrainState,
         v: Validation,
     ) -> Result<bool> {
         if self.best.is_some_and(|b| v.key() <= b.key()) {
             return Ok(false);
         }
-        save_best(run, ac, state, cfg, &v)?;
+        save_best(run, ac, adam, state, cfg, &v)?;
         self.best = Some(v);
         Ok(true)
     }
@@ -197,6 +201,7 @@ impl Selection {
 fn save_best(
     run: &RunDir,
     ac: &ActorCritic,
+    adam: Option<&Adam>,
     state: &TrainState,
     cfg: &TrainConfig,
     v: &Validation,
@@ -204,7 +209,7 @@ fn save_best(
     let threads = rayon::current_num_threads();
     let name = format!("iter-{:06}", v.iteration);
     commit_folder(&run.root.join(BEST_DIR), &name, 1, &|tmp| {
-        save_checkpoint(&tmp.join("model.safetensors"), ac, None, cfg, threads)?;
+        save_checkpoint(&tmp.join("model.safetensors"), ac, adam, cfg, threads)?;
         let json = serde_json::to_vec_pretty(state).expect("state serialises");
         write_atomic(&tmp.join("state.json"), &json)?;
         let json = serde_json::to_vec_pretty(v).expect("validation serialises");

@@ -28,7 +28,8 @@ pub struct PpoResult {
     pub iterations: usize,
     /// Control steps collected.
     pub env_steps: u64,
-    /// True when the saturation rule ended it before its budget.
+    /// True when the saturation rule (or `pipeline.level_validation_target`) ended it before its
+    /// budget.
     pub saturated: bool,
     /// Training success over its last window of iterations (`None` if no episode ended there).
     pub last_success: Option<f64>,

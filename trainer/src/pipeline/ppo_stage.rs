@@ -230,7 +230,7 @@ pub(crate) fn run(env: &mut StageEnv, spec: &PpoStage, par: Par) -> Result<Ran> 
         tasks: spec.tasks.len(),
         iterations: clock.iteration,
         env_steps: clock.env_steps,
-        saturated: done,
+        saturated: done && clock.iteration < spec.iterations,
         last_success: window_success(&success[success.len() - window..]),
         selected: selection
             .as_ref()

@@ -242,23 +242,13 @@ impl PipelineConfig {
                 return bad(field, format!("{v} is not a finite number"));
             }
         }
-        if !(0.0..=1.0).contains(&self.level_success_floor) {
-            return bad(
-                "level_success_floor",
-                format!(
-                    "{} must be a success fraction in [0, 1]",
-                    self.level_success_floor
-                ),
-            );
-        }
-        if !(0.0..=1.0).contains(&self.level_validation_target) {
-            return bad(
-                "level_validation_target",
-                format!(
-                    "{} must be a success fraction in [0, 1]",
-                    self.level_validation_target
-                ),
-            );
+        for (field, v) in [
+            ("level_success_floor", self.level_success_floor),
+            ("level_validation_target", self.level_validation_target),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(field, format!("{v} must be a success fraction in [0, 1]"));
+            }
         }
         if self.level_validation_target > 0.0 && cfg.train.select_every == 0 {
             return bad(

@@ -223,7 +223,7 @@ pub fn load_best(run: &RunDir) -> Result<Option<(Validation, PathBuf)>> {
     let Some(&i) = super::run_dir::numbered_folders(&parent, "iter-")?.last() else {
         return Ok(None);
     };
-    let dir = parent.join(format!("iter-{i:06}"));
+    let dir = run.best_path(i);
     Ok(Some((read_validation(&dir)?, dir)))
 }
 

@@ -409,6 +409,12 @@ mod tests {
         );
         assert_eq!(off.grip, 0.0);
         assert_eq!(off.total, off.reach + off.lift + off.moving);
+        // With `grip_rise = 0` (the quick config's closure term) a box at rest is paid for,
+        // a box pressed below its settled height is not.
+        let mut rest = cfg;
+        rest.released.grip_rise = 0.0;
+        assert!(close(at(&rest, 0.0, 0.3, 0.6).grip, 0.3));
+        assert_eq!(at(&rest, -0.001, 0.3, 0.6).grip, 0.0);
         // The paper reward has no grip term.
         cfg.kind = RewardKind::Paper;
         assert_eq!(at(&cfg, 0.05, 0.3, 1.0).grip, 0.0);

@@ -57,3 +57,43 @@ fn autoencoder_beats_the_mean_shape_on_held_out_objects() {
     };
     assert_eq!(bits(&ae), bits(&again));
 }
+
+/// `z` is a task's, not an episode's: every jittered start of a task gets its task's cloud (and so
+/// the `z` it trained with), although the hand's start pose changes what the cameras see.
+#[test]
+fn jittered_starts_of_a_task_get_the_cloud_of_its_nominal_start() {
+    use rand::SeedableRng;
+    use unidex_sim::{GraspEnv, PointLabel, VisionConfig, VisionScratch};
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
+    let cfg = TrainConfig::from_toml_file(&path).unwrap();
+    let model = load_hand(&cfg).unwrap();
+    let train = cfg.tasks.build(Split::Train, "test").unwrap();
+    let task = train.tasks[0];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    let jittered: Vec<_> = (0..6)
+        .map(|_| task.with_start_jitter(0.01, 3f32.to_radians(), &mut rng))
+        .collect();
+    let points = 64;
+    let nominal = object_clouds(&cfg.env, model.clone(), &train, &[task], points).unwrap();
+    let clouds = object_clouds(&cfg.env, model.clone(), &train, &jittered, points).unwrap();
+    for (i, c) in clouds.chunks(3 * points).enumerate() {
+        assert_eq!(c, &nominal[..], "jittered start {i}");
+    }
+    // What the fix is for: rendered from the jittered starts themselves, the object's points
+    // differ from the nominal start's on some of them.
+    let object_points = |t| {
+        let mut env = GraspEnv::new(cfg.env.clone(), model.clone());
+        let (_, cloud) = env.reset_with_point_cloud(
+            t,
+            &train.objects[task.object],
+            &VisionConfig::default(),
+            &mut VisionScratch::default(),
+        );
+        (0..cloud.valid)
+            .filter(|&k| cloud.labels[k] == PointLabel::Object)
+            .map(|k| cloud.points[k])
+            .collect::<Vec<_>>()
+    };
+    let at_nominal = object_points(task);
+    assert!(jittered.iter().any(|&t| object_points(t) != at_nominal));
+}

@@ -13,6 +13,13 @@ use crate::{Result, TrainError};
 /// farthest-point-sampled cloud, which are themselves a farthest-point subsample; repeated cyclically
 /// when the cameras see fewer), flat `[tasks · points · 3]` in metres. Rendered in parallel, one env
 /// per worker; the result does not depend on the thread count.
+///
+/// A task's cloud is rendered with the hand at the task's nominal start (`start_offset` ignored),
+/// so every jittered start of a task (evaluation, validation) gets the cloud, and so the `z`, its
+/// task trained with. The hand's start pose moves what it occludes and which scene points the
+/// sampling keeps: rendered from the jittered start, `z` moved by up to 4.4e-3, which the
+/// running normaliser of a one-task level (where `z` never varied, variance about 1e-10) turned
+/// into ±5, the clip, on the network's 64 geometry inputs.
 pub fn object_clouds(
     env_cfg: &EnvConfig,
     model: Arc<HandModel>,
@@ -31,8 +38,16 @@ pub fn object_clouds(
                 )
             },
             |(env, scratch), task| {
-                let (_, cloud) =
-                    env.reset_with_point_cloud(*task, &set.objects[task.object], &vision, scratch);
+                let nominal = Task {
+                    start_offset: [0.0; 6],
+                    ..*task
+                };
+                let (_, cloud) = env.reset_with_point_cloud(
+                    nominal,
+                    &set.objects[task.object],
+                    &vision,
+                    scratch,
+                );
                 let obj: Vec<[f32; 3]> = cloud.points[..cloud.valid]
                     .iter()
                     .zip(&cloud.labels)

@@ -11,10 +11,45 @@
 //! With a lift step, from that control step on the root command is overridden to straight up
 //! (a_z = 1, the other five root channels 0) while the fingers keep the policy's actions: does the
 //! policy's grasp hold the object if the hand rises?
+//!
+//! A geometry-aware policy (`[geometry] enabled`) gets its task's `z` as in training, from the
+//! run's frozen encoder (a pipeline stage's folder: the pipeline's geometry stage).
 
+use std::sync::Arc;
+
+use unidex_sim::hand::HandModel;
 use unidex_sim::objects::Split;
-use unidex_sim::observation::layout;
-use unidex_trainer::train::{load_hand, RunDir};
+use unidex_sim::observation::{layout, GEOMETRY_DIM};
+use unidex_trainer::tasks::TaskSet;
+use unidex_trainer::train::{encoder_file, load_encoder_file, load_hand, task_features};
+use unidex_trainer::train::{RunDir, TrainConfig};
+
+/// The geometry feature of task `k` when the policy reads one (`[geometry] enabled`): from the
+/// run's frozen encoder, or, for a pipeline stage's folder, the pipeline's (two folders up).
+fn task_z(
+    cfg: &TrainConfig,
+    run: &RunDir,
+    model: Arc<HandModel>,
+    set: &TaskSet,
+    k: usize,
+) -> Result<Option<[f32; GEOMETRY_DIM]>, Box<dyn std::error::Error>> {
+    if !cfg.geometry.enabled {
+        return Ok(None);
+    }
+    let own = encoder_file(cfg, run);
+    let path = match run.root.parent().and_then(|p| p.parent()) {
+        Some(pipeline) if !own.exists() => unidex_trainer::pipeline::encoder_path(pipeline),
+        _ => own,
+    };
+    let mut ae = load_encoder_file(cfg, &path)?;
+    let one = TaskSet {
+        objects: set.objects.clone(),
+        tasks: vec![set.tasks[k]],
+        features: None,
+    };
+    let z = task_features(&mut ae, cfg, model, &one, faer::Par::Seq)?;
+    Ok(Some(z[..GEOMETRY_DIM].try_into()?))
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
@@ -28,8 +63,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let set = cfg.tasks.build(Split::Train, "run")?;
     let task = set.tasks[k % set.tasks.len()];
     let object = &set.objects[task.object];
+    let z = task_z(&cfg, &run, model.clone(), &set, k % set.tasks.len())?;
     let mut env = unidex_sim::GraspEnv::new(cfg.env.clone(), model);
     let mut obs = env.reset(task, object);
+    if let Some(z) = &z {
+        // As the runner does at every reset: the task's geometry feature in every observation.
+        env.set_geometry_feature(z);
+        obs[layout::GEOMETRY].copy_from_slice(z);
+    }
     println!(
         "iteration {} · {} · target z {:.3}",
         state.iteration,

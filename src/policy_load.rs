@@ -119,21 +119,9 @@ impl LoadedPolicy {
         model: Arc<HandModel>,
     ) -> Result<Option<[f32; GEOMETRY_DIM]>> {
         if let (Some(ae), Some(run)) = (self.encoder.as_mut(), &self.run) {
-            let one = unidex_trainer::tasks::TaskSet {
-                objects: vec![object.clone()],
-                tasks: vec![Task { object: 0, ..task }],
-                features: None,
-            };
-            let z = unidex_trainer::train::task_features(
-                ae,
-                run,
-                model,
-                &one,
-                unidex_trainer::train::par_for(1),
-            )?;
-            return Ok(Some(
-                z[..GEOMETRY_DIM].try_into().expect("GEOMETRY_DIM values"),
-            ));
+            let par = unidex_trainer::train::par_for(1);
+            let z = unidex_trainer::train::one_task_z(ae, run, model, object, task, par)?;
+            return Ok(Some(z));
         }
         Ok(None)
     }

@@ -21,7 +21,7 @@ use unidex_sim::hand::HandModel;
 use unidex_sim::objects::Split;
 use unidex_sim::observation::{layout, GEOMETRY_DIM};
 use unidex_trainer::tasks::TaskSet;
-use unidex_trainer::train::{encoder_file, load_encoder_file, load_hand, task_features};
+use unidex_trainer::train::{encoder_file, load_encoder_file, load_hand, one_task_z};
 use unidex_trainer::train::{RunDir, TrainConfig};
 
 /// The geometry feature of task `k` when the policy reads one (`[geometry] enabled`): from the
@@ -42,13 +42,16 @@ fn task_z(
         _ => own,
     };
     let mut ae = load_encoder_file(cfg, &path)?;
-    let one = TaskSet {
-        objects: set.objects.clone(),
-        tasks: vec![set.tasks[k]],
-        features: None,
-    };
-    let z = task_features(&mut ae, cfg, model, &one, faer::Par::Seq)?;
-    Ok(Some(z[..GEOMETRY_DIM].try_into()?))
+    let task = set.tasks[k];
+    let object = &set.objects[task.object];
+    Ok(Some(one_task_z(
+        &mut ae,
+        cfg,
+        model,
+        object,
+        task,
+        faer::Par::Seq,
+    )?))
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -8,6 +8,8 @@ use std::sync::Arc;
 use faer::Par;
 use serde::{Deserialize, Serialize};
 use unidex_sim::hand::HandModel;
+use unidex_sim::observation::GEOMETRY_DIM;
+use unidex_sim::task::{Task, TaskObject};
 
 use super::{RunDir, TrainConfig};
 use crate::geometry::{object_clouds, AeConfig, PointCloudAe};
@@ -125,4 +127,23 @@ pub fn task_features(
         out.extend_from_slice(ae.encode(chunk, par).as_slice());
     }
     Ok(out)
+}
+
+/// `z` of one task `task` on `object` (an episode's, e.g. a rollout's or a trace's): the
+/// [`task_features`] of a one-task set.
+pub fn one_task_z(
+    ae: &mut PointCloudAe,
+    cfg: &TrainConfig,
+    model: Arc<HandModel>,
+    object: &TaskObject,
+    task: Task,
+    par: Par,
+) -> Result<[f32; GEOMETRY_DIM]> {
+    let one = TaskSet {
+        objects: vec![object.clone()],
+        tasks: vec![Task { object: 0, ..task }],
+        features: None,
+    };
+    let z = task_features(ae, cfg, model, &one, par)?;
+    Ok(z[..GEOMETRY_DIM].try_into().expect("GEOMETRY_DIM values"))
 }

@@ -11,8 +11,8 @@ mod warm_start;
 
 pub use config::{LoopConfig, TrainConfig};
 pub use geometry_stage::{
-    encoder_file, encoder_path, geometry_encoder, load_encoder, load_encoder_file, sample_clouds,
-    task_features, GeometryConfig,
+    encoder_file, encoder_path, geometry_encoder, load_encoder, load_encoder_file, one_task_z,
+    sample_clouds, task_features, GeometryConfig,
 };
 pub use ppo_run::{
     category_rows, eval_markdown, evaluate_splits, fresh_model, load_hand, log_iteration, par_for,

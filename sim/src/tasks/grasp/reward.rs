@@ -409,7 +409,7 @@ mod tests {
         );
         assert_eq!(off.grip, 0.0);
         assert_eq!(off.total, off.reach + off.lift + off.moving);
-        // With `grip_rise = 0` (the quick config's closure term) a box at rest is paid for,
+        // With `grip_rise = 0` (a closure term during the search) a box at rest is paid for,
         // a box pressed below its settled height is not.
         let mut rest = cfg;
         rest.released.grip_rise = 0.0;

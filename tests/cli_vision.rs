@@ -73,6 +73,7 @@ fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
             "eval.json",
             "metrics.jsonl",
             "student.safetensors",
+            "critic.safetensors",
             "student_norm.json",
         ],
         "two runs",
@@ -154,12 +155,17 @@ fn a_geometry_aware_teacher_is_evaluated_with_its_own_z() {
 fn a_killed_vision_run_resumes_bit_identically() {
     let dir = tempfile::tempdir().unwrap();
     let teacher = tiny_teacher(dir.path());
-    // Checkpoints at updates 7, 14, ... fall inside episodes (tiny.toml's are longer than 7 steps).
+    // Checkpoints at updates 7, 14, ... fall inside episodes (tiny.toml's are longer than 7 steps)
+    // and inside the value term's return windows (5 steps: the kill after update 14 leaves one
+    // open since update 11).
     let cfg = vision_config_with(
         dir.path(),
         &teacher,
         "long.toml",
-        &[("updates = 16", "updates = 60\ncheckpoint_every = 7")],
+        &[
+            ("updates = 16", "updates = 60\ncheckpoint_every = 7"),
+            ("buffer = 64", "buffer = 64\ngae_horizon = 5"),
+        ],
     );
     let vision = |out: &Path| {
         let mut c = unidex();
@@ -211,6 +217,7 @@ fn a_killed_vision_run_resumes_bit_identically() {
             "eval.json",
             "metrics.jsonl",
             "student.safetensors",
+            "critic.safetensors",
             "student_norm.json",
         ],
         "the resumed and the uninterrupted run",

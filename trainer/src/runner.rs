@@ -205,6 +205,17 @@ impl EnvRunner {
         self.state.at_episode_boundary()
     }
 
+    /// Every env's current raw observation, `[n, OBS_DIM]` (after a step that ended an episode, its
+    /// final state: the reset comes with the next step).
+    pub fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// Every env's reward of the last step (`[n]`, empty before the first step).
+    pub fn last_rewards(&self) -> Vec<f32> {
+        self.results.iter().map(|r| r.reward.total).collect()
+    }
+
     /// The envs.
     pub fn envs(&self) -> &VecEnv {
         &self.envs

@@ -12,7 +12,7 @@ use unidex_trainer::nn::Parameters;
 use unidex_trainer::runner::EnvRunner;
 use unidex_trainer::train::{fresh_model, load_hand, TrainConfig};
 use unidex_trainer::vision::{
-    BackboneConfig, PointSetConfig, VisionActor, VisionDagger, VisionDaggerConfig,
+    BackboneConfig, PointSetConfig, VisionActor, VisionCritic, VisionDagger, VisionDaggerConfig,
     VisionStudentConfig,
 };
 
@@ -35,13 +35,40 @@ fn student_cfg() -> VisionStudentConfig {
         },
         policy_hidden: vec![64],
         clip_observations: 5.0,
+        critic_hidden: vec![32],
     }
 }
 
-/// `updates` DAgger updates of a fresh student against tiny.toml's fresh (fixed) teacher, whose
-/// output layer is scaled up so that its actions are not all near zero. Returns the losses and the
-/// sha256 of the student's parameters.
+/// What a DAgger run of [`run_with`] gives: the action losses, the value losses, and the sha256 of
+/// the student's and of the critic's parameters.
+struct Outcome {
+    losses: Vec<f64>,
+    value_losses: Vec<Option<f64>>,
+    student: String,
+    critic: Option<String>,
+}
+
+fn hash(p: &dyn Parameters) -> String {
+    let mut h = Sha256::new();
+    p.visit_params("", &mut |name, p| {
+        h.update(name.as_bytes());
+        for v in p.value.as_slice() {
+            h.update(v.to_bits().to_le_bytes());
+        }
+    });
+    format!("{:x}", h.finalize())
+}
+
+/// `updates` DAgger updates of a fresh student without a critic (see [`run_with`]).
 fn run(updates: usize, action_noise: f32) -> (Vec<f64>, String) {
+    let o = run_with(updates, action_noise, 0.0);
+    (o.losses, o.student)
+}
+
+/// `updates` DAgger updates of a fresh student against tiny.toml's fresh (fixed) teacher, whose
+/// output layer is scaled up so that its actions are not all near zero; eq. 1's value term with
+/// weight `value_coef` (0: no critic) over return windows of 4 steps.
+fn run_with(updates: usize, action_noise: f32, value_coef: f32) -> Outcome {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
     let cfg = TrainConfig::from_toml_file(&path).unwrap();
     let model = load_hand(&cfg).unwrap();
@@ -60,26 +87,27 @@ fn run(updates: usize, action_noise: f32) -> (Vec<f64>, String) {
         minibatch: 16,
         learning_rate: 1e-3,
         action_noise,
+        value_coef,
+        gae_horizon: 4,
         ..Default::default()
     };
-    let mut dagger = VisionDagger::new(dcfg, VisionConfig::default(), runner.len());
+    let critic = (value_coef > 0.0).then(|| VisionCritic::new(16, &[32], 5));
+    let mut dagger = VisionDagger::new(dcfg, VisionConfig::default(), runner.len(), critic);
     let par = faer::Par::Seq;
-    let losses = (0..updates)
-        .map(|_| {
-            dagger
-                .update(&mut student, &mut teacher, &mut runner, &set, &mut rng, par)
-                .unwrap()
-                .loss
-        })
-        .collect();
-    let mut h = Sha256::new();
-    student.visit_params("", &mut |name, p| {
-        h.update(name.as_bytes());
-        for v in p.value.as_slice() {
-            h.update(v.to_bits().to_le_bytes());
-        }
-    });
-    (losses, format!("{:x}", h.finalize()))
+    let (mut losses, mut value_losses) = (Vec::new(), Vec::new());
+    for _ in 0..updates {
+        let st = dagger
+            .update(&mut student, &mut teacher, &mut runner, &set, &mut rng, par)
+            .unwrap();
+        losses.push(st.loss);
+        value_losses.push(st.value_loss);
+    }
+    Outcome {
+        losses,
+        value_losses,
+        student: hash(&student),
+        critic: dagger.critic.as_ref().map(|(c, _)| hash(c)),
+    }
 }
 
 #[test]
@@ -103,4 +131,26 @@ fn action_noise_is_seeded_and_changes_the_visited_states() {
     assert_eq!((a, ha.clone()), (b, hb));
     let (_, clean) = run(6, 0.0);
     assert_ne!(ha, clean);
+}
+
+/// Eq. 1's value term trains the critic head alone: with it the student's weights and action losses
+/// are bit-identical to a run without it, the critic's loss falls, and the run replays bit-exactly.
+#[test]
+fn the_value_term_trains_the_critic_and_leaves_the_actor_bit_identical() {
+    let plain = run_with(40, 0.3, 0.0);
+    let with = run_with(40, 0.3, 1.0);
+    assert_eq!(plain.losses, with.losses);
+    assert_eq!(plain.student, with.student);
+    assert!(plain.value_losses.iter().all(Option::is_none));
+    // The first window of 4 steps closes at the fifth step: no return before.
+    assert!(with.value_losses[..4].iter().all(Option::is_none));
+    let v: Vec<f64> = with.value_losses.iter().flatten().copied().collect();
+    println!("{v:?}");
+    assert_eq!(v.len(), 36);
+    let first: f64 = v[..3].iter().sum::<f64>() / 3.0;
+    let last: f64 = v[v.len() - 3..].iter().sum::<f64>() / 3.0;
+    assert!(last < 0.5 * first, "value loss {first} → {last}");
+    let again = run_with(40, 0.3, 1.0);
+    assert_eq!(again.value_losses, with.value_losses);
+    assert_eq!(again.critic, with.critic);
 }

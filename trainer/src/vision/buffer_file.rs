@@ -1,7 +1,8 @@
 //! The vision DAgger buffer as a checkpoint file, so a resumed distillation trains on the same
 //! samples. Safetensors, F32: `robot [n, ROBOT_DIM]`, `robot_points [n·rp, 4]`, `object_points
-//! [n·op, 4]`, `scene_points [n·sp, 4]` (the packed point sets of the n samples in slot order) and
-//! `labels [n, ACTION_DIM]`; the capacity and the FIFO position in the metadata. Every bit
+//! [n·op, 4]`, `scene_points [n·sp, 4]` (the packed point sets of the n samples in slot order),
+//! `labels [n, ACTION_DIM]` and `returns [n, 1]` (NaN for a sample whose return window is open);
+//! the capacity, the FIFO position and the count of samples ever pushed in the metadata. Every bit
 //! round-trips.
 
 use std::collections::BTreeMap;
@@ -20,7 +21,7 @@ use crate::{Result, TrainError};
 /// The `format` metadata value of a vision buffer file.
 pub const VISION_BUFFER_FORMAT: &str = "unidex-vision-buffer";
 /// Its version; other versions are refused.
-pub const VISION_BUFFER_VERSION: u32 = 1;
+pub const VISION_BUFFER_VERSION: u32 = 2;
 
 const SETS: [&str; 3] = ["robot_points", "object_points", "scene_points"];
 
@@ -56,6 +57,7 @@ impl VisionDaggerBuffer {
         let sets: Vec<Vec<u8>> = SETS.iter().map(|s| concat(&|b| set_of(b, s))).collect();
         let labels: Vec<f32> = self.samples.iter().flat_map(|(_, l)| *l).collect();
         let labels = bytes(&labels);
+        let returns = bytes(&self.returns);
         let per = |name: &str| {
             self.samples
                 .first()
@@ -64,6 +66,7 @@ impl VisionDaggerBuffer {
         let mut tensors = vec![
             ("robot", view(n, ROBOT_DIM, &robot)),
             ("labels", view(n, ACTION_DIM, &labels)),
+            ("returns", view(n, 1, &returns)),
         ];
         for (name, data) in SETS.iter().zip(&sets) {
             tensors.push((*name, view(n * per(name), POINT_CHANNELS, data)));
@@ -76,6 +79,7 @@ impl VisionDaggerBuffer {
             ),
             ("capacity".to_string(), self.capacity.to_string()),
             ("next".to_string(), self.next.to_string()),
+            ("pushed".to_string(), self.pushed.to_string()),
         ]);
         let data = serialize_sorted(tensors, &meta).map_err(|e| TrainError::CorruptCheckpoint {
             path: path.to_path_buf(),
@@ -127,8 +131,10 @@ impl VisionDaggerBuffer {
         };
         let robot = tensor("robot", ROBOT_DIM)?;
         let labels = tensor("labels", ACTION_DIM)?;
+        let returns = tensor("returns", 1)?;
         let n = robot.len() / ROBOT_DIM;
         let next = number("next")?;
+        let pushed = number("pushed")? as u64;
         let sets: Vec<Vec<f32>> = SETS
             .iter()
             .map(|s| tensor(s, POINT_CHANNELS))
@@ -137,11 +143,20 @@ impl VisionDaggerBuffer {
             .iter()
             .zip(points)
             .all(|(v, p)| v.len() == n * p * POINT_CHANNELS);
-        if n > capacity || labels.len() != n * ACTION_DIM || !sizes_ok || next >= capacity.max(1) {
+        if n > capacity
+            || labels.len() != n * ACTION_DIM
+            || returns.len() != n
+            || !sizes_ok
+            || next >= capacity.max(1)
+            || (pushed.min(capacity as u64)) != n as u64
+            || pushed % capacity.max(1) as u64 != next as u64
+        {
             return Err(bad(format!(
-                "{n} samples with {} labels, point sets of {:?} values for {points:?} points per \
-                 sample, position {next} in a buffer of {capacity}",
+                "{n} samples with {} labels and {} returns, point sets of {:?} values for \
+                 {points:?} points per sample, position {next} after {pushed} pushes in a buffer \
+                 of {capacity}",
                 labels.len() / ACTION_DIM,
+                returns.len(),
                 sets.iter().map(Vec::len).collect::<Vec<_>>()
             )));
         }
@@ -165,7 +180,9 @@ impl VisionDaggerBuffer {
         Ok(VisionDaggerBuffer {
             capacity,
             samples,
+            returns,
             next,
+            pushed,
         })
     }
 }
@@ -197,17 +214,24 @@ mod tests {
         let points = [3, 2, 5];
         let buf = VisionDaggerBuffer {
             capacity: 4,
-            samples: (0..3)
+            samples: (0..4)
                 .map(|i| sample(i as f32 + 0.123_456_7, points))
                 .collect(),
+            returns: vec![1.5, f32::NAN, -0.25, f32::NAN],
             next: 3,
+            pushed: 7,
         };
         let path = dir.path().join("buffer.safetensors");
         buf.save(&path).unwrap();
         let back = VisionDaggerBuffer::load(&path, 4, points).unwrap();
         assert_eq!(back.capacity, 4);
         assert_eq!(back.next, 3);
-        assert_eq!(back.samples.len(), 3);
+        assert_eq!(back.pushed, 7);
+        assert_eq!(
+            back.returns.iter().map(|r| r.to_bits()).collect::<Vec<_>>(),
+            buf.returns.iter().map(|r| r.to_bits()).collect::<Vec<_>>()
+        );
+        assert_eq!(back.samples.len(), 4);
         for ((a, la), (b, lb)) in buf.samples.iter().zip(&back.samples) {
             assert_eq!(a, b);
             assert_eq!(la.map(f32::to_bits), lb.map(f32::to_bits));

@@ -4,7 +4,9 @@
 //! ```text
 //! R/checkpoints/update-000100/
 //!     student.safetensors    the student's weights and its Adam state
-//!     state.json             updates done, the R_t normaliser, the run RNG's position, β flags
+//!     critic.safetensors     the critic head and its Adam state (with `dagger.value_coef > 0`)
+//!     state.json             updates done, the R_t normaliser, the run RNG's position, β flags,
+//!                            the open return window
 //!     buffer.safetensors     the DAgger buffer (buffer_file.rs)
 //!     runner.safetensors     every env's task and actions since its reset (runner_file.rs)
 //! ```
@@ -16,7 +18,7 @@ use std::path::{Path, PathBuf};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::dagger::{VisionDagger, VisionDaggerBuffer};
+use super::dagger::{PendingStep, VisionDagger, VisionDaggerBuffer};
 use super::run::VisionRunConfig;
 use super::student::VisionActor;
 use crate::nn::{load_checkpoint, save_checkpoint};
@@ -30,7 +32,7 @@ use crate::{Result, TrainError};
 /// Format tag of a vision checkpoint's `state.json`.
 pub const VISION_STATE_FORMAT: &str = "unidex-vision-state";
 /// Its version; other versions are refused.
-pub const VISION_STATE_VERSION: u32 = 1;
+pub const VISION_STATE_VERSION: u32 = 2;
 /// Complete checkpoints kept.
 const KEEP: usize = 2;
 const PREFIX: &str = "update-";
@@ -50,6 +52,8 @@ pub struct VisionState {
     pub rng: RngState,
     /// Whether each env's current episode executes the teacher's actions.
     pub teacher_acts: Vec<bool>,
+    /// The open return window of the value term (empty without a critic).
+    pub pending: Vec<PendingStep>,
 }
 
 fn checkpoints(out: &Path) -> PathBuf {
@@ -82,6 +86,7 @@ pub fn save_vision_checkpoint(
         norm: at.student.norm.clone(),
         rng: RngState::of(at.rng),
         teacher_acts: at.dagger.teacher_acts.clone(),
+        pending: at.dagger.pending.clone(),
     };
     let name = format!("{PREFIX}{update:06}");
     commit_folder(&checkpoints(out), &name, KEEP, &|tmp| {
@@ -92,6 +97,15 @@ pub fn save_vision_checkpoint(
             cfg,
             cfg.threads,
         )?;
+        if let Some((critic, adam)) = &at.dagger.critic {
+            save_checkpoint(
+                &tmp.join("critic.safetensors"),
+                critic,
+                Some(adam),
+                cfg,
+                cfg.threads,
+            )?;
+        }
         let json = serde_json::to_vec_pretty(&state).expect("state serialises");
         write_atomic(&tmp.join("state.json"), &json)?;
         at.dagger.buffer.save(&tmp.join("buffer.safetensors"))?;
@@ -116,6 +130,9 @@ pub fn restore_vision_checkpoint(
         at.student,
         Some(&mut at.dagger.adam),
     )?;
+    if let Some((critic, adam)) = at.dagger.critic.as_mut() {
+        load_checkpoint(&dir.join("critic.safetensors"), critic, Some(adam))?;
+    }
     let sp = dir.join("state.json");
     let bytes = std::fs::read(&sp).map_err(|source| TrainError::Io {
         path: sp.clone(),
@@ -138,19 +155,29 @@ pub fn restore_vision_checkpoint(
         || state.norm.mean.len() != at.student.norm.mean.len()
         || state.norm.var.len() != at.student.norm.var.len()
         || state.teacher_acts.len() != at.runner.len()
+        || state.pending.len() > at.dagger.cfg.gae_horizon
+        || state.pending.iter().any(|p| {
+            [p.seqs.len(), p.values.len(), p.rewards.len(), p.dones.len()]
+                .iter()
+                .any(|&l| l != at.runner.len())
+        })
     {
         return Err(bad(format!(
             "update {} in folder {update}, a normaliser of {} features (the student reads {}) \
-             and {} β flags for {} envs",
+             , {} β flags for {} envs and an open return window of {} steps (at most \
+             dagger.gae_horizon = {}, one value per env each)",
             state.update,
             state.norm.mean.len(),
             at.student.norm.mean.len(),
             state.teacher_acts.len(),
-            at.runner.len()
+            at.runner.len(),
+            state.pending.len(),
+            at.dagger.cfg.gae_horizon
         )));
     }
     at.student.norm = state.norm;
     at.dagger.teacher_acts = state.teacher_acts;
+    at.dagger.pending = state.pending;
     *at.rng = state.rng.restore(&sp)?;
     let p = &cfg.student.points;
     at.dagger.buffer = VisionDaggerBuffer::load(

@@ -1,6 +1,15 @@
-//! Cross-modal DAgger (UniDexGrasp++ sec. 3.4, Algorithm 3 lines 12-19, eq. 1's action term): a
-//! state-based teacher labels the states the vision student visits; the student only ever sees
-//! R_t and the rendered cloud.
+//! Cross-modal DAgger with a critic (UniDexGrasp++ sec. 3.4 and 4.3, Algorithm 3 lines 12-19,
+//! eq. 1): a state-based teacher labels the states the vision student visits, the student only
+//! ever sees R_t and the rendered cloud; eq. 1's value term trains the student's critic head
+//! ([`VisionCritic`]) against GAE returns of the student's own rollouts.
+//!
+//! Returns need future rewards, and the loop takes one env step per update (Table 5), so the
+//! samples of the last [`VisionDaggerConfig::gae_horizon`] steps wait in a window: each sample
+//! enters the buffer at once (the action term trains on it as without a critic), and its return is
+//! written into its slot when the window is full — GAE over the window with the critic's value of
+//! the state after it as the bootstrap, an episode's time-limit end bootstrapped with `γ V(s_final)`
+//! as in PPO's rollouts. A sample overwritten before its window closes never gets a return; the
+//! value term skips samples without one.
 
 use faer::Par;
 use rand::Rng;
@@ -9,10 +18,11 @@ use serde::{Deserialize, Serialize};
 use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
 use unidex_sim::vision::{PointCloud, VisionConfig};
 
+use super::critic::VisionCritic;
 use super::input::{VisionBatch, VisionInput};
 use super::student::VisionActor;
 use crate::nn::{normal, Adam, Parameters, Tensor};
-use crate::ppo::{permutation, ActorCritic};
+use crate::ppo::{gae, permutation, ActorCritic};
 use crate::runner::{EnvRunner, EpisodeStats};
 use crate::tasks::TaskSet;
 use crate::Result;
@@ -42,6 +52,15 @@ pub struct VisionDaggerConfig {
     /// holds one trajectory and a student trained on it fails from a 1 cm different start.
     /// Default 0.
     pub action_noise: f32,
+    /// Weight of eq. 1's value term; 0 trains no critic (the run has no `critic.safetensors`).
+    /// Default 1 (eq. 1 sums the two terms).
+    pub value_coef: f32,
+    /// Env steps of every env in a return window (see the module doc). Default 16.
+    pub gae_horizon: usize,
+    /// Discount of the returns. Default 0.96 (Table 5).
+    pub gamma: f32,
+    /// GAE's λ. Default 0.95 (Table 5).
+    pub gae_lambda: f32,
 }
 
 impl Default for VisionDaggerConfig {
@@ -54,16 +73,25 @@ impl Default for VisionDaggerConfig {
             learning_rate: 3e-4,
             beta: 0.0,
             action_noise: 0.0,
+            value_coef: 1.0,
+            gae_horizon: 16,
+            gamma: 0.96,
+            gae_lambda: 0.95,
         }
     }
 }
 
-/// The newest `capacity` (student input, teacher action) pairs, the inputs already packed into
-/// point sets (a packed sample is a few KB, a raw 1,024-point cloud more).
+/// The newest `capacity` (student input, teacher action, return) triples, the inputs already
+/// packed into point sets (a packed sample is a few KB, a raw 1,024-point cloud more).
 pub struct VisionDaggerBuffer {
     pub(super) capacity: usize,
     pub(super) samples: Vec<(VisionBatch, [f32; ACTION_DIM])>,
+    /// Each slot's GAE return, NaN while its window is open (or when it never closed).
+    pub(super) returns: Vec<f32>,
     pub(super) next: usize,
+    /// Samples pushed since the start (sample `k` sits in slot `k % capacity` while
+    /// `pushed − k <= capacity`).
+    pub(super) pushed: u64,
 }
 
 impl VisionDaggerBuffer {
@@ -72,8 +100,19 @@ impl VisionDaggerBuffer {
         VisionDaggerBuffer {
             capacity: capacity.max(1),
             samples: Vec::new(),
+            returns: Vec::new(),
             next: 0,
+            pushed: 0,
         }
+    }
+
+    /// Writes the return of sample number `seq` if it is still held; false if it was overwritten.
+    fn set_return(&mut self, seq: u64, ret: f32) -> bool {
+        if self.pushed - seq > self.capacity as u64 {
+            return false;
+        }
+        self.returns[(seq % self.capacity as u64) as usize] = ret;
+        true
     }
 
     /// Samples held.
@@ -86,13 +125,18 @@ impl VisionDaggerBuffer {
         self.samples.is_empty()
     }
 
-    fn push(&mut self, sample: VisionBatch, label: [f32; ACTION_DIM]) {
+    /// Adds a sample (its return unknown) and returns its number.
+    fn push(&mut self, sample: VisionBatch, label: [f32; ACTION_DIM]) -> u64 {
         if self.samples.len() < self.capacity {
             self.samples.push((sample, label));
+            self.returns.push(f32::NAN);
         } else {
             self.samples[self.next] = (sample, label);
+            self.returns[self.next] = f32::NAN;
         }
         self.next = (self.next + 1) % self.capacity;
+        self.pushed += 1;
+        self.pushed - 1
     }
 
     /// The samples `idx` as one batch and their labels `[idx.len(), ACTION_DIM]`.
@@ -158,11 +202,27 @@ pub struct VisionDaggerStats {
     pub episodes: EpisodeStats,
     /// Mean action loss over the update's minibatches.
     pub loss: f64,
+    /// Mean value loss (eq. 1's value term, reward units²) over the minibatches that held samples
+    /// with a return; `None` without a critic or before the first window closed.
+    pub value_loss: Option<f64>,
+}
+
+/// One env step of a return window: which buffer samples it pushed and what GAE needs of them.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PendingStep {
+    /// Buffer sample number of each env's sample.
+    pub seqs: Vec<u64>,
+    /// The critic's value of each env's state (reward units).
+    pub values: Vec<f32>,
+    /// Each env's reward, plus `γ V(s_final)` where the step ended the episode at its time limit.
+    pub rewards: Vec<f32>,
+    /// Whether the step ended each env's episode.
+    pub dones: Vec<bool>,
 }
 
 /// The cross-modal DAgger learner: env steps with the vision student (or, with probability β per
 /// episode, the teacher) acting, the state teacher labelling every visited state, and epochs over
-/// the newest samples.
+/// the newest samples; with a critic, eq. 1's value term on GAE returns.
 pub struct VisionDagger {
     /// Settings.
     pub cfg: VisionDaggerConfig,
@@ -172,20 +232,64 @@ pub struct VisionDagger {
     pub buffer: VisionDaggerBuffer,
     /// The student's optimiser.
     pub adam: Adam,
+    /// The critic head and its own optimiser (`None` when `value_coef` is 0).
+    pub critic: Option<(VisionCritic, Adam)>,
     /// Whether each env's current episode executes the teacher's actions (β).
     pub(super) teacher_acts: Vec<bool>,
+    /// The open return window, oldest step first.
+    pub(super) pending: Vec<PendingStep>,
 }
 
 impl VisionDagger {
-    /// A learner with an empty buffer for `envs` envs.
-    pub fn new(cfg: VisionDaggerConfig, vision: VisionConfig, envs: usize) -> Self {
+    /// A learner with an empty buffer for `envs` envs; `critic` is the student's critic head when
+    /// the value term is on.
+    pub fn new(
+        cfg: VisionDaggerConfig,
+        vision: VisionConfig,
+        envs: usize,
+        critic: Option<VisionCritic>,
+    ) -> Self {
         VisionDagger {
             buffer: VisionDaggerBuffer::new(cfg.buffer),
             adam: Adam::new(cfg.learning_rate),
+            critic: critic.map(|c| (c, Adam::new(cfg.learning_rate))),
             teacher_acts: vec![false; envs],
+            pending: Vec::new(),
             cfg,
             vision,
         }
+    }
+
+    /// Closes the return window: GAE over its steps with `bootstrap` (the critic's values of the
+    /// states after it), each return written into its sample's slot.
+    fn close_window(&mut self, bootstrap: &[f32]) -> Result<()> {
+        let n = bootstrap.len();
+        let cat = |f: &dyn Fn(&PendingStep) -> Vec<f32>| -> Vec<f32> {
+            self.pending.iter().flat_map(f).collect()
+        };
+        let rewards = cat(&|p| p.rewards.clone());
+        let values = cat(&|p| p.values.clone());
+        let dones: Vec<bool> = self.pending.iter().flat_map(|p| p.dones.clone()).collect();
+        let mut adv = vec![0.0; rewards.len()];
+        let mut ret = vec![0.0; rewards.len()];
+        gae(
+            &rewards,
+            &values,
+            &dones,
+            bootstrap,
+            n,
+            self.cfg.gamma,
+            self.cfg.gae_lambda,
+            &mut adv,
+            &mut ret,
+        )?;
+        for (t, step) in self.pending.iter().enumerate() {
+            for (e, &seq) in step.seqs.iter().enumerate() {
+                self.buffer.set_return(seq, ret[t * n + e]);
+            }
+        }
+        self.pending.clear();
+        Ok(())
     }
 
     /// One update: `rollout_steps` steps of every env (the student's robot-state normaliser updated
@@ -218,41 +322,86 @@ impl VisionDagger {
             let teacher_acts = &mut self.teacher_acts;
             let vision = &self.vision;
             let buffer = &mut self.buffer;
-            let (stats, _) = runner.step_with(set, rng, &mut |envs, obs, started, actions| {
-                let n = started.len();
-                for e in (0..n).filter(|&e| started[e]) {
-                    teacher_acts[e] = draws[e] < beta;
-                }
-                envs.point_clouds(vision, &mut clouds);
-                let labels = teacher.mean_action(obs, par);
-                let inputs: Vec<VisionInput> = (0..n)
-                    .map(|e| {
-                        VisionInput::from_observation(
-                            &obs[e * OBS_DIM..(e + 1) * OBS_DIM],
-                            clouds[e].clone(),
-                        )
-                    })
-                    .collect();
-                let robot: Vec<f32> = inputs
-                    .iter()
-                    .flat_map(|i| i.robot.iter().copied())
-                    .collect();
-                student.norm.update(&robot);
-                let mine = student.mean_action(&inputs, par);
-                for e in 0..n {
-                    let row = e * ACTION_DIM..(e + 1) * ACTION_DIM;
-                    let src = if teacher_acts[e] { &labels } else { &mine };
-                    actions[row.clone()].copy_from_slice(&src[row.clone()]);
-                    if !noise.is_empty() {
-                        for (a, z) in actions[row.clone()].iter_mut().zip(&noise[row.clone()]) {
-                            *a += z;
+            let critic = &mut self.critic;
+            let mut step = PendingStep::default();
+            let mut window_full: Option<Vec<f32>> = None;
+            let horizon = self.cfg.gae_horizon.max(1);
+            let open = self.pending.len();
+            let (stats, ended) =
+                runner.step_with(set, rng, &mut |envs, obs, started, actions| {
+                    let n = started.len();
+                    for e in (0..n).filter(|&e| started[e]) {
+                        teacher_acts[e] = draws[e] < beta;
+                    }
+                    envs.point_clouds(vision, &mut clouds);
+                    let labels = teacher.mean_action(obs, par);
+                    let inputs: Vec<VisionInput> = (0..n)
+                        .map(|e| {
+                            VisionInput::from_observation(
+                                &obs[e * OBS_DIM..(e + 1) * OBS_DIM],
+                                clouds[e].clone(),
+                            )
+                        })
+                        .collect();
+                    let robot: Vec<f32> = inputs
+                        .iter()
+                        .flat_map(|i| i.robot.iter().copied())
+                        .collect();
+                    student.norm.update(&robot);
+                    let mine = student.mean_action(&inputs, par);
+                    if let Some((c, _)) = critic.as_mut() {
+                        step.values = c.value(student.joint(), par);
+                        if open >= horizon {
+                            window_full = Some(step.values.clone());
                         }
                     }
-                    let label: [f32; ACTION_DIM] = labels[row].try_into().expect("24 values");
-                    buffer.push(student.batch(&inputs[e..e + 1]), label);
+                    for e in 0..n {
+                        let row = e * ACTION_DIM..(e + 1) * ACTION_DIM;
+                        let src = if teacher_acts[e] { &labels } else { &mine };
+                        actions[row.clone()].copy_from_slice(&src[row.clone()]);
+                        if !noise.is_empty() {
+                            for (a, z) in actions[row.clone()].iter_mut().zip(&noise[row.clone()]) {
+                                *a += z;
+                            }
+                        }
+                        let label: [f32; ACTION_DIM] = labels[row].try_into().expect("24 values");
+                        step.seqs
+                            .push(buffer.push(student.batch(&inputs[e..e + 1]), label));
+                    }
+                    Ok(())
+                })?;
+            if let Some(bootstrap) = window_full {
+                // The window's returns need this step's values of the states after it; its samples
+                // were pushed before this step's, so the order in the buffer is unchanged.
+                self.close_window(&bootstrap)?;
+            }
+            if let Some((c, _)) = self.critic.as_mut() {
+                let mut rewards = runner.last_rewards();
+                if ended.iter().any(|&d| d) {
+                    // A time-limit end is a truncation: bootstrap with the final state's value.
+                    runner.envs().point_clouds(&self.vision, &mut clouds);
+                    let obs = runner.observations();
+                    let inputs: Vec<VisionInput> = clouds
+                        .iter()
+                        .enumerate()
+                        .map(|(e, cl)| {
+                            VisionInput::from_observation(
+                                &obs[e * OBS_DIM..(e + 1) * OBS_DIM],
+                                cl.clone(),
+                            )
+                        })
+                        .collect();
+                    let batch = student.batch(&inputs);
+                    student.forward(&batch, par);
+                    let v_final = c.value(student.joint(), par);
+                    for e in (0..rewards.len()).filter(|&e| ended[e]) {
+                        rewards[e] += self.cfg.gamma * v_final[e];
+                    }
                 }
-                Ok(())
-            })?;
+                step.rewards = rewards;
+                step.dones = ended;
+                self.pending.push(step);
+            }
             out.episodes.episodes += stats.episodes;
             out.episodes.successes += stats.successes;
             out.episodes.sticky_successes += stats.sticky_successes;
@@ -260,15 +409,87 @@ impl VisionDagger {
             out.episodes.env_steps += stats.env_steps;
         }
         let (mut sum, mut count) = (0.0f64, 0usize);
+        let (mut vsum, mut vcount) = (0.0f64, 0usize);
         for _ in 0..self.cfg.epochs {
             let perm = permutation(self.buffer.len(), rng);
             for mb in perm.chunks(self.cfg.minibatch.max(1)) {
                 let (batch, labels) = self.buffer.gather(mb);
                 sum += vision_distill_step(student, &mut self.adam, &batch, &labels, par);
                 count += 1;
+                if let Some((c, adam)) = self.critic.as_mut() {
+                    // The value term on the samples with a return, on the features of the action
+                    // step's forward pass (detached: the head alone learns from it).
+                    let rows: Vec<usize> = (0..mb.len())
+                        .filter(|&r| self.buffer.returns[mb[r]].is_finite())
+                        .collect();
+                    if !rows.is_empty() {
+                        let targets: Vec<f32> =
+                            rows.iter().map(|&r| self.buffer.returns[mb[r]]).collect();
+                        let coef = self.cfg.value_coef;
+                        vsum += c.step(adam, student.joint(), &rows, &targets, coef, par);
+                        vcount += 1;
+                    }
+                }
             }
         }
         out.loss = sum / count.max(1) as f64;
+        out.value_loss = (vcount > 0).then(|| vsum / vcount as f64);
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> VisionBatch {
+        VisionBatch {
+            robot: Tensor::zeros(1, 1),
+            robot_points: Tensor::zeros(1, 1),
+            object_points: Tensor::zeros(1, 1),
+            scene_points: Tensor::zeros(1, 1),
+        }
+    }
+
+    /// GAE over a closed window, by hand: γ = λ = 0.5, two envs, two steps, env 1's episode ending
+    /// after the first; a buffer of 3 holds 4 samples, so the oldest (env 0's first) is overwritten
+    /// and its return is not written into the slot that now holds another sample.
+    #[test]
+    fn a_closed_window_writes_hand_computed_returns_and_skips_overwritten_samples() {
+        let cfg = VisionDaggerConfig {
+            buffer: 3,
+            gamma: 0.5,
+            gae_lambda: 0.5,
+            gae_horizon: 2,
+            ..Default::default()
+        };
+        let mut d = VisionDagger::new(cfg, VisionConfig::default(), 2, None);
+        let seqs: Vec<u64> = (0..4)
+            .map(|_| d.buffer.push(sample(), [0.0; ACTION_DIM]))
+            .collect();
+        assert_eq!(seqs, [0, 1, 2, 3]);
+        d.pending = vec![
+            PendingStep {
+                seqs: vec![0, 1],
+                values: vec![1.0, 2.0],
+                rewards: vec![0.5, 1.0],
+                dones: vec![false, true],
+            },
+            PendingStep {
+                seqs: vec![2, 3],
+                values: vec![1.5, 0.5],
+                rewards: vec![0.2, -1.0],
+                dones: vec![false, false],
+            },
+        ];
+        d.close_window(&[2.0, 3.0]).unwrap();
+        assert!(d.pending.is_empty());
+        // env 0: δ₁ = 0.2 + 0.5·2 − 1.5 = −0.3, R₁ = 1.2; env 1: δ₁ = −1 + 0.5·3 − 0.5 = 0,
+        // R₁ = 0.5; δ₀ = 1 − 2 (done: no bootstrap), R₀ = 1. Slot 0 holds sample 3 (env 1, t 1).
+        let want = [0.5f32, 1.0, 1.2];
+        for (slot, w) in want.iter().enumerate() {
+            let r = d.buffer.returns[slot];
+            assert!((r - w).abs() < 1e-6, "slot {slot}: {r} against {w}");
+        }
     }
 }

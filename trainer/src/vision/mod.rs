@@ -6,7 +6,8 @@
 //! - [`backbone`]: three PointNets (hand points, object points, whole cloud) and a robot-state MLP
 //!   make four tokens; Transformer blocks, attention pooling and an MLP give the visual feature.
 //! - [`student`]: the policy MLP on `[feature, R̂_t]` ([`VisionActor`]).
-//! - [`dagger`]: cross-modal DAgger from a state teacher ([`VisionDagger`]).
+//! - [`critic`]: the critic head on the student's `[feature, R̂_t]` ([`VisionCritic`]).
+//! - [`dagger`]: cross-modal DAgger from a state teacher with eq. 1's value term ([`VisionDagger`]).
 //! - [`checkpoint`], [`buffer_file`]: a run's checkpoint (student, Adam, buffer, envs, RNG), so a
 //!   killed run resumes bit-identically.
 //! - [`run`]: `unidex vision`, a distillation run from a trained state policy and its evaluation.
@@ -14,13 +15,17 @@
 pub mod backbone;
 pub mod buffer_file;
 pub mod checkpoint;
+pub mod critic;
 pub mod dagger;
 pub mod input;
 pub mod run;
 pub mod student;
 
 pub use backbone::{BackboneConfig, VisionBackbone};
-pub use dagger::{vision_distill_step, VisionDagger, VisionDaggerConfig, VisionDaggerStats};
+pub use critic::VisionCritic;
+pub use dagger::{
+    vision_distill_step, PendingStep, VisionDagger, VisionDaggerConfig, VisionDaggerStats,
+};
 pub use input::{PointSetConfig, VisionBatch, VisionInput, POINT_CHANNELS, ROBOT_DIM};
 pub use run::{train_vision, VisionEval, VisionRunConfig};
 pub use student::{VisionActor, VisionStudentConfig};

@@ -8,6 +8,7 @@
 //! R/metrics.jsonl        one line per update: loss, episodes ended, the student's success
 //! R/student.safetensors  the final student (weights, Adam state, config)
 //! R/student_norm.json    its running normaliser of R_t
+//! R/critic.safetensors   its critic head (eq. 1's value term; absent with dagger.value_coef = 0)
 //! R/learning_curve.png   the action loss and the student's training success against env steps
 //! R/eval.json, eval.md   the student's and the teacher's rows per split
 //! R/checkpoints/update-NNNNNN/   every `checkpoint_every` updates (checkpoint.rs)
@@ -28,6 +29,7 @@ use unidex_sim::observation::OBS_DIM;
 use unidex_sim::vision::{PointCloud, VisionConfig};
 
 use super::checkpoint::{restore_vision_checkpoint, save_vision_checkpoint, VisionProgress};
+use super::critic::VisionCritic;
 use super::dagger::{VisionDagger, VisionDaggerConfig};
 use super::input::VisionInput;
 use super::student::{VisionActor, VisionStudentConfig};
@@ -125,6 +127,22 @@ impl VisionRunConfig {
         }
         if !(cfg.dagger.action_noise >= 0.0 && cfg.dagger.action_noise.is_finite()) {
             return bad("dagger.action_noise", "expected a finite σ >= 0");
+        }
+        let d = &cfg.dagger;
+        if !(d.value_coef >= 0.0 && d.value_coef.is_finite()) {
+            return bad(
+                "dagger.value_coef",
+                "expected a finite weight >= 0 (0: no critic)",
+            );
+        }
+        if d.gae_horizon == 0 {
+            return bad("dagger.gae_horizon", "expected a window of >= 1 env steps");
+        }
+        if !(d.gamma > 0.0 && d.gamma <= 1.0 && (0.0..=1.0).contains(&d.gae_lambda)) {
+            return bad(
+                "dagger.gamma",
+                "expected 0 < gamma <= 1 and 0 <= gae_lambda <= 1",
+            );
         }
         if let Some(n) = cfg.eval_noise {
             if !(n.depth_sigma >= 0.0
@@ -253,7 +271,15 @@ fn train_inner(
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut student = VisionActor::new(&cfg.student, &mut rng)?;
     let mut runner = EnvRunner::new(cfg.num_envs, &tcfg.env, model.clone());
-    let mut dagger = VisionDagger::new(cfg.dagger.clone(), cfg.render.clone(), cfg.num_envs);
+    let critic = (cfg.dagger.value_coef > 0.0).then(|| {
+        VisionCritic::new(
+            cfg.student.backbone.feature_dim,
+            &cfg.student.critic_hidden,
+            cfg.seed,
+        )
+    });
+    let mut dagger =
+        VisionDagger::new(cfg.dagger.clone(), cfg.render.clone(), cfg.num_envs, critic);
     let mut at = VisionProgress {
         student: &mut student,
         dagger: &mut dagger,
@@ -287,6 +313,7 @@ fn train_inner(
             "update": u + 1,
             "env_steps": (u + 1) * cfg.num_envs * cfg.dagger.rollout_steps,
             "loss": st.loss,
+            "value_loss": st.value_loss,
             "episodes": st.episodes.episodes,
             "success_rate": (st.episodes.episodes > 0).then(|| st.episodes.success_rate()),
         });
@@ -307,6 +334,14 @@ fn train_inner(
         path: out.join("student.safetensors"),
         source,
     })?;
+    if let Some((critic, adam)) = &dagger.critic {
+        let tmp = out.join("critic.safetensors.tmp");
+        save_checkpoint(&tmp, critic, Some(adam), cfg, cfg.threads)?;
+        std::fs::rename(&tmp, out.join("critic.safetensors")).map_err(|source| TrainError::Io {
+            path: out.join("critic.safetensors"),
+            source,
+        })?;
+    }
     let norm = serde_json::to_vec(&student.norm).expect("normaliser serialises");
     write_atomic(&out.join("student_norm.json"), &norm)?;
     let lines: Vec<serde_json::Value> = metrics
@@ -373,4 +408,35 @@ fn train_inner(
     }
     write_atomic(&out.join("eval.md"), md.as_bytes())?;
     Ok(eval)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every refused value of the DAgger section names its field and the file.
+    #[test]
+    fn bad_dagger_settings_name_the_field() {
+        for (line, field) in [
+            ("beta = 1.5", "dagger.beta"),
+            ("action_noise = -0.1", "dagger.action_noise"),
+            ("value_coef = -1.0", "dagger.value_coef"),
+            ("gae_horizon = 0", "dagger.gae_horizon"),
+            ("gamma = 0.0", "dagger.gamma"),
+            ("gae_lambda = 1.5", "dagger.gamma"),
+            ("epochs = 0", "dagger.rollout_steps"),
+        ] {
+            let text = format!("teacher = \"runs/t\"\n[dagger]\n{line}\n");
+            let err = VisionRunConfig::from_toml_str(&text, "v.toml")
+                .err()
+                .unwrap_or_else(|| panic!("{line} accepted"))
+                .to_string();
+            assert!(
+                err.contains(field) && err.contains("v.toml"),
+                "{line}: {err}"
+            );
+        }
+        let ok = "teacher = \"runs/t\"\n[dagger]\nvalue_coef = 0.0\ngae_horizon = 1\n";
+        assert!(VisionRunConfig::from_toml_str(ok, "v.toml").is_ok());
+    }
 }

@@ -24,6 +24,9 @@ pub struct VisionStudentConfig {
     pub policy_hidden: Vec<usize>,
     /// Clip of the normalised robot state. Default 5 (Table 5).
     pub clip_observations: f32,
+    /// Hidden widths of the critic head on the same `[feature, R̂_t]` (ELU; [`super::VisionCritic`],
+    /// trained when `dagger.value_coef > 0`). Default [256, 256, 128], the policy MLP's.
+    pub critic_hidden: Vec<usize>,
 }
 
 impl Default for VisionStudentConfig {
@@ -33,6 +36,7 @@ impl Default for VisionStudentConfig {
             backbone: BackboneConfig::default(),
             policy_hidden: vec![256, 256, 128],
             clip_observations: 5.0,
+            critic_hidden: vec![256, 256, 128],
         }
     }
 }
@@ -102,6 +106,12 @@ impl VisionActor {
         self.policy.forward(&self.joint, par)
     }
 
+    /// The policy MLP's input of the last forward, `[batch, feature_dim + ROBOT_DIM]`: the visual
+    /// feature and `R̂_t` (what the critic head reads).
+    pub fn joint(&self) -> &Tensor {
+        &self.joint
+    }
+
     /// Accumulates every parameter's gradient for `dmu = ∂L/∂μ` of the last forward.
     pub fn backward(&mut self, dmu: &Tensor, par: Par) {
         let dj = self.policy.backward(dmu, par);
@@ -161,6 +171,7 @@ mod tests {
             },
             policy_hidden: vec![10],
             clip_observations: 5.0,
+            critic_hidden: vec![10],
         }
     }
 

@@ -227,9 +227,187 @@ fn a_killed_vision_run_resumes_bit_identically() {
 /// The committed vision configs parse (the must-show run's `vision-ppo-box.toml` and the smoke one).
 #[test]
 fn the_committed_vision_configs_parse() {
-    for name in ["tiny-vision.toml", "vision-ppo-box.toml"] {
+    for name in [
+        "tiny-vision.toml",
+        "vision-ppo-box.toml",
+        "vision-quick.toml",
+    ] {
         let cfg = unidex_trainer::vision::VisionRunConfig::from_toml_file(&config(name))
             .unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(cfg.updates > 0, "{name}");
     }
+}
+
+/// The tensors of a safetensors file by name, as raw bytes.
+fn tensors(path: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let bytes = std::fs::read(path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    st.tensors()
+        .into_iter()
+        .map(|(name, view)| (name, view.data().to_vec()))
+        .collect()
+}
+
+/// `[finetune]`: PPO on the distilled student with the backbone frozen — every backbone tensor of
+/// the fine-tuned student equals the distilled one's bit for bit, the policy MLP and the critic
+/// head moved, the `finetuned` rows are evaluated on the same episodes, and the run replays.
+#[test]
+fn the_finetuning_keeps_the_backbone_frozen_and_is_evaluated() {
+    let dir = tempfile::tempdir().unwrap();
+    let teacher = tiny_teacher(dir.path());
+    let cfg = dir.path().join("ft.toml");
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(vision_config(dir.path(), &teacher)).unwrap()
+            + "\n[finetune]\niterations = 3\n\n[finetune.ppo]\nnum_envs = 4\nrollout_steps = 8\n\
+               minibatches = 2\nepochs = 2\n",
+    )
+    .unwrap();
+    let run = |name: &str| {
+        let out = dir.path().join(name);
+        run_ok(
+            unidex()
+                .args(["vision", "--config"])
+                .arg(&cfg)
+                .arg("--out")
+                .arg(&out),
+        );
+        out
+    };
+    let (a, b) = (run("a"), run("b"));
+    let distilled = tensors(&a.join("student.safetensors"));
+    let tuned = tensors(&a.join("finetune/student.safetensors"));
+    let (mut frozen, mut moved) = (0, 0);
+    for (name, data) in &distilled {
+        if !name.starts_with("model.") {
+            continue;
+        }
+        let t = &tuned[name];
+        if name.starts_with("model.backbone.") {
+            assert_eq!(t, data, "{name} changed in the fine-tuning");
+            frozen += 1;
+        } else if name.starts_with("model.policy.") && t != data {
+            moved += 1;
+        }
+    }
+    assert!(frozen > 10 && moved > 0, "{frozen} frozen, {moved} moved");
+    let critic = tensors(&a.join("critic.safetensors"));
+    let tuned_critic = tensors(&a.join("finetune/critic.safetensors"));
+    assert!(critic
+        .iter()
+        .any(|(n, d)| n.starts_with("model.critic.") && tuned_critic[n] != *d));
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("eval.json")).unwrap()).unwrap();
+    let (rows, base) = (
+        eval["finetuned"].as_array().unwrap(),
+        eval["student"].as_array().unwrap(),
+    );
+    assert_eq!(rows.len(), 3);
+    for (r, s) in rows.iter().zip(base) {
+        assert_eq!(r["episodes"], s["episodes"], "{eval}");
+    }
+    let metrics = std::fs::read_to_string(a.join("finetune/metrics.jsonl")).unwrap();
+    assert_eq!(metrics.lines().count(), 3);
+    assert_same_files(
+        &a,
+        &b,
+        &[
+            "eval.json",
+            "finetune/student.safetensors",
+            "finetune/critic.safetensors",
+            "finetune/metrics.jsonl",
+        ],
+        "two runs",
+    );
+}
+
+/// `[gigsl]` on a pipeline teacher (tiny-pipeline.toml): one specialist per GeoCluster of the
+/// teacher, fine-tuned with the backbone frozen, then VG_2 distilled from them and evaluated on the
+/// same episodes; the run replays bit-exactly. A teacher without GeoClusters is refused by name.
+#[test]
+fn vision_gigsl_fine_tunes_a_specialist_per_cluster_and_distils_vg2() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let teacher = dir.path().join("pipeline");
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(root.join("assets/configs/tiny-pipeline.toml"))
+            .arg("--out")
+            .arg(&teacher),
+    );
+    let gigsl = "\n[gigsl]\ncycles = 1\ndistill_updates = 4\n\n[gigsl.specialist]\niterations = 2\n\n\
+                 [gigsl.specialist.ppo]\nnum_envs = 4\nrollout_steps = 8\nminibatches = 2\nepochs = 2\n";
+    let cfg = dir.path().join("gigsl.toml");
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(vision_config(dir.path(), &teacher)).unwrap() + gigsl,
+    )
+    .unwrap();
+    let run = |name: &str| {
+        let out = dir.path().join(name);
+        run_ok(
+            unidex()
+                .args(["vision", "--config"])
+                .arg(&cfg)
+                .arg("--out")
+                .arg(&out),
+        );
+        out
+    };
+    let (a, b) = (run("a"), run("b"));
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("eval.json")).unwrap()).unwrap();
+    let g = eval["gigsl"].as_array().unwrap();
+    assert_eq!(g.len(), 1, "{eval}");
+    assert_eq!(g[0]["name"], "VG_2");
+    let (rows, base) = (
+        g[0]["splits"].as_array().unwrap(),
+        eval["student"].as_array().unwrap(),
+    );
+    assert_eq!(rows.len(), 3);
+    for (r, s) in rows.iter().zip(base) {
+        assert_eq!(r["episodes"], s["episodes"], "{eval}");
+    }
+    let vg1 = tensors(&a.join("student.safetensors"));
+    for c in ["00", "01"] {
+        let s = tensors(&a.join(format!("gigsl/cycle-1/specialist-{c}/student.safetensors")));
+        for (name, data) in vg1.iter().filter(|(n, _)| n.starts_with("model.backbone.")) {
+            assert_eq!(&s[name], data, "specialist {c}: {name} moved");
+        }
+    }
+    let vg2 = tensors(&a.join("gigsl/cycle-1/generalist/student.safetensors"));
+    assert!(vg1
+        .iter()
+        .any(|(n, d)| n.starts_with("model.backbone.") && vg2[n] != *d));
+    assert_same_files(
+        &a,
+        &b,
+        &[
+            "eval.json",
+            "gigsl/cycle-1/specialist-00/student.safetensors",
+            "gigsl/cycle-1/specialist-01/critic.safetensors",
+            "gigsl/cycle-1/generalist/student.safetensors",
+            "gigsl/cycle-1/generalist/metrics.jsonl",
+        ],
+        "two runs",
+    );
+    // A plain run as the teacher has no GeoClusters.
+    let plain = tiny_teacher(dir.path());
+    let cfg = dir.path().join("gigsl-plain.toml");
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(vision_config(dir.path(), &plain)).unwrap() + gigsl,
+    )
+    .unwrap();
+    let refused = unidex()
+        .args(["vision", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.path().join("plain"))
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains("clustering") && err.contains("teacher"), "{err}");
 }

@@ -19,6 +19,7 @@ use unidex_sim::hand::HandModel;
 use unidex_sim::observation::{layout, ACTION_DIM, GEOMETRY_DIM, OBS_DIM};
 use unidex_sim::{EnvConfig, StepResult, Task, VecEnv};
 
+use crate::nn::Tensor;
 use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer, ROOT_CHANNELS};
 use crate::tasks::TaskSet;
 use crate::Result;
@@ -32,6 +33,11 @@ pub trait BatchPolicy {
 /// The actions of one [`EnvRunner::step_with`] step: `(envs, raw observations, which envs just
 /// started an episode, actions out)`.
 pub type StepActions<'a> = dyn FnMut(&VecEnv, &[f32], &[bool], &mut [f32]) -> Result<()> + 'a;
+
+/// The network input of a learner that does not read the normalised observation: from the envs
+/// and their raw observations (`[n, OBS_DIM]`), the `[n, ac.obs_dim()]` tensor the actor-critic
+/// reads (e.g. the frozen vision backbone's `[feature, R̂_t]` from the rendered clouds).
+pub type Features<'a> = dyn FnMut(&VecEnv, &[f32]) -> Result<Tensor> + 'a;
 
 /// The deterministic policy of an actor-critic: its clipped mean action.
 pub struct MeanAction<'a> {
@@ -391,6 +397,29 @@ impl EnvRunner {
         Ok(())
     }
 
+    /// What `ac` reads of the current states: `features` of them, or the normalised observation.
+    fn input(&self, ac: &ActorCritic, features: &mut Option<&mut Features<'_>>) -> Result<Tensor> {
+        match features {
+            Some(f) => {
+                let x = f(&self.envs, &self.obs)?;
+                if x.rows() != self.len() || x.cols() != ac.obs_dim() {
+                    return Err(crate::TrainError::Shape {
+                        what: "features",
+                        message: format!(
+                            "expected [{}, {}], got [{}, {}]",
+                            self.len(),
+                            ac.obs_dim(),
+                            x.rows(),
+                            x.cols()
+                        ),
+                    });
+                }
+                Ok(x)
+            }
+            None => Ok(ac.normalized(&self.obs)),
+        }
+    }
+
     /// Collects `buf.steps` steps of every env with actions sampled from `ac` (PPO's rollout phase).
     ///
     /// An env between episodes first resets to a task drawn uniformly from `set` with `rng` (envs in
@@ -407,6 +436,23 @@ impl EnvRunner {
         rng: &mut ChaCha8Rng,
         cfg: &PpoConfig,
         par: Par,
+    ) -> Result<EpisodeStats> {
+        self.collect_with(ac, set, buf, rng, cfg, par, None)
+    }
+
+    /// [`EnvRunner::collect`] with the actor-critic reading `features` of every state in place of
+    /// its normalised observation (its normaliser then neither updated nor used); `buf.obs` holds
+    /// those inputs, so the PPO update trains on them. `None` is [`EnvRunner::collect`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn collect_with(
+        &mut self,
+        ac: &mut ActorCritic,
+        set: &TaskSet,
+        buf: &mut RolloutBuffer,
+        rng: &mut ChaCha8Rng,
+        cfg: &PpoConfig,
+        par: Par,
+        mut features: Option<&mut Features<'_>>,
     ) -> Result<EpisodeStats> {
         let n = self.len();
         let mut stats = EpisodeStats::default();
@@ -447,12 +493,12 @@ impl EnvRunner {
             }
             stats.sim_s += t_reset.elapsed().as_secs_f64();
             let t_policy = Instant::now();
-            if cfg.normalize_observations {
+            if cfg.normalize_observations && features.is_none() {
                 ac.norm.update(&self.obs);
             }
             buf.raw_obs.extend_from_slice(&self.obs);
             buf.task_ids.extend_from_slice(&self.state.task_ids);
-            let x = ac.normalized(&self.obs);
+            let x = self.input(ac, &mut features)?;
             let mu = ac.mean(&x, par);
             let v = ac.value(&x, par);
             let (a, lp) = match (cfg.noise_correlation, cfg.root_noise_correlation) {
@@ -478,7 +524,8 @@ impl EnvRunner {
                 dones[e] = self.state.steps[e] >= self.state.lengths[e];
             }
             if dones.iter().any(|&d| d) {
-                let v_final = ac.value(&ac.normalized(&self.obs), par);
+                let x_final = self.input(ac, &mut features)?;
+                let v_final = ac.value(&x_final, par);
                 let mut ended_reward = 0.0f64;
                 for e in (0..n).filter(|&e| dones[e]) {
                     rewards[e] += cfg.gamma * v_final[e];
@@ -503,7 +550,8 @@ impl EnvRunner {
         buf.last_values = if self.at_episode_boundary() {
             vec![0.0; n]
         } else {
-            let mut v = ac.value(&ac.normalized(&self.obs), par);
+            let x_last = self.input(ac, &mut features)?;
+            let mut v = ac.value(&x_last, par);
             for (v, &s) in v.iter_mut().zip(&self.state.steps) {
                 if s == 0 {
                     *v = 0.0;

@@ -13,7 +13,7 @@ use unidex_trainer::runner::EnvRunner;
 use unidex_trainer::train::{fresh_model, load_hand, TrainConfig};
 use unidex_trainer::vision::{
     BackboneConfig, PointSetConfig, VisionActor, VisionCritic, VisionDagger, VisionDaggerConfig,
-    VisionStudentConfig,
+    VisionStudentConfig, VisionTeacher,
 };
 
 fn student_cfg() -> VisionStudentConfig {
@@ -97,7 +97,14 @@ fn run_with(updates: usize, action_noise: f32, value_coef: f32) -> Outcome {
     let (mut losses, mut value_losses) = (Vec::new(), Vec::new());
     for _ in 0..updates {
         let st = dagger
-            .update(&mut student, &mut teacher, &mut runner, &set, &mut rng, par)
+            .update(
+                &mut student,
+                &mut VisionTeacher::State(&mut teacher),
+                &mut runner,
+                &set,
+                &mut rng,
+                par,
+            )
             .unwrap();
         losses.push(st.loss);
         value_losses.push(st.value_loss);

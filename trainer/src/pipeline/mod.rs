@@ -62,4 +62,4 @@ pub use stage_lock::{LockHolder, LOCK_FILE};
 pub use stage_seed::stage_seed;
 
 pub(crate) use clustering_stage::load_assignment;
-pub(crate) use stage_env::stages_dir;
+pub(crate) use stage_env::{stages_dir, subset};

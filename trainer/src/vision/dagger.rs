@@ -125,6 +125,12 @@ impl VisionDaggerBuffer {
         self.samples.is_empty()
     }
 
+    /// Replaces the label of sample number `seq` (still held: it was pushed this step).
+    fn set_label(&mut self, seq: u64, label: &[f32]) {
+        let slot = (seq % self.capacity as u64) as usize;
+        self.samples[slot].1.copy_from_slice(label);
+    }
+
     /// Adds a sample (its return unknown) and returns its number.
     fn push(&mut self, sample: VisionBatch, label: [f32; ACTION_DIM]) -> u64 {
         if self.samples.len() < self.capacity {
@@ -220,6 +226,21 @@ pub struct PendingStep {
     pub dones: Vec<bool>,
 }
 
+/// Who labels the states the student visits.
+pub enum VisionTeacher<'a> {
+    /// A state policy on the full observation (cross-modal DAgger, sec. 3.4).
+    State(&'a mut ActorCritic),
+    /// Vision specialists, one per cluster, each labelling the tasks of its cluster from the same
+    /// R_t and cloud the student sees (vision GiGSL's distillation, Algorithm 3 lines 17-18):
+    /// `cluster_of[t]` is the specialist of training task `t`. Needs `beta = 0` (the student acts).
+    Specialists {
+        /// The specialists.
+        policies: &'a mut [VisionActor],
+        /// The specialist index of every training task.
+        cluster_of: &'a [usize],
+    },
+}
+
 /// The cross-modal DAgger learner: env steps with the vision student (or, with probability β per
 /// episode, the teacher) acting, the state teacher labelling every visited state, and epochs over
 /// the newest samples; with a critic, eq. 1's value term on GAE returns.
@@ -298,7 +319,7 @@ impl VisionDagger {
     pub fn update(
         &mut self,
         student: &mut VisionActor,
-        teacher: &mut ActorCritic,
+        teacher: &mut VisionTeacher<'_>,
         runner: &mut EnvRunner,
         set: &TaskSet,
         rng: &mut ChaCha8Rng,
@@ -327,6 +348,7 @@ impl VisionDagger {
             let mut window_full: Option<Vec<f32>> = None;
             let horizon = self.cfg.gae_horizon.max(1);
             let open = self.pending.len();
+            let mut stashed: Vec<VisionInput> = Vec::new();
             let (stats, ended) =
                 runner.step_with(set, rng, &mut |envs, obs, started, actions| {
                     let n = started.len();
@@ -334,7 +356,11 @@ impl VisionDagger {
                         teacher_acts[e] = draws[e] < beta;
                     }
                     envs.point_clouds(vision, &mut clouds);
-                    let labels = teacher.mean_action(obs, par);
+                    let labels = match teacher {
+                        VisionTeacher::State(ac) => ac.mean_action(obs, par),
+                        // Labelled after the step, when the envs' tasks are known.
+                        VisionTeacher::Specialists { .. } => vec![0.0; n * ACTION_DIM],
+                    };
                     let inputs: Vec<VisionInput> = (0..n)
                         .map(|e| {
                             VisionInput::from_observation(
@@ -368,8 +394,31 @@ impl VisionDagger {
                         step.seqs
                             .push(buffer.push(student.batch(&inputs[e..e + 1]), label));
                     }
+                    stashed = inputs;
                     Ok(())
                 })?;
+            if let VisionTeacher::Specialists {
+                policies,
+                cluster_of,
+            } = teacher
+            {
+                // Each env's state labelled by the specialist of its task's cluster.
+                let ids = runner.task_ids();
+                for (c, policy) in policies.iter_mut().enumerate() {
+                    let envs: Vec<usize> = (0..ids.len())
+                        .filter(|&e| cluster_of[ids[e]] == c)
+                        .collect();
+                    if envs.is_empty() {
+                        continue;
+                    }
+                    let mine: Vec<VisionInput> = envs.iter().map(|&e| stashed[e].clone()).collect();
+                    let a = policy.mean_action(&mine, par);
+                    for (k, &e) in envs.iter().enumerate() {
+                        self.buffer
+                            .set_label(step.seqs[e], &a[k * ACTION_DIM..(k + 1) * ACTION_DIM]);
+                    }
+                }
+            }
             if let Some(bootstrap) = window_full {
                 // The window's returns need this step's values of the states after it; its samples
                 // were pushed before this step's, so the order in the buffer is unchanged.

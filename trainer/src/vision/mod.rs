@@ -8,6 +8,8 @@
 //! - [`student`]: the policy MLP on `[feature, R̂_t]` ([`VisionActor`]).
 //! - [`critic`]: the critic head on the student's `[feature, R̂_t]` ([`VisionCritic`]).
 //! - [`dagger`]: cross-modal DAgger from a state teacher with eq. 1's value term ([`VisionDagger`]).
+//! - [`finetune`]: PPO on the policy MLP and the critic head with the backbone frozen (B.2).
+//! - [`gigsl`]: vision GiGSL, specialists per GeoCluster and their distillation ([`vision_gigsl`]).
 //! - [`checkpoint`], [`buffer_file`]: a run's checkpoint (student, Adam, buffer, envs, RNG), so a
 //!   killed run resumes bit-identically.
 //! - [`run`]: `unidex vision`, a distillation run from a trained state policy and its evaluation.
@@ -17,6 +19,8 @@ pub mod buffer_file;
 pub mod checkpoint;
 pub mod critic;
 pub mod dagger;
+pub mod finetune;
+pub mod gigsl;
 pub mod input;
 pub mod run;
 pub mod student;
@@ -25,7 +29,10 @@ pub use backbone::{BackboneConfig, VisionBackbone};
 pub use critic::VisionCritic;
 pub use dagger::{
     vision_distill_step, PendingStep, VisionDagger, VisionDaggerConfig, VisionDaggerStats,
+    VisionTeacher,
 };
+pub use finetune::{finetune_vision, VisionFinetuneConfig};
+pub use gigsl::{teacher_assignment, vision_gigsl, VisionGeneralist, VisionGigslConfig};
 pub use input::{PointSetConfig, VisionBatch, VisionInput, POINT_CHANNELS, ROBOT_DIM};
 pub use run::{train_vision, VisionEval, VisionRunConfig};
 pub use student::{VisionActor, VisionStudentConfig};

@@ -10,6 +10,10 @@
 //! R/student_norm.json    its running normaliser of R_t
 //! R/critic.safetensors   its critic head (eq. 1's value term; absent with dagger.value_coef = 0)
 //! R/learning_curve.png   the action loss and the student's training success against env steps
+//! R/gigsl/               with `[gigsl] cycles > 0`: vision GiGSL's specialists and generalists
+//!                        (gigsl.rs)
+//! R/finetune/            with `[finetune] iterations > 0`: the student after PPO with the backbone
+//!                        frozen (student.safetensors, critic.safetensors, metrics.jsonl)
 //! R/eval.json, eval.md   the student's and the teacher's rows per split
 //! R/checkpoints/update-NNNNNN/   every `checkpoint_every` updates (checkpoint.rs)
 //! ```
@@ -30,7 +34,9 @@ use unidex_sim::vision::{PointCloud, VisionConfig};
 
 use super::checkpoint::{restore_vision_checkpoint, save_vision_checkpoint, VisionProgress};
 use super::critic::VisionCritic;
-use super::dagger::{VisionDagger, VisionDaggerConfig};
+use super::dagger::{VisionDagger, VisionDaggerConfig, VisionTeacher};
+use super::finetune::{finetune_vision, VisionFinetuneConfig};
+use super::gigsl::{teacher_assignment, vision_gigsl, VisionGigslConfig};
 use super::input::VisionInput;
 use super::student::{VisionActor, VisionStudentConfig};
 use crate::nn::save_checkpoint;
@@ -76,6 +82,22 @@ pub struct VisionRunConfig {
     /// `eval.json`. Default unset.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub eval_noise: Option<unidex_sim::vision::NoiseConfig>,
+    /// PPO fine-tuning of the distilled student with the backbone frozen (appendix B.2), on the
+    /// teacher's training tasks; evaluated as the `finetuned` rows. Default: none.
+    #[serde(default, skip_serializing_if = "no_finetune")]
+    pub finetune: VisionFinetuneConfig,
+    /// Vision GiGSL from the distilled student on the teacher pipeline's GeoClusters (gigsl.rs);
+    /// every cycle's generalist is evaluated (the `gigsl` rows). Default: no cycle.
+    #[serde(default, skip_serializing_if = "no_gigsl")]
+    pub gigsl: VisionGigslConfig,
+}
+
+fn no_gigsl(g: &VisionGigslConfig) -> bool {
+    *g == VisionGigslConfig::default()
+}
+
+fn no_finetune(f: &VisionFinetuneConfig) -> bool {
+    *f == VisionFinetuneConfig::default()
 }
 
 fn one() -> u64 {
@@ -144,6 +166,25 @@ impl VisionRunConfig {
                 "expected 0 < gamma <= 1 and 0 <= gae_lambda <= 1",
             );
         }
+        cfg.finetune
+            .ppo
+            .validate(&format!("{source} ([finetune])"))?;
+        let g = &cfg.gigsl;
+        g.specialist
+            .ppo
+            .validate(&format!("{source} ([gigsl.specialist])"))?;
+        if g.cycles > 0 && (g.distill_updates == 0 || g.specialist.iterations == 0) {
+            return bad(
+                "gigsl.distill_updates",
+                "expected distill_updates >= 1 and specialist.iterations >= 1 with cycles > 0",
+            );
+        }
+        if g.cycles > 0 && cfg.dagger.beta != 0.0 {
+            return bad(
+                "dagger.beta",
+                "expected 0 with [gigsl] (the specialists label after the step: the student acts)",
+            );
+        }
         if let Some(n) = cfg.eval_noise {
             if !(n.depth_sigma >= 0.0
                 && n.depth_sigma.is_finite()
@@ -175,6 +216,21 @@ pub struct VisionEval {
     /// episodes; absent without it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub student_noise: Option<NoisyEval>,
+    /// The student after [`VisionRunConfig::finetune`] (same episodes; absent without it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finetuned: Option<Vec<SplitResult>>,
+    /// Every vision GiGSL cycle's generalist (VG_2, VG_3, …; same episodes; empty without it).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub gigsl: Vec<NamedRows>,
+}
+
+/// A named policy's rows per split.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NamedRows {
+    /// E.g. `VG_2`.
+    pub name: String,
+    /// Its rows.
+    pub splits: Vec<SplitResult>,
 }
 
 /// The student's evaluation under another depth-noise model.
@@ -268,6 +324,12 @@ fn train_inner(
     let source = cfg.teacher.display().to_string();
     let train_set =
         tdir.with_features(tcfg.tasks.build(Split::Train, &source)?, model.clone(), par)?;
+    // Vision GiGSL splits the tasks by the teacher pipeline's GeoClusters: checked before training.
+    let assignment = if cfg.gigsl.cycles > 0 {
+        teacher_assignment(&cfg.teacher, train_set.tasks.len())?
+    } else {
+        Vec::new()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut student = VisionActor::new(&cfg.student, &mut rng)?;
     let mut runner = EnvRunner::new(cfg.num_envs, &tcfg.env, model.clone());
@@ -306,9 +368,14 @@ fn train_inner(
     }
     progress.start(done, cfg.updates);
     for u in done..cfg.updates {
-        let st = at
-            .dagger
-            .update(at.student, &mut teacher, at.runner, &train_set, at.rng, par)?;
+        let st = at.dagger.update(
+            at.student,
+            &mut VisionTeacher::State(&mut teacher),
+            at.runner,
+            &train_set,
+            at.rng,
+            par,
+        )?;
         let line = serde_json::json!({
             "update": u + 1,
             "env_steps": (u + 1) * cfg.num_envs * cfg.dagger.rollout_steps,
@@ -344,6 +411,89 @@ fn train_inner(
     }
     let norm = serde_json::to_vec(&student.norm).expect("normaliser serialises");
     write_atomic(&out.join("student_norm.json"), &norm)?;
+    let mut finetuned = if cfg.finetune.iterations > 0 {
+        progress.message("fine-tuning the student by PPO with the backbone frozen");
+        let mut ft = student.clone();
+        let mut critic = match &dagger.critic {
+            Some((c, _)) => c.clone(),
+            None => VisionCritic::new(
+                cfg.student.backbone.feature_dim,
+                &cfg.student.critic_hidden,
+                cfg.seed,
+            ),
+        };
+        let mut r = EnvRunner::new(cfg.finetune.ppo.num_envs, &tcfg.env, model.clone());
+        let ft_lines = finetune_vision(
+            &mut ft,
+            &mut critic,
+            &cfg.finetune,
+            &mut r,
+            &train_set,
+            &cfg.render,
+            &mut rng,
+            par,
+            progress,
+        )?;
+        let dir = out.join("finetune");
+        std::fs::create_dir_all(&dir).map_err(|source| TrainError::Io {
+            path: dir.clone(),
+            source,
+        })?;
+        let text: String = ft_lines.iter().map(|l| format!("{l}\n")).collect();
+        write_atomic(&dir.join("metrics.jsonl"), text.as_bytes())?;
+        for (name, model) in [
+            ("student", &ft as &dyn crate::nn::Parameters),
+            ("critic", &critic),
+        ] {
+            let path = dir.join(format!("{name}.safetensors"));
+            let tmp = dir.join(format!("{name}.safetensors.tmp"));
+            save_checkpoint(&tmp, model, None, cfg, cfg.threads)?;
+            std::fs::rename(&tmp, &path).map_err(|source| TrainError::Io { path, source })?;
+        }
+        Some(ft)
+    } else {
+        None
+    };
+    let mut generalists = if cfg.gigsl.cycles > 0 {
+        let critic = match &dagger.critic {
+            Some((c, _)) => c.clone(),
+            None => VisionCritic::new(
+                cfg.student.backbone.feature_dim,
+                &cfg.student.critic_hidden,
+                cfg.seed,
+            ),
+        };
+        let set = tcfg.tasks.eval_set(Split::Train, &train_set, &source)?;
+        let set = tdir.with_features(set, model.clone(), par)?;
+        let n = tcfg.eval_envs();
+        let render = &cfg.render;
+        let mut on_train = |s: &mut VisionActor| -> Result<f64> {
+            let mut r = EnvRunner::new(n.min(set.tasks.len()), &tcfg.env, model.clone());
+            let st = r.evaluate_with(&set, &mut |envs, obs, _, actions| {
+                student_actions(s, render, envs, obs, actions, par);
+                Ok(())
+            })?;
+            Ok(st.success_rate())
+        };
+        let vg1 = on_train(&mut student.clone())?;
+        vision_gigsl(
+            &student,
+            &critic,
+            vg1,
+            cfg,
+            &tcfg.env,
+            model.clone(),
+            &train_set,
+            &assignment,
+            out,
+            &mut rng,
+            par,
+            progress,
+            &mut on_train,
+        )?
+    } else {
+        Vec::new()
+    };
     let lines: Vec<serde_json::Value> = metrics
         .lines()
         .filter_map(|l| serde_json::from_str(l).ok())
@@ -358,6 +508,14 @@ fn train_inner(
             noise,
             splits: Vec::new(),
         }),
+        finetuned: finetuned.as_ref().map(|_| Vec::new()),
+        gigsl: generalists
+            .iter()
+            .map(|g| NamedRows {
+                name: g.name.clone(),
+                splits: Vec::new(),
+            })
+            .collect(),
     };
     for split in EVAL_SPLITS {
         let set = tcfg.tasks.eval_set(split, &train_set, &source)?;
@@ -379,6 +537,22 @@ fn train_inner(
                 Ok(())
             })?;
             noisy.splits.push(split_row(split, &st));
+        }
+        if let (Some(ft), Some(rows)) = (finetuned.as_mut(), eval.finetuned.as_mut()) {
+            let render = &cfg.render;
+            let st = r.evaluate_with(&set, &mut |envs, obs, _, actions| {
+                student_actions(ft, render, envs, obs, actions, par);
+                Ok(())
+            })?;
+            rows.push(split_row(split, &st));
+        }
+        for (g, rows) in generalists.iter_mut().zip(eval.gigsl.iter_mut()) {
+            let render = &cfg.render;
+            let st = r.evaluate_with(&set, &mut |envs, obs, _, actions| {
+                student_actions(&mut g.student, render, envs, obs, actions, par);
+                Ok(())
+            })?;
+            rows.splits.push(split_row(split, &st));
         }
         let st = r.evaluate(
             &mut MeanAction {
@@ -404,6 +578,20 @@ fn train_inner(
             n.noise.dropout,
             n.noise.seed,
             eval_markdown(&n.splits)
+        ));
+    }
+    if let Some(rows) = &eval.finetuned {
+        md.push_str(&format!(
+            "\n## Vision student fine-tuned by PPO, backbone frozen ({} iterations)\n\n{}",
+            cfg.finetune.iterations,
+            eval_markdown(rows)
+        ));
+    }
+    for g in &eval.gigsl {
+        md.push_str(&format!(
+            "\n## Vision GiGSL generalist {} (specialists fine-tuned by PPO, backbone frozen)\n\n{}",
+            g.name,
+            eval_markdown(&g.splits)
         ));
     }
     write_atomic(&out.join("eval.md"), md.as_bytes())?;

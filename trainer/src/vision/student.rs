@@ -91,6 +91,13 @@ impl VisionActor {
 
     /// Mean actions `[batch, ACTION_DIM]` (unclipped) for `batch`.
     pub fn forward(&mut self, batch: &VisionBatch, par: Par) -> &Tensor {
+        self.joint_input(batch, par);
+        self.policy.forward(&self.joint, par)
+    }
+
+    /// The policy MLP's input for `batch`, `[batch, feature_dim + ROBOT_DIM]` (the backbone's
+    /// feature and `R̂_t`; what [`Self::joint`] then returns), without the policy MLP.
+    pub fn joint_input(&mut self, batch: &VisionBatch, par: Par) -> &Tensor {
         let b = batch.len();
         let mut robot = batch.robot.as_slice().to_vec();
         self.norm.normalize(&mut robot);
@@ -103,7 +110,7 @@ impl VisionActor {
             row[..fd].copy_from_slice(f.row(s));
             row[fd..].copy_from_slice(self.robot.row(s));
         }
-        self.policy.forward(&self.joint, par)
+        &self.joint
     }
 
     /// The policy MLP's input of the last forward, `[batch, feature_dim + ROBOT_DIM]`: the visual

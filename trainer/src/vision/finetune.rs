@@ -1,0 +1,128 @@
+//! PPO fine-tuning of the vision student with its backbone frozen (UniDexGrasp++ appendix B.2: the
+//! vision specialists of vision GiGSL fine-tune the policy with the point-cloud backbone fixed).
+//!
+//! With the backbone and the R_t normaliser frozen, the student's joint input
+//! `[f(P_t, R̂_t), R̂_t]` is a fixed function of the state, so the policy MLP and the critic head
+//! (eq. 1's, from the distillation) are an ordinary actor-critic on that input: the project's PPO
+//! rollout ([`EnvRunner::collect_with`], the input from the rendered clouds) and update
+//! ([`ppo_update`]) train them unchanged. The Gaussian policy needs a σ the deterministic student
+//! does not have: `ppo.init_std` (one learned log σ per action, as every PPO policy here).
+
+use faer::Par;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
+use unidex_sim::vision::{PointCloud, VisionConfig};
+
+use super::critic::VisionCritic;
+use super::input::VisionInput;
+use super::student::VisionActor;
+use crate::nn::{Adam, Param, Tensor};
+use crate::ppo::{ppo_update, ActorCritic, PpoConfig, RolloutBuffer, RunningNorm};
+use crate::runner::EnvRunner;
+use crate::tasks::TaskSet;
+use crate::Result;
+
+/// The fine-tuning's settings (`[finetune]` of a vision config).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VisionFinetuneConfig {
+    /// PPO iterations; 0 (the default) fine-tunes nothing.
+    pub iterations: usize,
+    /// PPO's settings (Table 5 defaults: envs, rollout length, epochs, minibatches, learning rate,
+    /// KL-adaptive schedule, γ, λ, clips). `hidden` is not read: the networks are the student's.
+    /// Default: Table 5 with `init_std` 0.3 (a fine-tuning explores around a policy that already
+    /// acts) and 64 envs.
+    pub ppo: PpoConfig,
+}
+
+impl Default for VisionFinetuneConfig {
+    fn default() -> Self {
+        VisionFinetuneConfig {
+            iterations: 0,
+            ppo: PpoConfig {
+                init_std: 0.3,
+                num_envs: 64,
+                ..PpoConfig::default()
+            },
+        }
+    }
+}
+
+/// Fine-tunes `student`'s policy MLP and `critic` by `cfg.iterations` PPO iterations on `set` with
+/// the backbone and the R_t normaliser frozen (their weights untouched). Returns one metrics line
+/// per iteration.
+#[allow(clippy::too_many_arguments)]
+pub fn finetune_vision(
+    student: &mut VisionActor,
+    critic: &mut VisionCritic,
+    cfg: &VisionFinetuneConfig,
+    runner: &mut EnvRunner,
+    set: &TaskSet,
+    render: &VisionConfig,
+    rng: &mut ChaCha8Rng,
+    par: Par,
+    progress: &mut dyn crate::train::Progress,
+) -> Result<Vec<serde_json::Value>> {
+    let p = &cfg.ppo;
+    let width = student.policy.inputs();
+    let mut ac = ActorCritic {
+        actor: student.policy.clone(),
+        critic: critic.mlp.clone(),
+        log_std: Param::new(Tensor::from_vec(
+            1,
+            ACTION_DIM,
+            vec![p.init_std.ln(); ACTION_DIM],
+        )),
+        // Not read: the input comes from the frozen backbone (`collect_with`).
+        norm: RunningNorm::new(width, f32::MAX),
+        value_norm: p.normalize_value.then(|| RunningNorm::new(1, f32::MAX)),
+    };
+    let mut adam = Adam::new(p.learning_rate);
+    let mut buf = RolloutBuffer::new(p.rollout_steps, runner.len(), width, ACTION_DIM);
+    let mut frozen = student.clone();
+    let mut clouds: Vec<PointCloud> = Vec::new();
+    let mut features = |envs: &unidex_sim::VecEnv, obs: &[f32]| -> Result<Tensor> {
+        envs.point_clouds(render, &mut clouds);
+        let inputs: Vec<VisionInput> = clouds
+            .iter()
+            .enumerate()
+            .map(|(e, c)| {
+                VisionInput::from_observation(&obs[e * OBS_DIM..(e + 1) * OBS_DIM], c.clone())
+            })
+            .collect();
+        let batch = frozen.batch(&inputs);
+        Ok(frozen.joint_input(&batch, par).clone())
+    };
+    let mut lines = Vec::with_capacity(cfg.iterations);
+    let mut env_steps = 0usize;
+    for it in 0..cfg.iterations {
+        let st = runner.collect_with(&mut ac, set, &mut buf, rng, p, par, Some(&mut features))?;
+        let up = ppo_update(&mut ac, &mut adam, &mut buf, p, rng, par)?;
+        env_steps += st.env_steps;
+        lines.push(serde_json::json!({
+            "iteration": it + 1,
+            "env_steps": env_steps,
+            "episodes": st.episodes,
+            "success_rate": (st.episodes > 0).then(|| st.success_rate()),
+            "sticky_success_rate": (st.episodes > 0).then(|| st.sticky_success_rate()),
+            "mean_reward": (st.episodes > 0).then(|| st.mean_reward()),
+            "policy_loss": up.policy_loss,
+            "value_loss": up.value_loss,
+            "kl": up.kl,
+            "learning_rate": up.learning_rate,
+            "mean_std": up.mean_std,
+        }));
+        if (it + 1) % 10 == 0 || it + 1 == cfg.iterations {
+            progress.message(&format!(
+                "fine-tuning {} / {} · training success {:.3}",
+                it + 1,
+                cfg.iterations,
+                st.success_rate()
+            ));
+        }
+    }
+    student.policy = ac.actor;
+    critic.mlp = ac.critic;
+    Ok(lines)
+}

@@ -1,0 +1,242 @@
+//! Vision GiGSL (UniDexGrasp++ Algorithm 3 lines 12-19, appendix B.2): from the vision generalist
+//! VG_i, one specialist VS_i per GeoCluster fine-tuned by PPO with the backbone frozen on its
+//! cluster's tasks, then VG_{i+1} distilled from the specialists by eq. 1's DAgger (each state
+//! labelled by the specialist of its task's cluster, the student continuing from VG_i, its critic
+//! included); cycles stop when the generalist's training success gains less than
+//! [`VisionGigslConfig::saturation`].
+//!
+//! The clusters are the teacher pipeline's own (its clustering stage's `assignment.json`), so the
+//! vision cycle splits the tasks as the state GiGSL that made the teacher did.
+//!
+//! Files, per cycle `i` (1-based):
+//!
+//! ```text
+//! R/gigsl/cycle-i/specialist-NN/   student.safetensors, critic.safetensors, metrics.jsonl
+//! R/gigsl/cycle-i/generalist/      student.safetensors, critic.safetensors, student_norm.json,
+//!                                  metrics.jsonl (the distillation's updates)
+//! ```
+//!
+//! Not resumable inside a cycle yet: a killed run repeats the vision GiGSL from the distilled
+//! student, deterministically, and ends with the same bits.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use faer::Par;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use unidex_sim::hand::HandModel;
+use unidex_sim::EnvConfig;
+
+use super::critic::VisionCritic;
+use super::dagger::{VisionDagger, VisionTeacher};
+use super::finetune::{finetune_vision, VisionFinetuneConfig};
+use super::run::VisionRunConfig;
+use super::student::VisionActor;
+use crate::nn::{save_checkpoint, Parameters};
+use crate::pipeline::{load_assignment, stages_dir, subset};
+use crate::runner::EnvRunner;
+use crate::tasks::TaskSet;
+use crate::train::run_dir::write_atomic;
+use crate::train::Progress;
+use crate::{Result, TrainError};
+
+/// `[gigsl]` of a vision config.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VisionGigslConfig {
+    /// Cycles at most; 0 (the default) runs none.
+    pub cycles: usize,
+    /// Each specialist's PPO fine-tuning (backbone frozen) on its cluster's tasks.
+    pub specialist: VisionFinetuneConfig,
+    /// DAgger updates of each distillation into VG_{i+1} (the `[dagger]` settings, `beta` 0).
+    /// Default 300.
+    pub distill_updates: usize,
+    /// A cycle whose generalist gains less than this on the training split (mean action, the
+    /// evaluation's episodes) ends the loop (Algorithm 3's stopping rule). Default 0.005.
+    pub saturation: f64,
+}
+
+impl Default for VisionGigslConfig {
+    fn default() -> Self {
+        VisionGigslConfig {
+            cycles: 0,
+            specialist: VisionFinetuneConfig {
+                iterations: 100,
+                ..VisionFinetuneConfig::default()
+            },
+            distill_updates: 300,
+            saturation: 0.005,
+        }
+    }
+}
+
+/// One cycle's generalist.
+pub struct VisionGeneralist {
+    /// `VG_{i+1}`, `i` the cycle.
+    pub name: String,
+    /// Its policy.
+    pub student: VisionActor,
+    /// Its critic head.
+    pub critic: VisionCritic,
+    /// Its success on the training split's evaluation episodes.
+    pub train_success: f64,
+}
+
+/// The cluster of every training task, from the clustering stage of the pipeline `teacher`.
+pub fn teacher_assignment(teacher: &Path, tasks: usize) -> Result<Vec<usize>> {
+    let stages = stages_dir(teacher);
+    let dir = std::fs::read_dir(&stages)
+        .ok()
+        .and_then(|entries| {
+            entries
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .find(|p| p.to_string_lossy().ends_with("-clustering"))
+        })
+        .ok_or_else(|| TrainError::RunDir {
+            path: teacher.to_path_buf(),
+            message: "[gigsl] needs the teacher to be a pipeline run (unidex train with \
+                      [pipeline]): no stages/NNN-clustering folder holds its GeoClusters"
+                .into(),
+        })?;
+    load_assignment(&dir, tasks, usize::MAX)
+}
+
+fn save_policy(
+    dir: &Path,
+    student: &VisionActor,
+    critic: &VisionCritic,
+    cfg: &VisionRunConfig,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|source| TrainError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    for (name, model) in [
+        ("student", student as &dyn Parameters),
+        ("critic", critic as &dyn Parameters),
+    ] {
+        let path = dir.join(format!("{name}.safetensors"));
+        let tmp = dir.join(format!("{name}.safetensors.tmp"));
+        save_checkpoint(&tmp, model, None, cfg, cfg.threads)?;
+        std::fs::rename(&tmp, &path).map_err(|source| TrainError::Io { path, source })?;
+    }
+    Ok(())
+}
+
+fn write_lines(path: PathBuf, lines: &[serde_json::Value]) -> Result<()> {
+    let text: String = lines.iter().map(|l| format!("{l}\n")).collect();
+    write_atomic(&path, text.as_bytes())
+}
+
+/// Runs up to `cfg.gigsl.cycles` vision GiGSL cycles from `vg` (VG_1, with `critic`) into
+/// `out/gigsl/`; `train_success` evaluates a generalist on the training split. Returns every
+/// cycle's generalist, in order.
+#[allow(clippy::too_many_arguments)]
+pub fn vision_gigsl(
+    vg: &VisionActor,
+    critic: &VisionCritic,
+    vg_success: f64,
+    cfg: &VisionRunConfig,
+    env: &EnvConfig,
+    model: Arc<HandModel>,
+    train: &TaskSet,
+    assignment: &[usize],
+    out: &Path,
+    rng: &mut ChaCha8Rng,
+    par: Par,
+    progress: &mut dyn Progress,
+    train_success: &mut dyn FnMut(&mut VisionActor) -> Result<f64>,
+) -> Result<Vec<VisionGeneralist>> {
+    let g = &cfg.gigsl;
+    let clusters = assignment.iter().max().map_or(0, |&c| c + 1);
+    let (mut current, mut current_critic, mut best) = (vg.clone(), critic.clone(), vg_success);
+    let mut made = Vec::new();
+    for cycle in 1..=g.cycles {
+        let dir = out.join("gigsl").join(format!("cycle-{cycle}"));
+        let mut specialists = Vec::with_capacity(clusters);
+        for c in 0..clusters {
+            let ids: Vec<usize> = (0..assignment.len())
+                .filter(|&t| assignment[t] == c)
+                .collect();
+            let mut s = current.clone();
+            let mut sc = current_critic.clone();
+            if !ids.is_empty() {
+                progress.message(&format!(
+                    "vision GiGSL cycle {cycle}: specialist {c} on {} tasks",
+                    ids.len()
+                ));
+                let mut r = EnvRunner::new(g.specialist.ppo.num_envs, env, model.clone());
+                let lines = finetune_vision(
+                    &mut s,
+                    &mut sc,
+                    &g.specialist,
+                    &mut r,
+                    &subset(train, &ids),
+                    &cfg.render,
+                    rng,
+                    par,
+                    progress,
+                )?;
+                let sdir = dir.join(format!("specialist-{c:02}"));
+                save_policy(&sdir, &s, &sc, cfg)?;
+                write_lines(sdir.join("metrics.jsonl"), &lines)?;
+            }
+            specialists.push(s);
+        }
+        progress.message(&format!(
+            "vision GiGSL cycle {cycle}: distilling VG_{}",
+            cycle + 1
+        ));
+        let mut student = current.clone();
+        let mut dagger = VisionDagger::new(
+            cfg.dagger.clone(),
+            cfg.render.clone(),
+            cfg.num_envs,
+            (cfg.dagger.value_coef > 0.0).then(|| current_critic.clone()),
+        );
+        let mut runner = EnvRunner::new(cfg.num_envs, env, model.clone());
+        let mut teacher = VisionTeacher::Specialists {
+            policies: &mut specialists,
+            cluster_of: assignment,
+        };
+        let mut lines = Vec::with_capacity(g.distill_updates);
+        for u in 0..g.distill_updates {
+            let st = dagger.update(&mut student, &mut teacher, &mut runner, train, rng, par)?;
+            lines.push(serde_json::json!({
+                "update": u + 1,
+                "env_steps": (u + 1) * cfg.num_envs * cfg.dagger.rollout_steps,
+                "loss": st.loss,
+                "value_loss": st.value_loss,
+                "episodes": st.episodes.episodes,
+                "success_rate": (st.episodes.episodes > 0).then(|| st.episodes.success_rate()),
+            }));
+        }
+        let next_critic = dagger.critic.map(|(c, _)| c).unwrap_or(current_critic);
+        let gdir = dir.join("generalist");
+        save_policy(&gdir, &student, &next_critic, cfg)?;
+        write_lines(gdir.join("metrics.jsonl"), &lines)?;
+        let norm = serde_json::to_vec(&student.norm).expect("normaliser serialises");
+        write_atomic(&gdir.join("student_norm.json"), &norm)?;
+        let success = train_success(&mut student)?;
+        progress.message(&format!(
+            "vision GiGSL cycle {cycle}: VG_{} {:.3} on the training split (VG_{} {:.3})",
+            cycle + 1,
+            success,
+            cycle,
+            best
+        ));
+        made.push(VisionGeneralist {
+            name: format!("VG_{}", cycle + 1),
+            student: student.clone(),
+            critic: next_critic.clone(),
+            train_success: success,
+        });
+        let gain = success - best;
+        (current, current_critic, best) = (student, next_critic, success);
+        if gain < g.saturation {
+            break;
+        }
+    }
+    Ok(made)
+}

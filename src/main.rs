@@ -160,7 +160,8 @@ enum Command {
         #[arg(long)]
         slurm_bin: Option<PathBuf>,
     },
-    /// Distil a trained state policy (a `unidex train` run folder) into the vision student, which
+    /// Distil a trained state policy (a `unidex train` run folder, or one trained first from the
+    /// config's `teacher_config` into OUT/teacher) into the vision student, which
     /// sees only the robot state and the rendered point cloud, by cross-modal DAgger; evaluate both
     /// on the teacher's splits (eval.json / eval.md in --out).
     Vision {

@@ -121,6 +121,15 @@ pub fn stage(run: &Path, config: Option<&Path>, stage: Option<&str>) -> Result<(
 
 /// Runs `unidex train`.
 pub fn train(config: Option<&Path>, out: &Path, resume: bool, executor: Executor) -> Result<()> {
+    // A vision config (`teacher` / `teacher_config`): the vision student's run, which resumes on
+    // its own (same config, same folder).
+    let vision_cfg = config.map_or_else(|| out.join("config.toml"), Path::to_path_buf);
+    if (config.is_some() || resume) && crate::vision_cmd::is_vision_config(&vision_cfg) {
+        if executor != Executor::Local {
+            anyhow::bail!("--executor slurm runs pipeline stages; a vision run runs locally");
+        }
+        return crate::vision_cmd::vision(&vision_cfg, out);
+    }
     let cfg = match config {
         Some(p) => TrainConfig::from_toml_file(p)?,
         None if resume => RunDir::new(out).load_config().with_context(|| {

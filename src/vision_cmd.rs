@@ -1,9 +1,11 @@
-//! `unidex vision`: distil a trained state policy into the vision student (cross-modal DAgger) and
-//! evaluate both on the teacher's splits.
+//! `unidex vision` (and `unidex train` on a vision config): distil a trained state policy into the
+//! vision student (cross-modal DAgger) and evaluate both on the teacher's splits; with
+//! `teacher_config` the teacher is trained into `OUT/teacher` first.
 
 use std::path::Path;
 
 use anyhow::{bail, Result};
+use unidex_trainer::pipeline::Executor;
 use unidex_trainer::train::Progress;
 use unidex_trainer::vision::{train_vision, VisionRunConfig};
 
@@ -26,6 +28,18 @@ pub fn vision(config: &Path, out: &Path) -> Result<()> {
             out.display()
         );
     }
+    if let Some(tc) = &cfg.teacher_config {
+        let dir = cfg.teacher_dir(out);
+        if !dir.join("eval.json").exists() {
+            println!(
+                "training the teacher ({}) into {}",
+                tc.display(),
+                dir.display()
+            );
+            let resume = dir.join("config.toml").exists();
+            crate::train_cmd::train(Some(tc), &dir, resume, Executor::Local)?;
+        }
+    }
     let eval = train_vision(&cfg, out, &mut Lines)?;
     println!("split · vision student · state teacher (success at the last step)");
     for (s, t) in eval.student.iter().zip(&eval.teacher) {
@@ -40,4 +54,13 @@ pub fn vision(config: &Path, out: &Path) -> Result<()> {
     }
     println!("wrote {}", out.join("eval.md").display());
     Ok(())
+}
+
+/// Whether the TOML file at `path` is a vision config (it names a `teacher` or a
+/// `teacher_config` at the top level, which no `unidex train` config has).
+pub fn is_vision_config(path: &Path) -> bool {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| t.parse::<toml::Table>().ok())
+        .is_some_and(|t| t.contains_key("teacher") || t.contains_key("teacher_config"))
 }

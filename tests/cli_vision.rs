@@ -25,7 +25,7 @@ fn vision_config_with(dir: &Path, teacher: &Path, name: &str, replace: &[(&str, 
     let mut text = std::fs::read_to_string(config("tiny-vision.toml"))
         .unwrap()
         .replace(
-            "teacher = \"runs/tiny\"",
+            "teacher_config = \"assets/configs/tiny.toml\"",
             &format!("teacher = {:?}", teacher.display().to_string()),
         );
     for (from, to) in replace {
@@ -409,5 +409,46 @@ fn vision_gigsl_fine_tunes_a_specialist_per_cluster_and_distils_vg2() {
         .unwrap();
     assert!(!refused.status.success());
     let err = String::from_utf8_lossy(&refused.stderr);
-    assert!(err.contains("clustering") && err.contains("teacher"), "{err}");
+    assert!(
+        err.contains("clustering") && err.contains("teacher"),
+        "{err}"
+    );
+}
+
+/// The README's vision smoke job: `unidex train` on tiny-vision.toml trains its teacher into
+/// `R/teacher` and writes `R/eval.json` with the vision student's rows beside the teacher's; run
+/// again with `--resume` it finds the finished run.
+#[test]
+fn unidex_train_on_tiny_vision_trains_the_teacher_and_the_student() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = dir.path().join("tiny-vision");
+    run_ok(
+        unidex()
+            .current_dir(root)
+            .args([
+                "train",
+                "--config",
+                "assets/configs/tiny-vision.toml",
+                "--out",
+            ])
+            .arg(&out),
+    );
+    assert!(out.join("teacher/eval.json").exists());
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
+    for who in ["student", "teacher"] {
+        assert_eq!(eval[who].as_array().unwrap().len(), 3, "{eval}");
+    }
+    assert_teacher_rows_are_its_own(&out.join("teacher"), &out.join("eval.json"));
+    let again = unidex()
+        .args(["train", "--resume", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(
+        !again.status.success() && err.contains("already holds a finished vision run"),
+        "{err}"
+    );
 }

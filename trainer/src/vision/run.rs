@@ -51,7 +51,14 @@ use crate::{Result, TrainError};
 #[serde(deny_unknown_fields)]
 pub struct VisionRunConfig {
     /// The state teacher: a run folder of `unidex train` (its tasks and env are this run's).
-    pub teacher: PathBuf,
+    /// Exactly one of `teacher` and `teacher_config`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teacher: Option<PathBuf>,
+    /// A `unidex train` config (relative to the working directory) whose run, in `R/teacher`, is
+    /// the teacher: `unidex train` / `unidex vision` on this config train it there first (or
+    /// resume it), so the vision config is a whole job on its own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub teacher_config: Option<PathBuf>,
     /// Seed of the student's initialisation and the run's draws. Default 1.
     #[serde(default = "one")]
     pub seed: u64,
@@ -132,6 +139,13 @@ impl VisionRunConfig {
                 message: message.into(),
             })
         };
+        if cfg.teacher.is_some() == cfg.teacher_config.is_some() {
+            return bad(
+                "teacher",
+                "expected exactly one of teacher (a run folder) and teacher_config (a config to \
+                 train the teacher from)",
+            );
+        }
         if cfg.num_envs == 0 || cfg.threads == 0 {
             return bad("num_envs", "expected num_envs >= 1 and threads >= 1");
         }
@@ -197,6 +211,12 @@ impl VisionRunConfig {
             }
         }
         Ok(cfg)
+    }
+
+    /// The teacher's run folder for a run in `out`: `teacher`, or `out/teacher` with
+    /// `teacher_config`.
+    pub fn teacher_dir(&self, out: &Path) -> PathBuf {
+        self.teacher.clone().unwrap_or_else(|| out.join("teacher"))
     }
 
     /// Reads and parses a config file.
@@ -296,7 +316,8 @@ fn train_inner(
 ) -> Result<VisionEval> {
     // A geometry-aware teacher reads z from its observation: every task set below gets its z
     // (the student never sees it: `VisionInput` holds R_t and P_t only).
-    let mut tdir = RunDir::new(&cfg.teacher).load_teacher()?;
+    let teacher_dir = cfg.teacher_dir(out);
+    let mut tdir = RunDir::new(&teacher_dir).load_teacher()?;
     let tcfg = tdir.cfg.clone();
     let mut teacher = tdir.ac.clone();
     std::fs::create_dir_all(out).map_err(|source| TrainError::Io {
@@ -321,12 +342,12 @@ fn train_inner(
     }
     write_atomic(&cfg_path, text.as_bytes())?;
     let model = load_hand(&tcfg)?;
-    let source = cfg.teacher.display().to_string();
+    let source = teacher_dir.display().to_string();
     let train_set =
         tdir.with_features(tcfg.tasks.build(Split::Train, &source)?, model.clone(), par)?;
     // Vision GiGSL splits the tasks by the teacher pipeline's GeoClusters: checked before training.
     let assignment = if cfg.gigsl.cycles > 0 {
-        teacher_assignment(&cfg.teacher, train_set.tasks.len())?
+        teacher_assignment(&teacher_dir, train_set.tasks.len())?
     } else {
         Vec::new()
     };
@@ -568,7 +589,7 @@ fn train_inner(
     let mut md = format!(
         "## Vision student (R_t and P_t)\n\n{}\n## State teacher ({})\n\n{}",
         eval_markdown(&eval.student),
-        cfg.teacher.display(),
+        teacher_dir.display(),
         eval_markdown(&eval.teacher)
     );
     if let Some(n) = &eval.student_noise {
@@ -622,6 +643,19 @@ mod tests {
             assert!(
                 err.contains(field) && err.contains("v.toml"),
                 "{line}: {err}"
+            );
+        }
+        for text in [
+            "seed = 1\n",
+            "teacher = \"a\"\nteacher_config = \"b.toml\"\n",
+        ] {
+            let err = VisionRunConfig::from_toml_str(text, "v.toml")
+                .err()
+                .unwrap()
+                .to_string();
+            assert!(
+                err.contains("teacher_config") && err.contains("v.toml"),
+                "{err}"
             );
         }
         let ok = "teacher = \"runs/t\"\n[dagger]\nvalue_coef = 0.0\ngae_horizon = 1\n";

@@ -37,23 +37,27 @@ fn vision_config_with(dir: &Path, teacher: &Path, name: &str, replace: &[(&str, 
     cfg
 }
 
+/// `unidex vision --config cfg --out out`, which must succeed; returns `out`.
+fn run_vision(cfg: &Path, out: &Path) -> PathBuf {
+    run_ok(
+        unidex()
+            .args(["vision", "--config"])
+            .arg(cfg)
+            .arg("--out")
+            .arg(out),
+    );
+    out.to_path_buf()
+}
+
 #[test]
 fn vision_distillation_writes_both_evaluations_and_is_reproducible() {
     let dir = tempfile::tempdir().unwrap();
     let teacher = tiny_teacher(dir.path());
     let cfg = vision_config(dir.path(), &teacher);
-    let run = |name: &str| {
-        let out = dir.path().join(name);
-        run_ok(
-            unidex()
-                .args(["vision", "--config"])
-                .arg(&cfg)
-                .arg("--out")
-                .arg(&out),
-        );
-        out
-    };
-    let (a, b) = (run("a"), run("b"));
+    let (a, b) = (
+        run_vision(&cfg, &dir.path().join("a")),
+        run_vision(&cfg, &dir.path().join("b")),
+    );
     let eval: serde_json::Value =
         serde_json::from_slice(&std::fs::read(a.join("eval.json")).unwrap()).unwrap();
     for who in ["student", "teacher"] {
@@ -263,18 +267,10 @@ fn the_finetuning_keeps_the_backbone_frozen_and_is_evaluated() {
                minibatches = 2\nepochs = 2\n",
     )
     .unwrap();
-    let run = |name: &str| {
-        let out = dir.path().join(name);
-        run_ok(
-            unidex()
-                .args(["vision", "--config"])
-                .arg(&cfg)
-                .arg("--out")
-                .arg(&out),
-        );
-        out
-    };
-    let (a, b) = (run("a"), run("b"));
+    let (a, b) = (
+        run_vision(&cfg, &dir.path().join("a")),
+        run_vision(&cfg, &dir.path().join("b")),
+    );
     let distilled = tensors(&a.join("student.safetensors"));
     let tuned = tensors(&a.join("finetune/student.safetensors"));
     let (mut frozen, mut moved) = (0, 0);
@@ -344,18 +340,10 @@ fn vision_gigsl_fine_tunes_a_specialist_per_cluster_and_distils_vg2() {
         std::fs::read_to_string(vision_config(dir.path(), &teacher)).unwrap() + gigsl,
     )
     .unwrap();
-    let run = |name: &str| {
-        let out = dir.path().join(name);
-        run_ok(
-            unidex()
-                .args(["vision", "--config"])
-                .arg(&cfg)
-                .arg("--out")
-                .arg(&out),
-        );
-        out
-    };
-    let (a, b) = (run("a"), run("b"));
+    let (a, b) = (
+        run_vision(&cfg, &dir.path().join("a")),
+        run_vision(&cfg, &dir.path().join("b")),
+    );
     let eval: serde_json::Value =
         serde_json::from_slice(&std::fs::read(a.join("eval.json")).unwrap()).unwrap();
     let g = eval["gigsl"].as_array().unwrap();

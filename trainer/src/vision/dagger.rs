@@ -213,6 +213,26 @@ pub struct VisionDaggerStats {
     pub value_loss: Option<f64>,
 }
 
+impl VisionDaggerStats {
+    /// The `metrics.jsonl` line of update `update` (1-based) of a run with `envs` envs and
+    /// `rollout_steps` steps per update.
+    pub fn metrics_line(
+        &self,
+        update: usize,
+        envs: usize,
+        rollout_steps: usize,
+    ) -> serde_json::Value {
+        serde_json::json!({
+            "update": update,
+            "env_steps": update * envs * rollout_steps,
+            "loss": self.loss,
+            "value_loss": self.value_loss,
+            "episodes": self.episodes.episodes,
+            "success_rate": (self.episodes.episodes > 0).then(|| self.episodes.success_rate()),
+        })
+    }
+}
+
 /// One env step of a return window: which buffer samples it pushed and what GAE needs of them.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PendingStep {

@@ -102,7 +102,9 @@ pub fn teacher_assignment(teacher: &Path, tasks: usize) -> Result<Vec<usize>> {
     load_assignment(&dir, tasks, usize::MAX)
 }
 
-fn save_policy(
+/// Writes `student` and `critic` (no optimiser state) into `dir` as `student.safetensors` and
+/// `critic.safetensors`.
+pub(super) fn save_policy(
     dir: &Path,
     student: &VisionActor,
     critic: &VisionCritic,
@@ -124,7 +126,8 @@ fn save_policy(
     Ok(())
 }
 
-fn write_lines(path: PathBuf, lines: &[serde_json::Value]) -> Result<()> {
+/// Writes `lines` as JSON lines to `path` (atomically).
+pub(super) fn write_lines(path: PathBuf, lines: &[serde_json::Value]) -> Result<()> {
     let text: String = lines.iter().map(|l| format!("{l}\n")).collect();
     write_atomic(&path, text.as_bytes())
 }
@@ -203,14 +206,7 @@ pub fn vision_gigsl(
         let mut lines = Vec::with_capacity(g.distill_updates);
         for u in 0..g.distill_updates {
             let st = dagger.update(&mut student, &mut teacher, &mut runner, train, rng, par)?;
-            lines.push(serde_json::json!({
-                "update": u + 1,
-                "env_steps": (u + 1) * cfg.num_envs * cfg.dagger.rollout_steps,
-                "loss": st.loss,
-                "value_loss": st.value_loss,
-                "episodes": st.episodes.episodes,
-                "success_rate": (st.episodes.episodes > 0).then(|| st.episodes.success_rate()),
-            }));
+            lines.push(st.metrics_line(u + 1, cfg.num_envs, cfg.dagger.rollout_steps));
         }
         let next_critic = dagger.critic.map(|(c, _)| c).unwrap_or(current_critic);
         let gdir = dir.join("generalist");

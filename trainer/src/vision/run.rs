@@ -36,7 +36,7 @@ use super::checkpoint::{restore_vision_checkpoint, save_vision_checkpoint, Visio
 use super::critic::VisionCritic;
 use super::dagger::{VisionDagger, VisionDaggerConfig, VisionTeacher};
 use super::finetune::{finetune_vision, VisionFinetuneConfig};
-use super::gigsl::{teacher_assignment, vision_gigsl, VisionGigslConfig};
+use super::gigsl::{save_policy, teacher_assignment, vision_gigsl, write_lines, VisionGigslConfig};
 use super::input::VisionInput;
 use super::student::{VisionActor, VisionStudentConfig};
 use crate::nn::save_checkpoint;
@@ -397,14 +397,7 @@ fn train_inner(
             at.rng,
             par,
         )?;
-        let line = serde_json::json!({
-            "update": u + 1,
-            "env_steps": (u + 1) * cfg.num_envs * cfg.dagger.rollout_steps,
-            "loss": st.loss,
-            "value_loss": st.value_loss,
-            "episodes": st.episodes.episodes,
-            "success_rate": (st.episodes.episodes > 0).then(|| st.episodes.success_rate()),
-        });
+        let line = st.metrics_line(u + 1, cfg.num_envs, cfg.dagger.rollout_steps);
         metrics.push_str(&line.to_string());
         metrics.push('\n');
         let at_checkpoint = (u + 1) % cfg.checkpoint_every == 0;
@@ -456,21 +449,8 @@ fn train_inner(
             progress,
         )?;
         let dir = out.join("finetune");
-        std::fs::create_dir_all(&dir).map_err(|source| TrainError::Io {
-            path: dir.clone(),
-            source,
-        })?;
-        let text: String = ft_lines.iter().map(|l| format!("{l}\n")).collect();
-        write_atomic(&dir.join("metrics.jsonl"), text.as_bytes())?;
-        for (name, model) in [
-            ("student", &ft as &dyn crate::nn::Parameters),
-            ("critic", &critic),
-        ] {
-            let path = dir.join(format!("{name}.safetensors"));
-            let tmp = dir.join(format!("{name}.safetensors.tmp"));
-            save_checkpoint(&tmp, model, None, cfg, cfg.threads)?;
-            std::fs::rename(&tmp, &path).map_err(|source| TrainError::Io { path, source })?;
-        }
+        save_policy(&dir, &ft, &critic, cfg)?;
+        write_lines(dir.join("metrics.jsonl"), &ft_lines)?;
         Some(ft)
     } else {
         None

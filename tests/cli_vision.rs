@@ -440,3 +440,74 @@ fn unidex_train_on_tiny_vision_trains_the_teacher_and_the_student() {
         "{err}"
     );
 }
+
+/// A vision run killed inside vision GiGSL (after its fine-tuning and its first specialist, inside
+/// the second) and run again loads the finished pieces with their RNG positions, recomputes the
+/// rest and ends with the bytes of an uninterrupted run.
+#[test]
+fn a_vision_run_killed_inside_gigsl_resumes_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let teacher = dir.path().join("pipeline");
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(root.join("assets/configs/tiny-pipeline.toml"))
+            .arg("--out")
+            .arg(&teacher),
+    );
+    let ppo = "num_envs = 4\nrollout_steps = 8\nminibatches = 2\nepochs = 2\n";
+    let extra = format!(
+        "\n[finetune]\niterations = 2\n\n[finetune.ppo]\n{ppo}\n[gigsl]\ncycles = 1\n\
+         distill_updates = 4\n\n[gigsl.specialist]\niterations = 40\n\n[gigsl.specialist.ppo]\n{ppo}"
+    );
+    let cfg = dir.path().join("gigsl.toml");
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(vision_config(dir.path(), &teacher)).unwrap() + &extra,
+    )
+    .unwrap();
+    let full = run_vision(&cfg, &dir.path().join("full"));
+    let killed = dir.path().join("killed");
+    let child = unidex()
+        .args(["vision", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&killed)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    kill_when_exists(
+        child,
+        &killed.join("gigsl/cycle-1/specialist-00/rng.json"),
+        "the first specialist never finished",
+    );
+    assert!(
+        !killed.join("gigsl/cycle-1/specialist-01/rng.json").exists(),
+        "the kill landed after the second specialist"
+    );
+    let resumed = unidex()
+        .args(["vision", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&killed)
+        .output()
+        .unwrap();
+    assert!(resumed.status.success(), "{resumed:?}");
+    let said = String::from_utf8_lossy(&resumed.stdout);
+    assert!(said.contains("specialist 0 loaded from"), "{said}");
+    assert_same_files(
+        &full,
+        &killed,
+        &[
+            "eval.json",
+            "finetune/student.safetensors",
+            "gigsl/cycle-1/specialist-01/student.safetensors",
+            "gigsl/cycle-1/specialist-01/rng.json",
+            "gigsl/cycle-1/generalist/student.safetensors",
+            "gigsl/cycle-1/generalist/critic.safetensors",
+            "gigsl/cycle-1/generalist/metrics.jsonl",
+        ],
+        "the resumed and the uninterrupted run",
+    );
+}

@@ -8,18 +8,19 @@
 //! The clusters are the teacher pipeline's own (its clustering stage's `assignment.json`), so the
 //! vision cycle splits the tasks as the state GiGSL that made the teacher did.
 //!
-//! Files, per cycle `i` (1-based):
+//! Files, per cycle `i` (1-based), each folder a finished *piece*:
 //!
 //! ```text
-//! R/gigsl/cycle-i/specialist-NN/   student.safetensors, critic.safetensors, metrics.jsonl
-//! R/gigsl/cycle-i/generalist/      student.safetensors, critic.safetensors, student_norm.json,
-//!                                  metrics.jsonl (the distillation's updates)
+//! R/gigsl/cycle-i/specialist-NN/   student.safetensors, critic.safetensors, student_norm.json,
+//!                                  metrics.jsonl, rng.json
+//! R/gigsl/cycle-i/generalist/      the same; metrics.jsonl holds the distillation's updates
 //! ```
 //!
-//! Not resumable inside a cycle yet: a killed run repeats the vision GiGSL from the distilled
-//! student, deterministically, and ends with the same bits.
+//! `rng.json` (the run RNG's position after the piece) is written last: a killed run, run again,
+//! loads every finished piece and its RNG position and recomputes the first unfinished one from its
+//! start, so it ends bit-identical to an uninterrupted run (no checkpoints inside a piece).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
 use faer::Par;
@@ -33,11 +34,11 @@ use super::dagger::{VisionDagger, VisionTeacher};
 use super::finetune::{finetune_vision, VisionFinetuneConfig};
 use super::run::VisionRunConfig;
 use super::student::VisionActor;
-use crate::nn::{save_checkpoint, Parameters};
+use crate::nn::{load_checkpoint, save_checkpoint, Parameters};
 use crate::pipeline::{load_assignment, stages_dir, subset};
 use crate::runner::EnvRunner;
 use crate::tasks::TaskSet;
-use crate::train::run_dir::write_atomic;
+use crate::train::run_dir::{write_atomic, RngState};
 use crate::train::Progress;
 use crate::{Result, TrainError};
 
@@ -102,12 +103,15 @@ pub fn teacher_assignment(teacher: &Path, tasks: usize) -> Result<Vec<usize>> {
     load_assignment(&dir, tasks, usize::MAX)
 }
 
-/// Writes `student` and `critic` (no optimiser state) into `dir` as `student.safetensors` and
-/// `critic.safetensors`.
-pub(super) fn save_policy(
+/// Writes a finished piece into `dir`: `student` and `critic` (no optimiser state), the student's
+/// normaliser, `lines` as `metrics.jsonl`, and last the position of `rng` as `rng.json`, each
+/// atomically.
+pub(super) fn save_piece(
     dir: &Path,
     student: &VisionActor,
     critic: &VisionCritic,
+    lines: &[serde_json::Value],
+    rng: &ChaCha8Rng,
     cfg: &VisionRunConfig,
 ) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|source| TrainError::Io {
@@ -123,18 +127,51 @@ pub(super) fn save_policy(
         save_checkpoint(&tmp, model, None, cfg, cfg.threads)?;
         std::fs::rename(&tmp, &path).map_err(|source| TrainError::Io { path, source })?;
     }
-    Ok(())
-}
-
-/// Writes `lines` as JSON lines to `path` (atomically).
-pub(super) fn write_lines(path: PathBuf, lines: &[serde_json::Value]) -> Result<()> {
+    let norm = serde_json::to_vec(&student.norm).expect("normaliser serialises");
+    write_atomic(&dir.join("student_norm.json"), &norm)?;
     let text: String = lines.iter().map(|l| format!("{l}\n")).collect();
-    write_atomic(&path, text.as_bytes())
+    write_atomic(&dir.join("metrics.jsonl"), text.as_bytes())?;
+    let state = serde_json::to_vec(&RngState::of(rng)).expect("rng state serialises");
+    write_atomic(&dir.join(PIECE_DONE), &state)
 }
 
-/// Runs up to `cfg.gigsl.cycles` vision GiGSL cycles from `vg` (VG_1, with `critic`) into
-/// `out/gigsl/`; `train_success` evaluates a generalist on the training split. Returns every
-/// cycle's generalist, in order.
+/// The file a finished piece writes last.
+const PIECE_DONE: &str = "rng.json";
+
+/// Loads the piece of `dir` into `student` and `critic` and moves `rng` to its position, if the
+/// piece finished (its `rng.json` exists); false otherwise. Errors name the file.
+pub(super) fn load_piece(
+    dir: &Path,
+    student: &mut VisionActor,
+    critic: &mut VisionCritic,
+    rng: &mut ChaCha8Rng,
+) -> Result<bool> {
+    let done = dir.join(PIECE_DONE);
+    if !done.exists() {
+        return Ok(false);
+    }
+    load_checkpoint(&dir.join("student.safetensors"), student, None)?;
+    load_checkpoint(&dir.join("critic.safetensors"), critic, None)?;
+    let read = |path: &Path| -> Result<Vec<u8>> {
+        std::fs::read(path).map_err(|source| TrainError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    };
+    let bad = |path: &Path, e: serde_json::Error| TrainError::RunDir {
+        path: path.to_path_buf(),
+        message: format!("not a valid file of a finished piece: {e}"),
+    };
+    let np = dir.join("student_norm.json");
+    student.norm = serde_json::from_slice(&read(&np)?).map_err(|e| bad(&np, e))?;
+    let state: RngState = serde_json::from_slice(&read(&done)?).map_err(|e| bad(&done, e))?;
+    *rng = state.restore(&done)?;
+    Ok(true)
+}
+
+/// Runs up to `cfg.gigsl.cycles` vision GiGSL cycles from `vg` (VG_1, with `critic`, its training
+/// success `vg_success`) into `out/gigsl/`; `train_success` evaluates a generalist on the training
+/// split. Returns every cycle's generalist, in order.
 #[allow(clippy::too_many_arguments)]
 pub fn vision_gigsl(
     vg: &VisionActor,
@@ -164,7 +201,15 @@ pub fn vision_gigsl(
                 .collect();
             let mut s = current.clone();
             let mut sc = current_critic.clone();
-            if !ids.is_empty() {
+            let sdir = dir.join(format!("specialist-{c:02}"));
+            if ids.is_empty() {
+                // An empty cluster keeps VG_i (it labels no state).
+            } else if load_piece(&sdir, &mut s, &mut sc, rng)? {
+                progress.message(&format!(
+                    "vision GiGSL cycle {cycle}: specialist {c} loaded from {}",
+                    sdir.display()
+                ));
+            } else {
                 progress.message(&format!(
                     "vision GiGSL cycle {cycle}: specialist {c} on {} tasks",
                     ids.len()
@@ -181,39 +226,45 @@ pub fn vision_gigsl(
                     par,
                     progress,
                 )?;
-                let sdir = dir.join(format!("specialist-{c:02}"));
-                save_policy(&sdir, &s, &sc, cfg)?;
-                write_lines(sdir.join("metrics.jsonl"), &lines)?;
+                save_piece(&sdir, &s, &sc, &lines, rng, cfg)?;
             }
             specialists.push(s);
         }
-        progress.message(&format!(
-            "vision GiGSL cycle {cycle}: distilling VG_{}",
-            cycle + 1
-        ));
-        let mut student = current.clone();
-        let mut dagger = VisionDagger::new(
-            cfg.dagger.clone(),
-            cfg.render.clone(),
-            cfg.num_envs,
-            (cfg.dagger.value_coef > 0.0).then(|| current_critic.clone()),
-        );
-        let mut runner = EnvRunner::new(cfg.num_envs, env, model.clone());
-        let mut teacher = VisionTeacher::Specialists {
-            policies: &mut specialists,
-            cluster_of: assignment,
-        };
-        let mut lines = Vec::with_capacity(g.distill_updates);
-        for u in 0..g.distill_updates {
-            let st = dagger.update(&mut student, &mut teacher, &mut runner, train, rng, par)?;
-            lines.push(st.metrics_line(u + 1, cfg.num_envs, cfg.dagger.rollout_steps));
-        }
-        let next_critic = dagger.critic.map(|(c, _)| c).unwrap_or(current_critic);
         let gdir = dir.join("generalist");
-        save_policy(&gdir, &student, &next_critic, cfg)?;
-        write_lines(gdir.join("metrics.jsonl"), &lines)?;
-        let norm = serde_json::to_vec(&student.norm).expect("normaliser serialises");
-        write_atomic(&gdir.join("student_norm.json"), &norm)?;
+        let mut student = current.clone();
+        let mut next_critic = current_critic.clone();
+        if load_piece(&gdir, &mut student, &mut next_critic, rng)? {
+            progress.message(&format!(
+                "vision GiGSL cycle {cycle}: VG_{} loaded from {}",
+                cycle + 1,
+                gdir.display()
+            ));
+        } else {
+            progress.message(&format!(
+                "vision GiGSL cycle {cycle}: distilling VG_{}",
+                cycle + 1
+            ));
+            let mut dagger = VisionDagger::new(
+                cfg.dagger.clone(),
+                cfg.render.clone(),
+                cfg.num_envs,
+                (cfg.dagger.value_coef > 0.0).then(|| current_critic.clone()),
+            );
+            let mut runner = EnvRunner::new(cfg.num_envs, env, model.clone());
+            let mut teacher = VisionTeacher::Specialists {
+                policies: &mut specialists,
+                cluster_of: assignment,
+            };
+            let mut lines = Vec::with_capacity(g.distill_updates);
+            for u in 0..g.distill_updates {
+                let st = dagger.update(&mut student, &mut teacher, &mut runner, train, rng, par)?;
+                lines.push(st.metrics_line(u + 1, cfg.num_envs, cfg.dagger.rollout_steps));
+            }
+            if let Some((c, _)) = dagger.critic {
+                next_critic = c;
+            }
+            save_piece(&gdir, &student, &next_critic, &lines, rng, cfg)?;
+        }
         let success = train_success(&mut student)?;
         progress.message(&format!(
             "vision GiGSL cycle {cycle}: VG_{} {:.3} on the training split (VG_{} {:.3})",

@@ -36,7 +36,7 @@ use super::checkpoint::{restore_vision_checkpoint, save_vision_checkpoint, Visio
 use super::critic::VisionCritic;
 use super::dagger::{VisionDagger, VisionDaggerConfig, VisionTeacher};
 use super::finetune::{finetune_vision, VisionFinetuneConfig};
-use super::gigsl::{save_policy, teacher_assignment, vision_gigsl, write_lines, VisionGigslConfig};
+use super::gigsl::{load_piece, save_piece, teacher_assignment, vision_gigsl, VisionGigslConfig};
 use super::input::VisionInput;
 use super::student::{VisionActor, VisionStudentConfig};
 use crate::nn::save_checkpoint;
@@ -436,21 +436,22 @@ fn train_inner(
                 cfg.seed,
             ),
         };
-        let mut r = EnvRunner::new(cfg.finetune.ppo.num_envs, &tcfg.env, model.clone());
-        let ft_lines = finetune_vision(
-            &mut ft,
-            &mut critic,
-            &cfg.finetune,
-            &mut r,
-            &train_set,
-            &cfg.render,
-            &mut rng,
-            par,
-            progress,
-        )?;
         let dir = out.join("finetune");
-        save_policy(&dir, &ft, &critic, cfg)?;
-        write_lines(dir.join("metrics.jsonl"), &ft_lines)?;
+        if !load_piece(&dir, &mut ft, &mut critic, &mut rng)? {
+            let mut r = EnvRunner::new(cfg.finetune.ppo.num_envs, &tcfg.env, model.clone());
+            let lines = finetune_vision(
+                &mut ft,
+                &mut critic,
+                &cfg.finetune,
+                &mut r,
+                &train_set,
+                &cfg.render,
+                &mut rng,
+                par,
+                progress,
+            )?;
+            save_piece(&dir, &ft, &critic, &lines, &rng, cfg)?;
+        }
         Some(ft)
     } else {
         None

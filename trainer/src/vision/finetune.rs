@@ -29,6 +29,10 @@ use crate::Result;
 pub struct VisionFinetuneConfig {
     /// PPO iterations; 0 (the default) fine-tunes nothing.
     pub iterations: usize,
+    /// Of those, the first iterations train the critic head alone (the actor and σ are put back
+    /// after each update): a warm-up of the critic on the fine-tuning's own rollouts before the
+    /// policy gradient reads its advantages. Default 0.
+    pub critic_warmup: usize,
     /// PPO's settings (Table 5 defaults: envs, rollout length, epochs, minibatches, learning rate,
     /// KL-adaptive schedule, γ, λ, clips). `hidden` is not read: the networks are the student's.
     /// Default: Table 5 with `init_std` 0.3 (a fine-tuning explores around a policy that already
@@ -40,6 +44,7 @@ impl Default for VisionFinetuneConfig {
     fn default() -> Self {
         VisionFinetuneConfig {
             iterations: 0,
+            critic_warmup: 0,
             ppo: PpoConfig {
                 init_std: 0.3,
                 num_envs: 64,
@@ -98,7 +103,12 @@ pub fn finetune_vision(
     let mut env_steps = 0usize;
     for it in 0..cfg.iterations {
         let st = runner.collect_with(&mut ac, set, &mut buf, rng, p, par, Some(&mut features))?;
+        let warming = it < cfg.critic_warmup;
+        let kept = warming.then(|| (ac.actor.clone(), ac.log_std.clone()));
         let up = ppo_update(&mut ac, &mut adam, &mut buf, p, rng, par)?;
+        if let Some((actor, log_std)) = kept {
+            (ac.actor, ac.log_std) = (actor, log_std);
+        }
         env_steps += st.env_steps;
         lines.push(serde_json::json!({
             "iteration": it + 1,

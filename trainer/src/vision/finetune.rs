@@ -31,12 +31,14 @@ pub struct VisionFinetuneConfig {
     pub iterations: usize,
     /// Of those, the first iterations train the critic head alone (the actor and σ are put back
     /// after each update): a warm-up of the critic on the fine-tuning's own rollouts before the
-    /// policy gradient reads its advantages. Default 0.
+    /// policy gradient reads its advantages. Default 25.
     pub critic_warmup: usize,
-    /// PPO's settings (Table 5 defaults: envs, rollout length, epochs, minibatches, learning rate,
-    /// KL-adaptive schedule, γ, λ, clips). `hidden` is not read: the networks are the student's.
-    /// Default: Table 5 with `init_std` 0.3 (a fine-tuning explores around a policy that already
-    /// acts) and 64 envs.
+    /// PPO's settings (every `[ppo]` field; `hidden` is not read: the networks are the
+    /// student's). Default: Table 5 with 64 envs, `init_std` 0.3 (a fine-tuning explores around a
+    /// policy that already acts) and a fixed learning rate of 1e-5 (`desired_kl = 0`): measured on
+    /// the quick teacher's student (docs/results.md), Table 5's KL-adaptive rate from 3e-4 took a
+    /// first step of KL 1.1 and the mean-action success from 23% to 5%, the fixed 1e-5 with the
+    /// critic warm-up to 36%; σ 0.5 collapsed it to 0%.
     pub ppo: PpoConfig,
 }
 
@@ -44,10 +46,13 @@ impl Default for VisionFinetuneConfig {
     fn default() -> Self {
         VisionFinetuneConfig {
             iterations: 0,
-            critic_warmup: 0,
+            critic_warmup: 25,
             ppo: PpoConfig {
                 init_std: 0.3,
                 num_envs: 64,
+                learning_rate: 1e-5,
+                lr_max: 1e-5,
+                desired_kl: 0.0,
                 ..PpoConfig::default()
             },
         }

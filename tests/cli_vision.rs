@@ -263,7 +263,7 @@ fn the_finetuning_keeps_the_backbone_frozen_and_is_evaluated() {
     std::fs::write(
         &cfg,
         std::fs::read_to_string(vision_config(dir.path(), &teacher)).unwrap()
-            + "\n[finetune]\niterations = 3\n\n[finetune.ppo]\nnum_envs = 4\nrollout_steps = 8\n\
+            + "\n[finetune]\niterations = 3\ncritic_warmup = 1\n\n[finetune.ppo]\nnum_envs = 4\nrollout_steps = 8\n\
                minibatches = 2\nepochs = 2\n",
     )
     .unwrap();

@@ -129,11 +129,16 @@ pub fn finetune_vision(
             "mean_std": up.mean_std,
         }));
         if (it + 1) % 10 == 0 || it + 1 == cfg.iterations {
+            // Episodes end every episode_length / rollout_steps iterations; between, none.
+            let success = if st.episodes > 0 {
+                format!("{:.3} of {} episodes", st.success_rate(), st.episodes)
+            } else {
+                "- (no episode ended)".into()
+            };
             progress.message(&format!(
-                "fine-tuning {} / {} · training success {:.3}",
+                "fine-tuning {} / {} · training success {success}",
                 it + 1,
-                cfg.iterations,
-                st.success_rate()
+                cfg.iterations
             ));
         }
     }

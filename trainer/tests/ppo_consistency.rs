@@ -274,3 +274,61 @@ fn a_curriculum_lift_height_reaches_training_episodes_but_not_evaluation() {
     );
     assert!(runner.state().lift_heights.is_empty());
 }
+
+/// `collect_with` with features equal to the normalised observation (the normaliser frozen) fills
+/// the rollout buffer bit for bit like `collect`, episode ends (bootstraps) included, and two PPO
+/// updates on the two buffers give the same weights: the feature path (the frozen vision
+/// backbone's) changes nothing but the input.
+#[test]
+fn collect_with_the_normalised_observation_as_features_is_collect() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
+    let mut cfg = TrainConfig::from_toml_file(&path).unwrap();
+    cfg.ppo.normalize_observations = false;
+    cfg.ppo.desync_episodes = true;
+    let model = load_hand(&cfg).unwrap();
+    let set = cfg.tasks.build(Split::Train, "tiny").unwrap();
+    let (ac0, adam0) = fresh_model(&cfg);
+    let par = faer::Par::Seq;
+    let run = |with_features: bool| {
+        let (mut ac, mut adam) = (ac0.clone(), adam0.clone());
+        let norm = ac.norm.clone();
+        let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, model.clone());
+        let mut buf =
+            RolloutBuffer::new(cfg.ppo.rollout_steps, cfg.ppo.num_envs, OBS_DIM, ACTION_DIM);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut features = |_: &unidex_sim::VecEnv, obs: &[f32]| {
+            let mut x = obs.to_vec();
+            norm.normalize(&mut x);
+            Ok(unidex_trainer::nn::Tensor::from_vec(
+                obs.len() / OBS_DIM,
+                OBS_DIM,
+                x,
+            ))
+        };
+        let mut rewards = Vec::new();
+        for _ in 0..4 {
+            let f: Option<&mut unidex_trainer::runner::Features<'_>> =
+                with_features.then_some(&mut features as _);
+            runner
+                .collect_with(&mut ac, &set, &mut buf, &mut rng, &cfg.ppo, par, f)
+                .unwrap();
+            rewards.extend_from_slice(&buf.rewards);
+            ppo_update(&mut ac, &mut adam, &mut buf, &cfg.ppo, &mut rng, par).unwrap();
+        }
+        assert!(
+            buf.dones.iter().any(|&d| d),
+            "no episode ended inside a rollout"
+        );
+        let bits: Vec<u32> = ac
+            .actor
+            .layers
+            .iter()
+            .flat_map(|l| l.weight.value.as_slice().iter().map(|v| v.to_bits()))
+            .collect();
+        (
+            rewards.iter().map(|r| r.to_bits()).collect::<Vec<_>>(),
+            bits,
+        )
+    };
+    assert_eq!(run(false), run(true));
+}

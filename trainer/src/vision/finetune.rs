@@ -34,11 +34,11 @@ pub struct VisionFinetuneConfig {
     /// policy gradient reads its advantages. Default 25.
     pub critic_warmup: usize,
     /// PPO's settings (every `[ppo]` field; `hidden` is not read: the networks are the
-    /// student's). Default: Table 5 with 64 envs, `init_std` 0.3 (a fine-tuning explores around a
+    /// student's). Default: Table 5 with 64 envs, `init_std` 0.15 (a fine-tuning explores around a
     /// policy that already acts) and a fixed learning rate of 1e-5 (`desired_kl = 0`): measured on
     /// the quick teacher's student (docs/results.md), Table 5's KL-adaptive rate from 3e-4 took a
-    /// first step of KL 1.1 and the mean-action success from 23% to 5%, the fixed 1e-5 with the
-    /// critic warm-up to 36%; σ 0.5 collapsed it to 0%.
+    /// first step of KL 1.1 and the mean-action success from 23% to 5%; the fixed 1e-5 with the
+    /// critic warm-up took it to 43% with σ 0.15, 31-36% with σ 0.3 and 0% with σ 0.5.
     pub ppo: PpoConfig,
 }
 
@@ -48,7 +48,7 @@ impl Default for VisionFinetuneConfig {
             iterations: 0,
             critic_warmup: 25,
             ppo: PpoConfig {
-                init_std: 0.3,
+                init_std: 0.15,
                 num_envs: 64,
                 learning_rate: 1e-5,
                 lr_max: 1e-5,

@@ -425,17 +425,20 @@ fn train_inner(
     }
     let norm = serde_json::to_vec(&student.norm).expect("normaliser serialises");
     write_atomic(&out.join("student_norm.json"), &norm)?;
+    // The critic the fine-tunings start from: the distillation's (eq. 1's value term), or a fresh
+    // head when the run trained none.
+    let distilled_critic = || match &dagger.critic {
+        Some((c, _)) => c.clone(),
+        None => VisionCritic::new(
+            cfg.student.backbone.feature_dim,
+            &cfg.student.critic_hidden,
+            cfg.seed,
+        ),
+    };
     let mut finetuned = if cfg.finetune.iterations > 0 {
         progress.message("fine-tuning the student by PPO with the backbone frozen");
         let mut ft = student.clone();
-        let mut critic = match &dagger.critic {
-            Some((c, _)) => c.clone(),
-            None => VisionCritic::new(
-                cfg.student.backbone.feature_dim,
-                &cfg.student.critic_hidden,
-                cfg.seed,
-            ),
-        };
+        let mut critic = distilled_critic();
         let dir = out.join("finetune");
         if !load_piece(&dir, &mut ft, &mut critic, &mut rng)? {
             let mut r = EnvRunner::new(cfg.finetune.ppo.num_envs, &tcfg.env, model.clone());
@@ -457,14 +460,7 @@ fn train_inner(
         None
     };
     let mut generalists = if cfg.gigsl.cycles > 0 {
-        let critic = match &dagger.critic {
-            Some((c, _)) => c.clone(),
-            None => VisionCritic::new(
-                cfg.student.backbone.feature_dim,
-                &cfg.student.critic_hidden,
-                cfg.seed,
-            ),
-        };
+        let critic = distilled_critic();
         let set = tcfg.tasks.eval_set(Split::Train, &train_set, &source)?;
         let set = tdir.with_features(set, model.clone(), par)?;
         let n = tcfg.eval_envs();

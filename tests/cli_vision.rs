@@ -37,6 +37,28 @@ fn vision_config_with(dir: &Path, teacher: &Path, name: &str, replace: &[(&str, 
     cfg
 }
 
+/// `tiny-vision.toml` with its teacher set to `teacher` and `extra` (TOML sections) appended,
+/// written as `dir/name`.
+fn vision_config_plus(dir: &Path, teacher: &Path, name: &str, extra: &str) -> PathBuf {
+    let cfg = dir.join(name);
+    let text = std::fs::read_to_string(vision_config(dir, teacher)).unwrap() + extra;
+    std::fs::write(&cfg, text).unwrap();
+    cfg
+}
+
+/// Trains `assets/configs/tiny-pipeline.toml` (a pipeline with GeoClusters) into `dir/pipeline`.
+fn tiny_pipeline_teacher(dir: &Path) -> PathBuf {
+    let teacher = dir.join("pipeline");
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(config("tiny-pipeline.toml"))
+            .arg("--out")
+            .arg(&teacher),
+    );
+    teacher
+}
+
 /// `unidex vision --config cfg --out out`, which must succeed; returns `out`.
 fn run_vision(cfg: &Path, out: &Path) -> PathBuf {
     run_ok(
@@ -259,14 +281,13 @@ fn tensors(path: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
 fn the_finetuning_keeps_the_backbone_frozen_and_is_evaluated() {
     let dir = tempfile::tempdir().unwrap();
     let teacher = tiny_teacher(dir.path());
-    let cfg = dir.path().join("ft.toml");
-    std::fs::write(
-        &cfg,
-        std::fs::read_to_string(vision_config(dir.path(), &teacher)).unwrap()
-            + "\n[finetune]\niterations = 3\ncritic_warmup = 1\n\n[finetune.ppo]\nnum_envs = 4\nrollout_steps = 8\n\
-               minibatches = 2\nepochs = 2\n",
-    )
-    .unwrap();
+    let cfg = vision_config_plus(
+        dir.path(),
+        &teacher,
+        "ft.toml",
+        "\n[finetune]\niterations = 3\ncritic_warmup = 1\n\n[finetune.ppo]\nnum_envs = 4\n\
+         rollout_steps = 8\nminibatches = 2\nepochs = 2\n",
+    );
     let (a, b) = (
         run_vision(&cfg, &dir.path().join("a")),
         run_vision(&cfg, &dir.path().join("b")),
@@ -323,23 +344,10 @@ fn the_finetuning_keeps_the_backbone_frozen_and_is_evaluated() {
 #[test]
 fn vision_gigsl_fine_tunes_a_specialist_per_cluster_and_distils_vg2() {
     let dir = tempfile::tempdir().unwrap();
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let teacher = dir.path().join("pipeline");
-    run_ok(
-        unidex()
-            .args(["train", "--config"])
-            .arg(root.join("assets/configs/tiny-pipeline.toml"))
-            .arg("--out")
-            .arg(&teacher),
-    );
+    let teacher = tiny_pipeline_teacher(dir.path());
     let gigsl = "\n[gigsl]\ncycles = 1\ndistill_updates = 4\n\n[gigsl.specialist]\niterations = 2\n\n\
                  [gigsl.specialist.ppo]\nnum_envs = 4\nrollout_steps = 8\nminibatches = 2\nepochs = 2\n";
-    let cfg = dir.path().join("gigsl.toml");
-    std::fs::write(
-        &cfg,
-        std::fs::read_to_string(vision_config(dir.path(), &teacher)).unwrap() + gigsl,
-    )
-    .unwrap();
+    let cfg = vision_config_plus(dir.path(), &teacher, "gigsl.toml", gigsl);
     let (a, b) = (
         run_vision(&cfg, &dir.path().join("a")),
         run_vision(&cfg, &dir.path().join("b")),
@@ -382,12 +390,7 @@ fn vision_gigsl_fine_tunes_a_specialist_per_cluster_and_distils_vg2() {
     );
     // A plain run as the teacher has no GeoClusters.
     let plain = tiny_teacher(dir.path());
-    let cfg = dir.path().join("gigsl-plain.toml");
-    std::fs::write(
-        &cfg,
-        std::fs::read_to_string(vision_config(dir.path(), &plain)).unwrap() + gigsl,
-    )
-    .unwrap();
+    let cfg = vision_config_plus(dir.path(), &plain, "gigsl-plain.toml", gigsl);
     let refused = unidex()
         .args(["vision", "--config"])
         .arg(&cfg)
@@ -447,26 +450,13 @@ fn unidex_train_on_tiny_vision_trains_the_teacher_and_the_student() {
 #[test]
 fn a_vision_run_killed_inside_gigsl_resumes_bit_identically() {
     let dir = tempfile::tempdir().unwrap();
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let teacher = dir.path().join("pipeline");
-    run_ok(
-        unidex()
-            .args(["train", "--config"])
-            .arg(root.join("assets/configs/tiny-pipeline.toml"))
-            .arg("--out")
-            .arg(&teacher),
-    );
+    let teacher = tiny_pipeline_teacher(dir.path());
     let ppo = "num_envs = 4\nrollout_steps = 8\nminibatches = 2\nepochs = 2\n";
     let extra = format!(
         "\n[finetune]\niterations = 2\n\n[finetune.ppo]\n{ppo}\n[gigsl]\ncycles = 1\n\
          distill_updates = 4\n\n[gigsl.specialist]\niterations = 40\n\n[gigsl.specialist.ppo]\n{ppo}"
     );
-    let cfg = dir.path().join("gigsl.toml");
-    std::fs::write(
-        &cfg,
-        std::fs::read_to_string(vision_config(dir.path(), &teacher)).unwrap() + &extra,
-    )
-    .unwrap();
+    let cfg = vision_config_plus(dir.path(), &teacher, "gigsl.toml", &extra);
     let full = run_vision(&cfg, &dir.path().join("full"));
     let killed = dir.path().join("killed");
     let child = unidex()

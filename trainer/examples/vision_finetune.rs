@@ -11,13 +11,12 @@ use std::path::Path;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use unidex_sim::objects::Split;
-use unidex_sim::observation::OBS_DIM;
-use unidex_sim::vision::PointCloud;
 use unidex_trainer::nn::load_checkpoint;
 use unidex_trainer::runner::EnvRunner;
 use unidex_trainer::train::{load_hand, with_threads, Progress, RunDir};
 use unidex_trainer::vision::{
-    finetune_vision, VisionActor, VisionCritic, VisionFinetuneConfig, VisionInput, VisionRunConfig,
+    finetune_vision, student_actions, VisionActor, VisionCritic, VisionFinetuneConfig,
+    VisionRunConfig,
 };
 
 struct Quiet;
@@ -80,21 +79,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .eval_set(Split::Train, &train, &source)
                 .map_err(|e| e.to_string())?;
             let mut r = EnvRunner::new(tcfg.eval_envs().min(set.tasks.len()), &tcfg.env, model);
-            let mut clouds: Vec<PointCloud> = Vec::new();
             let st = r
                 .evaluate_with(&set, &mut |envs, obs, _, actions| {
-                    envs.point_clouds(&cfg.render, &mut clouds);
-                    let inputs: Vec<VisionInput> = clouds
-                        .iter()
-                        .enumerate()
-                        .map(|(e, c)| {
-                            VisionInput::from_observation(
-                                &obs[e * OBS_DIM..(e + 1) * OBS_DIM],
-                                c.clone(),
-                            )
-                        })
-                        .collect();
-                    actions.copy_from_slice(&student.mean_action(&inputs, par));
+                    student_actions(&mut student, &cfg.render, envs, obs, actions, par);
                     Ok(())
                 })
                 .map_err(|e| e.to_string())?;

@@ -15,7 +15,7 @@ use faer::Par;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
+use unidex_sim::observation::ACTION_DIM;
 use unidex_sim::vision::{PointCloud, VisionConfig};
 
 use super::critic::VisionCritic;
@@ -381,14 +381,7 @@ impl VisionDagger {
                         // Labelled after the step, when the envs' tasks are known.
                         VisionTeacher::Specialists { .. } => vec![0.0; n * ACTION_DIM],
                     };
-                    let inputs: Vec<VisionInput> = (0..n)
-                        .map(|e| {
-                            VisionInput::from_observation(
-                                &obs[e * OBS_DIM..(e + 1) * OBS_DIM],
-                                clouds[e].clone(),
-                            )
-                        })
-                        .collect();
+                    let inputs = VisionInput::from_observations(obs, clouds.iter().cloned());
                     let robot: Vec<f32> = inputs
                         .iter()
                         .flat_map(|i| i.robot.iter().copied())
@@ -450,16 +443,7 @@ impl VisionDagger {
                     // A time-limit end is a truncation: bootstrap with the final state's value.
                     runner.envs().point_clouds(&self.vision, &mut clouds);
                     let obs = runner.observations();
-                    let inputs: Vec<VisionInput> = clouds
-                        .iter()
-                        .enumerate()
-                        .map(|(e, cl)| {
-                            VisionInput::from_observation(
-                                &obs[e * OBS_DIM..(e + 1) * OBS_DIM],
-                                cl.clone(),
-                            )
-                        })
-                        .collect();
+                    let inputs = VisionInput::from_observations(obs, clouds.iter().cloned());
                     let batch = student.batch(&inputs);
                     student.forward(&batch, par);
                     let v_final = c.value(student.joint(), par);

@@ -11,7 +11,7 @@
 use faer::Par;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
+use unidex_sim::observation::ACTION_DIM;
 use unidex_sim::vision::{PointCloud, VisionConfig};
 
 use super::critic::VisionCritic;
@@ -94,14 +94,7 @@ pub fn finetune_vision(
     let mut clouds: Vec<PointCloud> = Vec::new();
     let mut features = |envs: &unidex_sim::VecEnv, obs: &[f32]| -> Result<Tensor> {
         envs.point_clouds(render, &mut clouds);
-        let inputs: Vec<VisionInput> = clouds
-            .iter()
-            .enumerate()
-            .map(|(e, c)| {
-                VisionInput::from_observation(&obs[e * OBS_DIM..(e + 1) * OBS_DIM], c.clone())
-            })
-            .collect();
-        let batch = frozen.batch(&inputs);
+        let batch = frozen.batch(&VisionInput::from_observations(obs, clouds.iter().cloned()));
         Ok(frozen.joint_input(&batch, par).clone())
     };
     let mut lines = Vec::with_capacity(cfg.iterations);

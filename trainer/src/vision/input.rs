@@ -36,6 +36,18 @@ impl VisionInput {
             cloud,
         }
     }
+
+    /// One input per env from the envs' observation rows (`[n, OBS_DIM]`) and their rendered
+    /// clouds, in env order.
+    pub fn from_observations(
+        obs: &[f32],
+        clouds: impl IntoIterator<Item = PointCloud>,
+    ) -> Vec<Self> {
+        obs.chunks_exact(unidex_sim::observation::OBS_DIM)
+            .zip(clouds)
+            .map(|(o, c)| VisionInput::from_observation(o, c))
+            .collect()
+    }
 }
 
 /// How many points of each segment the three PointNets read (appendix B.2: separate PointNets for

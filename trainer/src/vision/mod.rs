@@ -34,5 +34,5 @@ pub use dagger::{
 pub use finetune::{finetune_vision, VisionFinetuneConfig};
 pub use gigsl::{teacher_assignment, vision_gigsl, VisionGeneralist, VisionGigslConfig};
 pub use input::{PointSetConfig, VisionBatch, VisionInput, POINT_CHANNELS, ROBOT_DIM};
-pub use run::{train_vision, VisionEval, VisionRunConfig};
+pub use run::{student_actions, train_vision, VisionEval, VisionRunConfig};
 pub use student::{VisionActor, VisionStudentConfig};

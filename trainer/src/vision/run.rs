@@ -29,7 +29,6 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use unidex_sim::objects::Split;
-use unidex_sim::observation::OBS_DIM;
 use unidex_sim::vision::{PointCloud, VisionConfig};
 
 use super::checkpoint::{restore_vision_checkpoint, save_vision_checkpoint, VisionProgress};
@@ -277,7 +276,7 @@ pub(crate) fn split_row(split: Split, st: &EpisodeStats) -> SplitResult {
 }
 
 /// The student's clipped mean action on R_t and the cloud rendered from every env.
-fn student_actions(
+pub fn student_actions(
     student: &mut VisionActor,
     render: &VisionConfig,
     envs: &unidex_sim::VecEnv,
@@ -287,11 +286,7 @@ fn student_actions(
 ) {
     let mut clouds: Vec<PointCloud> = Vec::new();
     envs.point_clouds(render, &mut clouds);
-    let inputs: Vec<VisionInput> = clouds
-        .into_iter()
-        .enumerate()
-        .map(|(e, c)| VisionInput::from_observation(&obs[e * OBS_DIM..(e + 1) * OBS_DIM], c))
-        .collect();
+    let inputs = VisionInput::from_observations(obs, clouds);
     actions.copy_from_slice(&student.mean_action(&inputs, par));
 }
 

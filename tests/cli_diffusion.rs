@@ -53,6 +53,23 @@ fn diffusion_run_evaluates_four_policies_and_resumes_bit_identically() {
             "{eval}"
         );
     }
+    // The exported int8 student parses and samples in the runtime.
+    let bytes = std::fs::read(a.join("student.udxd")).unwrap();
+    let blob = unidex_runtime::diffusion::DiffusionBlob::parse(&bytes).unwrap();
+    assert_eq!(blob.dims().steps, 4);
+    let mut scratch = Box::new(unidex_runtime::diffusion::DiffusionScratch::new());
+    let mut s = unidex_runtime::diffusion::DiffusionSampler::new(
+        blob,
+        unidex_runtime::VerifiedKernel::PORTABLE,
+        &mut scratch,
+        1,
+        unidex_runtime::diffusion::DEFAULT_UNIT_MACS,
+    );
+    s.push_observation(&vec![0.0; blob.dims().n_obs], true)
+        .unwrap();
+    s.begin().unwrap();
+    s.finish();
+    assert!(s.sequence().unwrap().iter().all(|a| a.abs() <= 1.0));
     // Every demonstration replays bit-exactly.
     let demo = a.join("demos/task-0000-00.mcap");
     let out = run_ok(unidex().arg("replay").arg(&demo));
@@ -111,6 +128,7 @@ fn diffusion_run_evaluates_four_policies_and_resumes_bit_identically() {
             "metrics.jsonl",
             "student.safetensors",
             "student_ema.safetensors",
+            "student.udxd",
             "bc.safetensors",
             "dagger.safetensors",
             "obs_norm.json",

@@ -22,6 +22,7 @@ mod clock;
 mod command;
 mod controller;
 mod crc32;
+pub mod diffusion;
 mod fault;
 mod fixed_point;
 mod inference;

@@ -129,3 +129,36 @@ fn ticking_never_allocates() {
     }
     assert!(total_ticks >= SMALL_TICKS, "{total_ticks} small ticks");
 }
+
+/// The diffusion sampler: observations pushed and samples run tick by tick (its share per tick of
+/// a 33-tick policy period), on every kernel, without one allocation.
+#[test]
+fn the_diffusion_sampler_never_allocates() {
+    use common::diffusion::{Student, SMALL};
+    use unidex_runtime::diffusion::{
+        DiffusionBlob, DiffusionSampler, DiffusionScratch, SamplerState, DEFAULT_UNIT_MACS,
+    };
+    let st = Student::random(SMALL, 61);
+    let bytes = st.blob();
+    let frames = st.frames(62);
+    for k in Kernel::ALL.into_iter().filter_map(|k| k.verify().ok()) {
+        let blob = DiffusionBlob::parse(&bytes).unwrap();
+        let mut scratch = Box::new(DiffusionScratch::new());
+        let mut s = DiffusionSampler::new(blob, k, &mut scratch, 3, DEFAULT_UNIT_MACS);
+        let share = s.units_per_tick(33);
+        let mut targets = [0.0f32; 24];
+        let (done, n) = count(|| {
+            let mut done = 0;
+            for sample in 0..4 {
+                let o = SMALL.n_obs;
+                s.push_observation(&frames[(sample % 2) * o..(sample % 2 + 1) * o], sample == 0)
+                    .unwrap();
+                s.begin().unwrap();
+                while s.advance(share) == SamplerState::Running {}
+                done += s.targets(&mut targets).unwrap() as usize;
+            }
+            done
+        });
+        assert_eq!((done, n), (4, 0), "{:?}", k.kernel());
+    }
+}

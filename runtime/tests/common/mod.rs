@@ -1,6 +1,8 @@
 //! Shared fixtures: a seeded RNG, random f32 policies exported to blobs, and hand limits.
 #![allow(dead_code, clippy::needless_range_loop)]
 
+pub mod diffusion;
+
 use unidex_runtime::blob::{write_blob, BlobSpec, LayerSpec, Layout};
 use unidex_runtime::{Activation, SafetyLimits, Workspace};
 

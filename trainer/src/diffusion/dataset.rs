@@ -185,10 +185,12 @@ impl ObsNormalizer {
         Self { mean, std }
     }
 
-    /// Normalises `obs` (any whole number of frames) in place, clipped to ±5.
+    /// Normalises `obs` (any whole number of frames of the normaliser's width) in place, clipped
+    /// to ±5.
     pub fn apply(&self, obs: &mut [f32]) {
+        let width = self.mean.len();
         for (i, v) in obs.iter_mut().enumerate() {
-            let j = i % OBS_DIM;
+            let j = i % width;
             *v = ((*v - self.mean[j]) / self.std[j]).clamp(-5.0, 5.0);
         }
     }

@@ -6,12 +6,14 @@
 //! - [`denoiser`]: the transformer noise predictor `ε_θ(A_k, k, O)` with causal action tokens.
 //! - [`policy`]: the ε-prediction loss, seeded sampling and the EMA of the weights.
 //! - [`dataset`]: demonstrations read back from MCAP logs and their `(T_o, T_p)` windows.
+//! - [`export`]: the student as the runtime's int8 diffusion blob.
 //! - [`dagger_baseline`]: the DAgger baseline (an MLP trained online with the teacher labelling).
 //! - [`run`]: `unidex diffusion`, demos → student (+ BC and DAgger baselines) → evaluation.
 
 pub mod dagger_baseline;
 pub mod dataset;
 pub mod denoiser;
+pub mod export;
 pub mod policy;
 pub mod run;
 pub mod schedule;
@@ -19,6 +21,7 @@ pub mod schedule;
 pub use dagger_baseline::DaggerBaselineConfig;
 pub use dataset::{read_demos, window, DemoEpisode, ObsNormalizer};
 pub use denoiser::{step_embedding, Denoiser, DenoiserConfig};
+pub use export::diffusion_blob;
 pub use policy::{ema_decay, ema_update, DiffusionPolicy};
 pub use run::{
     collect_demos, cosine_lr, train_diffusion, DemoConfig, DiffusionEval, DiffusionRunConfig,

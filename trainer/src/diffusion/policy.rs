@@ -73,15 +73,27 @@ impl DiffusionPolicy {
     /// (the initial sample row by row, then each step's `z` row by row), so the same seed gives the
     /// same bits for any thread count.
     pub fn sample(&mut self, obs: &Tensor, rng: &mut ChaCha8Rng, par: Par) -> Tensor {
+        self.sample_with_noise(obs, &mut |out| gaussian(rng, out), par)
+    }
+
+    /// [`DiffusionPolicy::sample`] with its `N(0, 1)` draws from `noise` (called with the whole
+    /// initial sample `[B, T_p·A]` first, then once per step `k > 0` for its `z`), e.g. the runtime's
+    /// `NoiseStream`, to compare this f32 student with the exported int8 one on the same noise.
+    pub fn sample_with_noise(
+        &mut self,
+        obs: &Tensor,
+        noise: &mut dyn FnMut(&mut [f32]),
+        par: Par,
+    ) -> Tensor {
         let b = obs.rows();
         let w = self.denoiser.config.horizon * self.denoiser.action_dim;
         let mut x = Tensor::zeros(b, w);
-        gaussian(rng, x.as_mut_slice());
+        noise(x.as_mut_slice());
         let mut z = Tensor::zeros(b, w);
         for k in (0..self.schedule.steps()).rev() {
             let eps = self.denoiser.forward(&x, obs, &vec![k; b], par).clone();
             if k > 0 {
-                gaussian(rng, z.as_mut_slice());
+                noise(z.as_mut_slice());
             }
             for r in 0..b {
                 self.schedule

@@ -9,6 +9,7 @@
 //! R/obs_norm.json                the observation normaliser fitted on the demos
 //! R/student.safetensors          the denoiser (live weights + AdamW state), every checkpoint_every
 //! R/student_ema.safetensors      its EMA weights (the evaluated student)
+//! R/student.udxd                 the EMA student as the runtime's int8 diffusion blob
 //! R/bc.safetensors               the BC baseline
 //! R/dagger.safetensors           the DAgger baseline (with `[dagger] enabled = true`)
 //! R/metrics.jsonl                one line per student checkpoint (mean ε loss since the last one)
@@ -788,6 +789,11 @@ fn train_inner(
         None
     };
     let model = load_hand(&tcfg)?;
+    let scaling = crate::export::action_scaling(&tcfg.env, &model).map(|s| s.to_vec());
+    write_atomic(
+        &out.join("student.udxd"),
+        &super::export::diffusion_blob(&student, &norm, &scaling)?,
+    )?;
     let mut dagger = if cfg.dagger.enabled {
         progress.message("training the DAgger baseline");
         let with_z = tdir.with_features(train_set.clone(), model.clone(), par)?;

@@ -63,7 +63,9 @@ enum Command {
     /// Run a policy in the grasping env and optionally record MCAP episodes.
     Rollout {
         /// Policy: `scripted` (privileged top-down grasp), an exported blob (`policy.udx`, run
-        /// through the runtime controller), or a run folder of `unidex train` (f32 checkpoint).
+        /// through the runtime controller), a diffusion student's blob (`R/student.udxd` of
+        /// `unidex diffusion`, sampled by the runtime's int8 sampler), or a run folder of `unidex
+        /// train` (f32 checkpoint).
         #[arg(long, default_value = "scripted")]
         policy: String,
         /// Number of episodes.

@@ -11,6 +11,7 @@ use unidex_sim::observation::GEOMETRY_DIM;
 use unidex_sim::scripted::ScriptedGrasp;
 use unidex_sim::task::{Task, TaskObject};
 use unidex_sim::EnvConfig;
+use unidex_trainer::diffusion::DiffusionRuntimePolicy;
 use unidex_trainer::geometry::PointCloudAe;
 use unidex_trainer::runtime_policy::{CheckpointPolicy, RuntimePolicy, WithGeometry};
 use unidex_trainer::train::{RunDir, TrainConfig};
@@ -32,6 +33,12 @@ impl LoadedPolicy {
     /// Loads `policy` (`scripted`, `X.udx` or a run folder); `config` overrides the env.
     pub fn load(policy: &str, config: Option<&Path>) -> Result<Self> {
         let is_run = policy != "scripted" && Path::new(policy).is_dir();
+        // A diffusion student's blob (`R/student.udxd`): it reads no geometry feature.
+        let diffusion = !is_run
+            && policy != "scripted"
+            && std::fs::read(policy)
+                .map(|b| unidex_trainer::diffusion::is_diffusion_blob(&b))
+                .unwrap_or(false);
         let blob_cfg = export_cmd::run_config_path(Path::new(policy));
         let run =
             if is_run {
@@ -51,6 +58,7 @@ impl LoadedPolicy {
         // A geometry-conditioned policy: its frozen encoder gives every episode's task its z
         // (from the run folder, or from the file `unidex export` wrote beside the blob).
         let encoder = match &run {
+            _ if diffusion => None,
             Some(c) if is_run => {
                 unidex_trainer::train::load_encoder(c, &RunDir::new(Path::new(policy)))
                     .with_context(|| {
@@ -89,7 +97,13 @@ impl LoadedPolicy {
             p => {
                 let bytes =
                     std::fs::read(p).with_context(|| format!("--policy {p}: reading the blob"))?;
-                Box::new(RuntimePolicy::new(bytes, p, env.control_hz)?)
+                if diffusion {
+                    // One sample per env step, spread over the ticks of a 1 kHz host's period.
+                    let ticks = (1000.0 / env.control_hz).round().max(1.0) as u32;
+                    Box::new(DiffusionRuntimePolicy::new(bytes, p, 0, ticks)?)
+                } else {
+                    Box::new(RuntimePolicy::new(bytes, p, env.control_hz)?)
+                }
             }
         };
         Ok(LoadedPolicy {

@@ -70,6 +70,36 @@ fn diffusion_run_evaluates_four_policies_and_resumes_bit_identically() {
     s.begin().unwrap();
     s.finish();
     assert!(s.sequence().unwrap().iter().all(|a| a.abs() <= 1.0));
+    // `unidex rollout` runs the exported student through the runtime's sampler in the teacher's
+    // env: the same seed gives the same episodes, and a recorded one replays bit-exactly.
+    let student = a.join("student.udxd");
+    let record = dir.path().join("roll").join("ep.mcap");
+    std::fs::create_dir_all(record.parent().unwrap()).unwrap();
+    let rollout = |record: Option<&std::path::Path>| {
+        let mut cmd = unidex();
+        cmd.args(["rollout", "--policy"]).arg(&student).args([
+            "--episodes",
+            "2",
+            "--categories",
+            "box",
+        ]);
+        if let Some(r) = record {
+            cmd.arg("--record").arg(r);
+        }
+        let text = run_ok(&mut cmd);
+        text.lines()
+            .map(|l| l.split(" -> ").next().unwrap().to_string())
+            .collect::<Vec<_>>()
+    };
+    let first = rollout(Some(&record));
+    assert!(first.iter().any(|l| l.starts_with("success ")), "{first:?}");
+    assert_eq!(first, rollout(None));
+    let out = run_ok(
+        unidex()
+            .arg("replay")
+            .arg(record.with_file_name("ep-000.mcap")),
+    );
+    assert!(out.contains("replayed bit-exactly"), "{out}");
     // Every demonstration replays bit-exactly.
     let demo = a.join("demos/task-0000-00.mcap");
     let out = run_ok(unidex().arg("replay").arg(&demo));

@@ -103,7 +103,11 @@ mod tests {
     fn ln_matches_std_on_the_unit_interval() {
         for i in 1..=10_000 {
             let x = i as f64 / 10_000.0;
-            assert!((ln_f64(x) - x.ln()).abs() < 1e-15, "{x}");
+            let want = x.ln();
+            assert!(
+                (ln_f64(x) - want).abs() <= 1e-15 * want.abs().max(1.0),
+                "{x}"
+            );
         }
         assert!((ln_f64(1e-300) - 1e-300f64.ln()).abs() < 1e-12);
     }

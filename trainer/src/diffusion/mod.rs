@@ -7,6 +7,7 @@
 //! - [`policy`]: the ε-prediction loss, seeded sampling and the EMA of the weights.
 //! - [`dataset`]: demonstrations read back from MCAP logs and their `(T_o, T_p)` windows.
 //! - [`export`]: the student as the runtime's int8 diffusion blob.
+//! - [`runtime_student`]: the exported student run by the runtime's sampler in rollouts.
 //! - [`dagger_baseline`]: the DAgger baseline (an MLP trained online with the teacher labelling).
 //! - [`run`]: `unidex diffusion`, demos → student (+ BC and DAgger baselines) → evaluation.
 
@@ -16,6 +17,7 @@ pub mod denoiser;
 pub mod export;
 pub mod policy;
 pub mod run;
+pub mod runtime_student;
 pub mod schedule;
 
 pub use dagger_baseline::DaggerBaselineConfig;
@@ -26,4 +28,5 @@ pub use policy::{ema_decay, ema_update, DiffusionPolicy};
 pub use run::{
     collect_demos, cosine_lr, train_diffusion, DemoConfig, DiffusionEval, DiffusionRunConfig,
 };
+pub use runtime_student::{is_diffusion_blob, DiffusionRuntimePolicy};
 pub use schedule::NoiseSchedule;

@@ -10,6 +10,7 @@
 //! R/student.safetensors          the denoiser (live weights + AdamW state), every checkpoint_every
 //! R/student_ema.safetensors      its EMA weights (the evaluated student)
 //! R/student.udxd                 the EMA student as the runtime's int8 diffusion blob
+//! R/student.run.toml             the teacher's config (its env), for `unidex rollout --policy`
 //! R/bc.safetensors               the BC baseline
 //! R/dagger.safetensors           the DAgger baseline (with `[dagger] enabled = true`)
 //! R/metrics.jsonl                one line per student checkpoint (mean ε loss since the last one)
@@ -794,6 +795,8 @@ fn train_inner(
         &out.join("student.udxd"),
         &super::export::diffusion_blob(&student, &norm, &scaling)?,
     )?;
+    // The teacher's config beside it: the env a rollout of the blob runs in.
+    write_atomic(&out.join("student.run.toml"), tcfg.to_toml().as_bytes())?;
     let mut dagger = if cfg.dagger.enabled {
         progress.message("training the DAgger baseline");
         let with_z = tdir.with_features(train_set.clone(), model.clone(), par)?;

@@ -1,0 +1,110 @@
+//! The exported diffusion student as a rollout policy: the runtime's int8 [`DiffusionSampler`]
+//! acting on every env step (`unidex rollout --policy R/student.udxd`).
+
+use unidex_runtime::diffusion::{
+    DiffusionBlob, DiffusionSampler, DiffusionScratch, SamplerState, DEFAULT_UNIT_MACS,
+    DIFFUSION_MAGIC,
+};
+use unidex_runtime::VerifiedKernel;
+use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
+use unidex_sim::rollout::Policy;
+use unidex_sim::GraspEnv;
+
+use crate::{Result, TrainError};
+
+/// Whether `bytes` start like a diffusion blob (`UDXDIFFN`), not an MLP policy blob.
+pub fn is_diffusion_blob(bytes: &[u8]) -> bool {
+    bytes.starts_with(&DIFFUSION_MAGIC)
+}
+
+/// The runtime's diffusion sampler driving the sim: at every env step the observation joins the
+/// `T_o`-frame history (repeated at an episode's start), one whole sample runs (its `K` passes in
+/// `ticks` calls of the tick share, as a 1 kHz host would spread them over a policy period), and the
+/// first action of the sequence is the env's action (`[−1, 1]`, the student's own output; T_a = 1).
+/// The noise is the sampler's seeded stream, one sample index per env step, so two rollouts with the
+/// same seed are bit-identical.
+pub struct DiffusionRuntimePolicy {
+    sampler: DiffusionSampler<'static, 'static>,
+    ticks: u32,
+    started: bool,
+    /// The most ticks one sample took (≤ `ticks`).
+    pub max_ticks_used: u32,
+}
+
+impl DiffusionRuntimePolicy {
+    /// Parses `bytes` (leaked for the life of the process, as the sampler borrows its blob and
+    /// scratch) for the grasping env, seeding the noise with `seed`; each sample is spread over
+    /// `ticks` calls (≥ 1).
+    pub fn new(bytes: Vec<u8>, source: &str, seed: u64, ticks: u32) -> Result<Self> {
+        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+        let blob = DiffusionBlob::parse(bytes).map_err(|e| TrainError::RunDir {
+            path: source.into(),
+            message: format!("not a valid diffusion blob: {e}"),
+        })?;
+        let d = blob.dims();
+        if d.n_obs != OBS_DIM || d.n_act != ACTION_DIM {
+            return Err(TrainError::RunDir {
+                path: source.into(),
+                message: format!(
+                    "the student maps {} observations to {} actions; the grasping env needs {OBS_DIM} → {ACTION_DIM}",
+                    d.n_obs, d.n_act
+                ),
+            });
+        }
+        let scratch: &'static mut DiffusionScratch = Box::leak(Box::new(DiffusionScratch::new()));
+        let sampler = DiffusionSampler::new(
+            blob,
+            VerifiedKernel::best(),
+            scratch,
+            seed,
+            DEFAULT_UNIT_MACS,
+        );
+        Ok(Self {
+            sampler,
+            ticks: ticks.max(1),
+            started: false,
+            max_ticks_used: 0,
+        })
+    }
+
+    /// Units of work per sample and per tick.
+    pub fn schedule(&self) -> (usize, usize) {
+        (
+            self.sampler.units_per_sample(),
+            self.sampler.units_per_tick(self.ticks),
+        )
+    }
+}
+
+impl Policy for DiffusionRuntimePolicy {
+    fn reset(&mut self, _env: &GraspEnv) {
+        self.started = true;
+    }
+
+    fn act(&mut self, _env: &GraspEnv, obs: &[f32; OBS_DIM], _t: usize) -> [f32; ACTION_DIM] {
+        // An observation the blob refuses (non-finite or out of its range) keeps the history; the
+        // sample then acts on the frames it has.
+        let _ = self.sampler.push_observation(obs, self.started);
+        self.started = false;
+        let mut a = [0.0f32; ACTION_DIM];
+        if self.sampler.begin().is_err() {
+            return a;
+        }
+        let share = self.sampler.units_per_tick(self.ticks);
+        let mut used = 0;
+        while self.sampler.advance(share) == SamplerState::Running {
+            used += 1;
+        }
+        self.max_ticks_used = self.max_ticks_used.max(used + 1);
+        if let Some(seq) = self.sampler.sequence() {
+            for (o, &v) in a.iter_mut().zip(seq) {
+                *o = v.clamp(-1.0, 1.0);
+            }
+        }
+        a
+    }
+
+    fn name(&self) -> String {
+        "runtime-diffusion-int8".into()
+    }
+}

@@ -45,7 +45,7 @@ fn diffusion_run_evaluates_four_policies_and_resumes_bit_identically() {
     let eval: serde_json::Value =
         serde_json::from_slice(&std::fs::read(a.join("eval.json")).unwrap()).unwrap();
     assert_eq!(eval["demos"].as_u64(), Some(12), "{eval}"); // 6 tasks × 2 kept
-    for who in ["diffusion", "bc", "dagger", "teacher"] {
+    for who in ["diffusion", "diffusion_runtime", "bc", "dagger", "teacher"] {
         let rows = eval[who].as_array().unwrap();
         assert_eq!(rows.len(), 3, "{who}: {eval}");
         assert!(

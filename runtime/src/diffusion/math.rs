@@ -5,7 +5,6 @@
 //! Only IEEE-754 adds, multiplies, divides, `sqrtss` and bit operations, in a fixed order: the same
 //! bits on every platform and kernel.
 
-use crate::fixed_point::round_saturate;
 use crate::softmath::sqrt_f32;
 
 const LOG2E: f32 = core::f32::consts::LOG2_E;
@@ -95,7 +94,8 @@ pub(crate) fn layer_norm(x: &[f32], gamma_beta: &[u8], eps: f32, out: &mut [f32]
     }
 }
 
-/// Symmetric int8 quantisation of one token: `q_i = round(x_i · 127 / m)` with `m = max|x_i|`,
+/// Symmetric int8 quantisation of one token: `q_i = round(x_i · 127 / m)` (to nearest, ties to even)
+/// with `m = max|x_i|`,
 /// zero-padding `q` after `x.len()`; returns the scale `s = m / 127` (0 for an all-zero token,
 /// whose `q` is all zero).
 pub(crate) fn quantise_token(x: &[f32], q: &mut [i8]) -> f32 {
@@ -114,7 +114,9 @@ pub(crate) fn quantise_token(x: &[f32], q: &mut [i8]) -> f32 {
     }
     let inv = 127.0 / m;
     for (qi, &v) in q.iter_mut().zip(x) {
-        *qi = round_saturate(v * inv, 127) as i8;
+        // |v·inv| ≤ 127 (m is the largest |v|, and the product rounds to at most 127), so adding
+        // and removing 1.5·2^23 rounds it to the nearest integer, ties to even, exactly.
+        *qi = ((v * inv + ROUNDER) - ROUNDER) as i8;
     }
     q[x.len()..].fill(0);
     m / 127.0
@@ -178,7 +180,11 @@ mod tests {
         let mut q = [9i8; 8];
         let s = quantise_token(&x, &mut q);
         assert_eq!(s, 1.0 / 127.0);
+        // 0.5 · 127 = 63.5 rounds to the even 64, 0.25 · 127 = 31.75 to 32.
         assert_eq!(q, [64, -127, 32, 0, 0, 0, 0, 0]);
+        let mut q = [0i8; 3];
+        quantise_token(&[2.5 / 127.0, 3.5 / 127.0, -1.0], &mut q[..3]);
+        assert_eq!(q, [2, 4, -127]);
         let mut q = [9i8; 4];
         assert_eq!(quantise_token(&[0.0; 4], &mut q), 0.0);
         assert_eq!(q, [0; 4]);

@@ -27,6 +27,7 @@ use faer::Par;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use unidex_runtime::diffusion::DiffusionScratch;
 use unidex_sim::env::GraspEnv;
 use unidex_sim::objects::Split;
 use unidex_sim::observation::{layout, ACTION_DIM, GEOMETRY_DIM, OBS_DIM};
@@ -152,6 +153,10 @@ pub struct DiffusionRunConfig {
     /// The DAgger baseline (off by default).
     #[serde(default)]
     pub dagger: DaggerBaselineConfig,
+    /// Also evaluate the exported int8 blob (`R/student.udxd`) through the runtime's sampler on the
+    /// same episodes (the `diffusion_runtime` rows). Default true.
+    #[serde(default = "yes")]
+    pub eval_runtime: bool,
 }
 
 fn one() -> u64 {
@@ -331,6 +336,10 @@ pub struct DiffusionEval {
     /// The DAgger baseline (empty when disabled).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub dagger: Vec<SplitResult>,
+    /// The exported int8 student sampled by the runtime (`unidex_runtime::diffusion`), same
+    /// episodes, its own seeded noise (empty when `eval_runtime` is off).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub diffusion_runtime: Vec<SplitResult>,
     /// The state teacher (mean action), same episodes.
     pub teacher: Vec<SplitResult>,
 }
@@ -791,10 +800,8 @@ fn train_inner(
     };
     let model = load_hand(&tcfg)?;
     let scaling = crate::export::action_scaling(&tcfg.env, &model).map(|s| s.to_vec());
-    write_atomic(
-        &out.join("student.udxd"),
-        &super::export::diffusion_blob(&student, &norm, &scaling)?,
-    )?;
+    let student_blob = super::export::diffusion_blob(&student, &norm, &scaling)?;
+    write_atomic(&out.join("student.udxd"), &student_blob)?;
     // The teacher's config beside it: the env a rollout of the blob runs in.
     write_atomic(&out.join("student.run.toml"), tcfg.to_toml().as_bytes())?;
     let mut dagger = if cfg.dagger.enabled {
@@ -824,6 +831,7 @@ fn train_inner(
         diffusion: Vec::new(),
         bc: Vec::new(),
         dagger: Vec::new(),
+        diffusion_runtime: Vec::new(),
         teacher: Vec::new(),
     };
     for (si, split) in EVAL_SPLITS.into_iter().enumerate() {
@@ -840,6 +848,20 @@ fn train_inner(
             Ok(())
         })?;
         eval.diffusion.push(split_row(split, &st));
+        if cfg.eval_runtime {
+            let blob = unidex_runtime::diffusion::DiffusionBlob::parse(&student_blob)
+                .map_err(|e| TrainError::InvalidNetwork(format!("the exported student: {e}")))?;
+            let seed = step_rng(cfg.seed, 0xE7A1_0511, si).random::<u64>();
+            let mut scratch: Vec<Box<DiffusionScratch>> = (0..n.min(set.tasks.len()))
+                .map(|_| Box::default())
+                .collect();
+            let mut actor = super::runtime_student::RuntimeStudents::new(blob, &mut scratch, seed);
+            let st = r.evaluate_with(&set, &mut |_, obs, started, actions| {
+                actor.act(obs, started, actions);
+                Ok(())
+            })?;
+            eval.diffusion_runtime.push(split_row(split, &st));
+        }
         if let Some(bc) = bc.as_mut() {
             let st = r.evaluate_with(&set, &mut |_, obs, _, actions| {
                 mlp_actions(bc, &norm, obs, actions, par);
@@ -875,6 +897,12 @@ fn train_inner(
     );
     if !eval.bc.is_empty() {
         md.push_str(&format!("\n## BC baseline\n\n{}", eval_markdown(&eval.bc)));
+    }
+    if !eval.diffusion_runtime.is_empty() {
+        md.push_str(&format!(
+            "\n## Diffusion student through the runtime (int8 `student.udxd`, its own seeded noise)\n\n{}",
+            eval_markdown(&eval.diffusion_runtime)
+        ));
     }
     if !eval.dagger.is_empty() {
         md.push_str(&format!(

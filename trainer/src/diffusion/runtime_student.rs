@@ -108,3 +108,53 @@ impl Policy for DiffusionRuntimePolicy {
         "runtime-diffusion-int8".into()
     }
 }
+
+/// One runtime sampler per env of a batched evaluation (`EnvRunner::evaluate_with`): each env's
+/// student keeps its own history and noise stream (`seed` mixed with the env index), and a whole
+/// sample runs per env step; the envs' samples run in parallel on the current rayon pool.
+pub struct RuntimeStudents<'b, 's> {
+    samplers: Vec<DiffusionSampler<'b, 's>>,
+}
+
+impl<'b, 's> RuntimeStudents<'b, 's> {
+    /// One sampler of `blob` per element of `scratch` (one per env).
+    pub fn new(
+        blob: DiffusionBlob<'b>,
+        scratch: &'s mut [Box<DiffusionScratch>],
+        seed: u64,
+    ) -> Self {
+        let samplers = scratch
+            .iter_mut()
+            .enumerate()
+            .map(|(e, s)| {
+                let env_seed = seed ^ (e as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                DiffusionSampler::new(blob, VerifiedKernel::best(), s, env_seed, DEFAULT_UNIT_MACS)
+            })
+            .collect();
+        Self { samplers }
+    }
+
+    /// Writes every env's action (its sample's first action) into `actions` (`envs × 24`) for the
+    /// raw observations `obs` (`envs × OBS_DIM`); `started[e]` marks an episode's first step. An
+    /// observation the blob refuses gives a zero action.
+    pub fn act(&mut self, obs: &[f32], started: &[bool], actions: &mut [f32]) {
+        use rayon::prelude::*;
+        self.samplers
+            .par_iter_mut()
+            .zip(actions.par_chunks_mut(ACTION_DIM))
+            .enumerate()
+            .for_each(|(e, (s, a))| {
+                a.fill(0.0);
+                let o = &obs[e * OBS_DIM..(e + 1) * OBS_DIM];
+                if s.push_observation(o, started[e]).is_err() || s.begin().is_err() {
+                    return;
+                }
+                s.finish();
+                if let Some(seq) = s.sequence() {
+                    for (o, &v) in a.iter_mut().zip(seq) {
+                        *o = v.clamp(-1.0, 1.0);
+                    }
+                }
+            });
+    }
+}

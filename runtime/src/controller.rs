@@ -131,6 +131,8 @@ pub struct Controller<'b, const N: usize, const MAX_W: usize> {
     hold_target: [f32; N],
     ticks: u64,
     policy_steps: u64,
+    external: bool,
+    pending: Option<[f32; N]>,
     #[cfg(feature = "arm")]
     wrist: Option<crate::arm_safety::WristWorkspace>,
 }
@@ -175,6 +177,8 @@ impl<'b, const N: usize, const MAX_W: usize> Controller<'b, N, MAX_W> {
             hold_target: limits.safe_position,
             ticks: 0,
             policy_steps: 0,
+            external: false,
+            pending: None,
             #[cfg(feature = "arm")]
             wrist: None,
         }
@@ -229,8 +233,47 @@ impl<'b, const N: usize, const MAX_W: usize> Controller<'b, N, MAX_W> {
             return Err((e, blob));
         }
         self.have_input = false;
+        self.external = false;
+        self.pending = None;
         self.mode = Mode::Inactive;
         Ok(())
+    }
+
+    /// Drives the controller from a policy it does not run itself — the diffusion sampler
+    /// ([`crate::diffusion::DiffusionHost`]), whose work spans a policy period — instead of a
+    /// loaded blob (which is unloaded): the targets handed to [`Self::submit_targets`] become the
+    /// next segment's end at the start of a policy period, interpolated and passed through the
+    /// safety layer on every tick exactly like a blob's output. Observations are then checked for
+    /// shape by the host's policy, for finiteness and timestamps here.
+    ///
+    /// # Errors
+    /// The safety limits are invalid.
+    pub fn use_external_policy(&mut self) -> Result<(), LoadError> {
+        self.blob = None;
+        self.update_bounds()?;
+        self.external = true;
+        self.pending = None;
+        self.have_input = false;
+        self.mode = Mode::Inactive;
+        Ok(())
+    }
+
+    /// Hands the external policy's next targets (rad or m, one per joint) to the controller; they
+    /// are used at the start of the next policy period (a later call before then replaces them).
+    /// Returns `false` and ignores them when no external policy is attached or a target is not
+    /// finite.
+    pub fn submit_targets(&mut self, targets: &[f32; N]) -> bool {
+        if !self.external || !targets.iter().all(|t| t.is_finite()) {
+            return false;
+        }
+        self.pending = Some(*targets);
+        true
+    }
+
+    /// Latches `fault` as the controller's own checks do (for a host-side component that validates
+    /// what the controller cannot, e.g. an observation outside the external policy's range).
+    pub fn report_fault(&mut self, fault: Fault) {
+        self.latch(fault);
     }
 
     /// The loaded policy, if any.
@@ -489,7 +532,7 @@ impl<'b, const N: usize, const MAX_W: usize> Controller<'b, N, MAX_W> {
             self.latch(Fault::StaleObservation);
         }
 
-        let policy_ok = self.blob.is_some() && self.fault.is_none();
+        let policy_ok = (self.blob.is_some() || self.external) && self.fault.is_none();
         match self.mode {
             Mode::Policy if !policy_ok => self.enter(if self.fault.is_some() {
                 Mode::Hold
@@ -565,7 +608,15 @@ impl<'b, const N: usize, const MAX_W: usize> Controller<'b, N, MAX_W> {
     fn policy_tick(&mut self) -> bool {
         let k = self.config.policy_period_ticks.max(1);
         let mut ran = false;
-        if self.phase == 0 && self.have_input {
+        if self.phase == 0 && self.external {
+            if let Some(target) = self.pending.take() {
+                self.seg_start = self.desired;
+                self.seg_end = target;
+                self.seg_step = 0;
+                self.policy_steps += 1;
+                ran = true;
+            }
+        } else if self.phase == 0 && self.have_input {
             if let Some(blob) = &self.blob {
                 if self.scratch.run(blob, self.kernel, &mut self.q15).is_ok() {
                     let mut target = [0f32; N];

@@ -1,28 +1,32 @@
 //! Proves the runtime never allocates: a counting global allocator sees zero allocations on the
-//! ticking thread across 10^5 ticks (small policy, every kernel) and 2,000 paper-size ticks.
+//! ticking thread across 10^5 ticks (small policy, every kernel) and 2,000 paper-size ticks, and
+//! none in the diffusion sampler and its 1 kHz host (every kernel).
 #![allow(clippy::needless_range_loop)] // index-parallel numeric loops
 mod common;
 
 use common::{hand_limits, Policy, Rng, N_ACT, PAPER_DIMS, SMALL_DIMS};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use unidex_runtime::{Controller, ControllerConfig, Instant, Kernel, Observation, PolicyBlob};
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
+// Per thread, so tests running side by side do not see each other's allocations.
 thread_local! {
     static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn bump() {
+    if COUNTING.with(|c| c.get()) {
+        ALLOCATIONS.with(|a| a.set(a.get() + 1));
+    }
 }
 
 // SAFETY: forwards to the system allocator; the counter is a side effect only.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        bump();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -31,9 +35,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        bump();
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -43,11 +45,11 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = ALLOCATIONS.with(|a| a.get());
     COUNTING.with(|c| c.set(true));
     let r = f();
     COUNTING.with(|c| c.set(false));
-    (r, ALLOCATIONS.load(Ordering::Relaxed) - before)
+    (r, ALLOCATIONS.with(|a| a.get()) - before)
 }
 
 fn run<const W: usize>(bytes: &[u8], policy: &Policy, kernel: Kernel, ticks: usize) -> usize {
@@ -160,5 +162,50 @@ fn the_diffusion_sampler_never_allocates() {
             done
         });
         assert_eq!((done, n), (4, 0), "{:?}", k.kernel());
+    }
+}
+
+/// The diffusion student inside the 1 kHz loop: 2,000 host ticks (sampler share, controller,
+/// safety layer) with a new observation every 17 ticks, on every kernel, without one allocation.
+#[test]
+fn the_diffusion_host_never_allocates() {
+    use common::diffusion::{Student, SMALL};
+    use unidex_runtime::diffusion::{
+        DiffusionBlob, DiffusionHost, DiffusionSampler, DiffusionScratch, DEFAULT_UNIT_MACS,
+    };
+    let st = Student::random(SMALL, 63);
+    let bytes = st.blob();
+    let frames = st.frames(64);
+    for k in Kernel::ALL.into_iter().filter_map(|k| k.verify().ok()) {
+        let blob = DiffusionBlob::parse(&bytes).unwrap();
+        let mut scratch = Box::new(DiffusionScratch::new());
+        let sampler = DiffusionSampler::new(blob, k, &mut scratch, 3, DEFAULT_UNIT_MACS);
+        let controller =
+            Controller::<N_ACT, 64>::new(ControllerConfig::new(1000, 60), hand_limits());
+        let mut host = Box::new(DiffusionHost::new(controller, sampler).unwrap());
+        let o = SMALL.n_obs;
+        let (samples, n) = count(|| {
+            let mut stamp = Instant::from_nanos(0);
+            for t in 0..2000u64 {
+                let now = Instant::from_nanos(t * 1_000_000);
+                if t % 17 == 0 {
+                    stamp = now;
+                }
+                let f = (t / 17) as usize % 2;
+                let cmd = host.tick(
+                    now,
+                    &Observation {
+                        stamp,
+                        values: &frames[f * o..(f + 1) * o],
+                        joint_position: &[],
+                        joint_velocity: &[],
+                    },
+                );
+                std::hint::black_box(cmd);
+            }
+            host.samples()
+        });
+        assert_eq!(n, 0, "{:?}", k.kernel());
+        assert!(samples > 100, "{samples}");
     }
 }

@@ -14,7 +14,9 @@
 //! - [`NoiseStream`]: seeded `N(0, 1)` draws (SplitMix64 and Marsaglia's polar method).
 //! - [`DiffusionSampler`]: the reverse process, unit by unit; [`reference_sample`]: the same
 //!   arithmetic written plainly, the bit-exact reference of the tests.
+//! - [`DiffusionHost`]: the sampler inside the 1 kHz [`Controller`](crate::Controller) loop.
 
+mod host;
 pub mod layout;
 mod math;
 mod noise;
@@ -23,6 +25,7 @@ mod reference;
 mod sampler;
 mod writer;
 
+pub use host::DiffusionHost;
 pub use layout::{DenseLayout, DiffusionDims, DiffusionLayout};
 pub use math::{elu, exp_f32, expm1_f32};
 pub use noise::NoiseStream;

@@ -1,7 +1,8 @@
 //! The diffusion student in the runtime (issue 16): one whole int8 sample (K denoiser passes and
 //! reverse steps, batch 1) against the trainer's f32 sampler of the same student in the same run,
-//! and the 1 kHz tick share: the sampler's units per tick for a sample spread over one policy
-//! period, timed tick by tick (p50 / p99 / p99.9 / max). Two sizes: the trainer's CPU default
+//! and the 1 kHz host tick (`DiffusionHost`: the sampler's share of a sample spread over one policy
+//! period, then the controller and its safety layer), timed tick by tick (p50 / p99 / p99.9 / max)
+//! for a policy at 60 Hz (17 ticks) and 30 Hz (33 ticks). Two sizes: the trainer's CPU default
 //! (width 256, 4 blocks) and the size of the measured students (width 128, 2 blocks); T_o 2,
 //! T_p 4, 273 observations, 24 actions, K 10. Random weights (the cost does not depend on them).
 //! `cargo bench --bench diffusion_sampler`.
@@ -9,11 +10,14 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use unidex_runtime::diffusion::{
-    DiffusionBlob, DiffusionSampler, DiffusionScratch, SamplerState, DEFAULT_UNIT_MACS,
+    DiffusionBlob, DiffusionHost, DiffusionSampler, DiffusionScratch, DEFAULT_UNIT_MACS,
 };
-use unidex_runtime::VerifiedKernel;
+use unidex_runtime::{
+    Controller, ControllerConfig, Instant as TickInstant, Observation, SafetyLimits,
+    VerifiedKernel,
+};
 use unidex_trainer::diffusion::{
     diffusion_blob, Denoiser, DenoiserConfig, DiffusionPolicy, NoiseSchedule, ObsNormalizer,
 };
@@ -55,25 +59,38 @@ fn frame(i: usize) -> Vec<f32> {
         .collect()
 }
 
-/// Ticks of `share` units, one sample per `period` ticks, over `samples` samples: the time of each
-/// tick that ran sampler work (µs), sorted.
-fn tick_times(s: &mut DiffusionSampler<'_, '_>, period: u32, samples: usize) -> Vec<f64> {
-    let share = s.units_per_tick(period);
-    let mut times = Vec::with_capacity(samples * period as usize);
-    for i in 0..samples {
-        s.push_observation(&frame(i), i == 0).unwrap();
-        s.begin().unwrap();
-        let mut ticks = 0;
-        while s.state() == SamplerState::Running {
-            let t = Instant::now();
-            std::hint::black_box(s.advance(share));
-            times.push(t.elapsed().as_secs_f64() * 1e6);
-            ticks += 1;
+/// Host ticks (`DiffusionHost`: the sampler's share, then the controller's observation checks,
+/// interpolation and safety layer) at 1 kHz with a new observation every `period` ticks, for
+/// `ticks` ticks: each tick's time (µs), sorted, and the samples finished.
+fn host_ticks(blob: DiffusionBlob<'_>, period: u32, ticks: u64) -> (Vec<f64>, u64, usize) {
+    let mut scratch = Box::new(DiffusionScratch::new());
+    let sampler =
+        DiffusionSampler::new(blob, VerifiedKernel::best(), &mut scratch, 3, DEFAULT_UNIT_MACS);
+    let limits = SafetyLimits::new([-1.0; ACT], [1.0; ACT], [20.0; ACT], [2000.0; ACT]);
+    let controller = Controller::<ACT, 64>::new(ControllerConfig::new(1000, 1000 / period), limits);
+    let mut host = Box::new(DiffusionHost::new(controller, sampler).unwrap());
+    let share = host.share();
+    let mut times = Vec::with_capacity(ticks as usize);
+    let mut stamp = TickInstant::from_nanos(0);
+    let mut obs = frame(0);
+    for t in 0..ticks {
+        let now = TickInstant::from_nanos(t * 1_000_000);
+        if t % period as u64 == 0 {
+            stamp = now;
+            obs = frame(t as usize);
         }
-        assert!(ticks <= period, "{ticks} ticks for a {period}-tick period");
+        let o = Observation {
+            stamp,
+            values: &obs,
+            joint_position: &[],
+            joint_velocity: &[],
+        };
+        let start = std::time::Instant::now();
+        std::hint::black_box(host.tick(now, &o));
+        times.push(start.elapsed().as_secs_f64() * 1e6);
     }
     times.sort_by(f64::total_cmp);
-    times
+    (times, host.samples(), share)
 }
 
 fn bench(c: &mut Criterion) {
@@ -104,14 +121,13 @@ fn bench(c: &mut Criterion) {
             b.iter(|| std::hint::black_box(policy.sample(&x, &mut rng, Par::Seq)))
         });
         g.finish();
-        for period in [16u32, 33] {
-            let t = tick_times(&mut s, period, 60);
+        let units = s.units_per_sample();
+        for period in [17u32, 33] {
+            let (t, samples, share) = host_ticks(blob, period, 4000);
             let q = |p: f64| t[((t.len() - 1) as f64 * p) as usize];
             println!(
-                "tick share {name} ({:?}), {} units per sample, {} per tick over {period} ticks: p50 {:.1} µs, p99 {:.1}, p99.9 {:.1}, max {:.1} ({} ticks)",
+                "host tick {name} ({:?}), {units} units per sample, {share} per tick, a sample every {period} ticks: p50 {:.1} µs, p99 {:.1}, p99.9 {:.1}, max {:.1} ({} ticks, {samples} samples)",
                 kernel.kernel(),
-                s.units_per_sample(),
-                s.units_per_tick(period),
                 q(0.5),
                 q(0.99),
                 q(0.999),

@@ -99,14 +99,8 @@ pub(crate) fn layer_norm(x: &[f32], gamma_beta: &[u8], eps: f32, out: &mut [f32]
 /// zero-padding `q` after `x.len()`; returns the scale `s = m / 127` (0 for an all-zero token,
 /// whose `q` is all zero).
 pub(crate) fn quantise_token(x: &[f32], q: &mut [i8]) -> f32 {
-    let mut m = 0.0f32;
-    for &v in x {
-        let a = v.abs();
-        if a > m {
-            m = a;
-        }
-    }
-    if m.is_nan() || m == 0.0 || m == f32::INFINITY {
+    let m = x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    if !(m > 0.0 && m < f32::INFINITY) {
         // NaN and infinity cannot arise from a validated blob and observation (every value is
         // finite and bounded); an all-zero token quantises to zero.
         q.fill(0);
@@ -116,7 +110,7 @@ pub(crate) fn quantise_token(x: &[f32], q: &mut [i8]) -> f32 {
     for (qi, &v) in q.iter_mut().zip(x) {
         // |v·inv| ≤ 127 (m is the largest |v|, and the product rounds to at most 127), so adding
         // and removing 1.5·2^23 rounds it to the nearest integer, ties to even, exactly.
-        *qi = ((v * inv + ROUNDER) - ROUNDER) as i8;
+        *qi = ((v * inv + ROUNDER) - ROUNDER) as i32 as i8;
     }
     q[x.len()..].fill(0);
     m / 127.0

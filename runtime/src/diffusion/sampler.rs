@@ -297,6 +297,7 @@ fn store_rows(
         ..
     } = s;
     let xs = xs[t];
+    let (acc, w_scale, w_bias) = (&acc[..r], &w_scale[..r], &w_bias[..r]);
     let y = |i: usize| dequantise(acc[i], xs, w_scale[i], w_bias[i]);
     match op {
         Op::ObsEmbed => {

@@ -264,7 +264,7 @@ mod tests {
             q(0.999)
         );
         println!("int8 vs f32 student, same noise: max |Δa| {worst:.4}, mean {mean:.5}");
-        // Measured: mean 0.0101, p99 0.100, max 0.285 (half the values equal: both at the ±1
+        // Measured: mean 0.0099, p99 0.095, max 0.285 (half the values equal: both at the ±1
         // clip); with the attention mask removed from the int8 side, mean 0.19 and p99 1.4.
         assert!(
             mean < 0.02 && q(0.99) < 0.15,

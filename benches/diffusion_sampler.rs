@@ -15,8 +15,7 @@ use unidex_runtime::diffusion::{
     DiffusionBlob, DiffusionHost, DiffusionSampler, DiffusionScratch, DEFAULT_UNIT_MACS,
 };
 use unidex_runtime::{
-    Controller, ControllerConfig, Instant as TickInstant, Observation, SafetyLimits,
-    VerifiedKernel,
+    Controller, ControllerConfig, Instant as TickInstant, Observation, SafetyLimits, VerifiedKernel,
 };
 use unidex_trainer::diffusion::{
     diffusion_blob, Denoiser, DenoiserConfig, DiffusionPolicy, NoiseSchedule, ObsNormalizer,
@@ -64,8 +63,13 @@ fn frame(i: usize) -> Vec<f32> {
 /// `ticks` ticks: each tick's time (µs), sorted, and the samples finished.
 fn host_ticks(blob: DiffusionBlob<'_>, period: u32, ticks: u64) -> (Vec<f64>, u64, usize) {
     let mut scratch = Box::new(DiffusionScratch::new());
-    let sampler =
-        DiffusionSampler::new(blob, VerifiedKernel::best(), &mut scratch, 3, DEFAULT_UNIT_MACS);
+    let sampler = DiffusionSampler::new(
+        blob,
+        VerifiedKernel::best(),
+        &mut scratch,
+        3,
+        DEFAULT_UNIT_MACS,
+    );
     let limits = SafetyLimits::new([-1.0; ACT], [1.0; ACT], [20.0; ACT], [2000.0; ACT]);
     let controller = Controller::<ACT, 64>::new(ControllerConfig::new(1000, 1000 / period), limits);
     let mut host = Box::new(DiffusionHost::new(controller, sampler).unwrap());

@@ -100,6 +100,19 @@ fn diffusion_run_evaluates_four_policies_and_resumes_bit_identically() {
             .arg(record.with_file_name("ep-000.mcap")),
     );
     assert!(out.contains("replayed bit-exactly"), "{out}");
+    // In the 1 kHz software-in-the-loop host the sampler spreads over the ticks of each policy
+    // period and every command passes the safety layer.
+    let sil = run_ok(
+        unidex()
+            .args(["sil", "--policy"])
+            .arg(&student)
+            .args(["--episodes", "1"]),
+    );
+    assert!(
+        sil.contains("every command inside the limits: yes"),
+        "{sil}"
+    );
+    assert!(!sil.contains("policy on 0 "), "{sil}");
     // Every demonstration replays bit-exactly.
     let demo = a.join("demos/task-0000-00.mcap");
     let out = run_ok(unidex().arg("replay").arg(&demo));

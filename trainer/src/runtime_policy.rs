@@ -70,6 +70,25 @@ pub fn blob_controller(
         (lo[j], hi[j]) = blob.joint_limits(j);
         (scale[j], offset[j]) = blob.action_scaling(j);
     }
+    let mut controller = wide_controller(lo, hi, control_hz, tick_hz);
+    controller
+        .load_policy(blob)
+        .map_err(|(e, _)| TrainError::RunDir {
+            path: source.into(),
+            message: format!("the runtime refused the policy: {e:?}"),
+        })?;
+    Ok((controller, scale, offset))
+}
+
+/// A controller for joint ranges `[lo, hi]` at `tick_hz` with the policy at `control_hz`, with rate
+/// limits wide enough to pass any in-range target within one policy period (speed
+/// `2 · range · control_hz`, acceleration `4 · range · control_hz · tick_hz`); no policy loaded.
+pub fn wide_controller(
+    lo: [f32; ACTION_DIM],
+    hi: [f32; ACTION_DIM],
+    control_hz: f32,
+    tick_hz: u32,
+) -> Box<Controller<'static, ACTION_DIM, MAX_WIDTH>> {
     let hz = control_hz.round().max(1.0) as u32;
     let tick_hz = tick_hz.max(hz);
     let (mut vel, mut acc) = ([0.0f32; ACTION_DIM], [0.0f32; ACTION_DIM]);
@@ -81,14 +100,7 @@ pub fn blob_controller(
         acc[j] = 4.0 * range * (hz * tick_hz) as f32;
     }
     let limits = SafetyLimits::new(lo, hi, vel, acc);
-    let mut controller = Box::new(Controller::new(ControllerConfig::new(tick_hz, hz), limits));
-    controller
-        .load_policy(blob)
-        .map_err(|(e, _)| TrainError::RunDir {
-            path: source.into(),
-            message: format!("the runtime refused the policy: {e:?}"),
-        })?;
-    Ok((controller, scale, offset))
+    Box::new(Controller::new(ControllerConfig::new(tick_hz, hz), limits))
 }
 
 /// The controller's start pose for `env` just after a reset: the env's initial action mapped to

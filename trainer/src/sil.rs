@@ -14,6 +14,7 @@
 //! actions as `unidex rollout --policy blob.udx`, which ticks once per env step.
 
 use serde_json::json;
+use unidex_runtime::diffusion::DiffusionHost;
 use unidex_runtime::{Command, Controller, Fault, Instant, Observation};
 use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
 use unidex_sim::rollout::{Policy, Telemetry};
@@ -157,7 +158,7 @@ pub struct SilStats {
 
 /// The runtime controller at 1 kHz as the policy of an env ([`Policy`]): see the module docs.
 pub struct SilPolicy {
-    controller: Box<Controller<'static, ACTION_DIM, MAX_WIDTH>>,
+    controller: Loop,
     scale: [f32; ACTION_DIM],
     offset: [f32; ACTION_DIM],
     tick_ns: u64,
@@ -189,6 +190,43 @@ pub struct SilPolicy {
     policy_hz: u32,
 }
 
+/// What ticks at 1 kHz: the controller running an MLP blob, or the diffusion student's host (its
+/// sampler spread over the policy period, the same controller after it).
+enum Loop {
+    Blob(Box<Controller<'static, ACTION_DIM, MAX_WIDTH>>),
+    Diffusion(Box<DiffusionHost<'static, 'static, ACTION_DIM, MAX_WIDTH>>),
+}
+
+impl Loop {
+    fn config(&self) -> &unidex_runtime::ControllerConfig {
+        match self {
+            Loop::Blob(c) => c.config(),
+            Loop::Diffusion(h) => h.controller().config(),
+        }
+    }
+
+    fn controller(&self) -> &Controller<'static, ACTION_DIM, MAX_WIDTH> {
+        match self {
+            Loop::Blob(c) => c,
+            Loop::Diffusion(h) => h.controller(),
+        }
+    }
+
+    fn controller_mut(&mut self) -> &mut Controller<'static, ACTION_DIM, MAX_WIDTH> {
+        match self {
+            Loop::Blob(c) => c,
+            Loop::Diffusion(h) => h.controller_mut(),
+        }
+    }
+
+    fn tick(&mut self, now: Instant, obs: &Observation<'_>) -> Command<ACTION_DIM> {
+        match self {
+            Loop::Blob(c) => c.tick(now, obs),
+            Loop::Diffusion(h) => h.tick(now, obs),
+        }
+    }
+}
+
 fn mode_index(mode: unidex_runtime::Mode) -> usize {
     match mode {
         unidex_runtime::Mode::Policy => 0,
@@ -207,7 +245,19 @@ impl SilPolicy {
         control_hz: f32,
         faults: Vec<SilFault>,
     ) -> Result<Self> {
-        let (controller, scale, offset) = blob_controller(bytes, source, control_hz, SIL_TICK_HZ)?;
+        let (controller, scale, offset) = if crate::diffusion::is_diffusion_blob(&bytes) {
+            let (host, scale, offset) = crate::diffusion::runtime_student::diffusion_host(
+                bytes,
+                source,
+                control_hz,
+                SIL_TICK_HZ,
+                0,
+            )?;
+            (Loop::Diffusion(host), scale, offset)
+        } else {
+            let (c, scale, offset) = blob_controller(bytes, source, control_hz, SIL_TICK_HZ)?;
+            (Loop::Blob(c), scale, offset)
+        };
         let cfg = *controller.config();
         if cfg.policy_period_ticks < 2 {
             return Err(TrainError::RunDir {
@@ -246,13 +296,21 @@ impl SilPolicy {
     /// bytes given to [`SilPolicy::new`]). This process keeps its own controller only for the
     /// limits it checks every command against. Returns the kernel the C host runs.
     pub fn through_c_host(&mut self, exe: &std::path::Path, blob: &[u8]) -> Result<u32> {
+        if matches!(self.controller, Loop::Diffusion(_)) {
+            return Err(TrainError::RunDir {
+                path: exe.to_path_buf(),
+                message:
+                    "the C host runs MLP policy blobs; a diffusion student runs in process only"
+                        .into(),
+            });
+        }
         let cfg = *self.controller.config();
         let b = crate::sil_bridge::Bridge::start(
             exe,
             SIL_TICK_HZ,
             self.policy_hz,
             &cfg,
-            self.controller.limits(),
+            self.controller.controller().limits(),
             blob,
         )?;
         let kernel = b.kernel;
@@ -275,7 +333,7 @@ impl SilPolicy {
     fn fault(&self) -> Option<Fault> {
         match &self.bridge {
             Some(b) => b.fault(),
-            None => self.controller.fault(),
+            None => self.controller.controller().fault(),
         }
     }
 
@@ -283,7 +341,7 @@ impl SilPolicy {
         let r = match &mut self.bridge {
             Some(b) => b.clear_fault(),
             None => {
-                self.controller.clear_fault();
+                self.controller.controller_mut().clear_fault();
                 Ok(())
             }
         };
@@ -330,8 +388,8 @@ impl SilPolicy {
     }
 
     fn check(&mut self, cmd: &Command<ACTION_DIM>) {
-        let (lo, hi) = self.controller.position_bounds();
-        let vmax = self.controller.limits().velocity_max;
+        let (lo, hi) = self.controller.controller().position_bounds();
+        let vmax = self.controller.controller().limits().velocity_max;
         for j in 0..ACTION_DIM {
             let p = cmd.position[j];
             let out = (lo[j] - p).max(p - hi[j]).max(0.0);
@@ -361,8 +419,12 @@ impl Policy for SilPolicy {
             }
             // The limits were validated when the controller was built, so this cannot fail.
             None => {
+                if let Loop::Diffusion(h) = &mut self.controller {
+                    h.new_episode();
+                }
                 let _ = self
                     .controller
+                    .controller_mut()
                     .start(Instant::from_nanos(self.now_ns), &pose);
             }
         }

@@ -2,8 +2,8 @@
 //! acting on every env step (`unidex rollout --policy R/student.udxd`).
 
 use unidex_runtime::diffusion::{
-    DiffusionBlob, DiffusionSampler, DiffusionScratch, SamplerState, DEFAULT_UNIT_MACS,
-    DIFFUSION_MAGIC,
+    DiffusionBlob, DiffusionHost, DiffusionSampler, DiffusionScratch, SamplerState,
+    DEFAULT_UNIT_MACS, DIFFUSION_MAGIC,
 };
 use unidex_runtime::VerifiedKernel;
 use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
@@ -157,4 +157,36 @@ impl<'b, 's> RuntimeStudents<'b, 's> {
                 }
             });
     }
+}
+
+/// The exported student in the 1 kHz loop, for the software-in-the-loop host: a [`DiffusionHost`]
+/// over a controller with the blob's joint ranges ([`crate::runtime_policy::wide_controller`]),
+/// ticking at `tick_hz` with a sample per policy period of an env at `control_hz`, its noise
+/// seeded by `seed`; with the blob's action scaling (`scale`, `offset`: command = offset +
+/// scale · action). `bytes` and the scratch are leaked for the life of the process.
+#[allow(clippy::type_complexity)]
+pub fn diffusion_host(
+    bytes: Vec<u8>,
+    source: &str,
+    control_hz: f32,
+    tick_hz: u32,
+    seed: u64,
+) -> Result<(
+    Box<DiffusionHost<'static, 'static, ACTION_DIM, { crate::runtime_policy::MAX_WIDTH }>>,
+    [f32; ACTION_DIM],
+    [f32; ACTION_DIM],
+)> {
+    let probe = DiffusionRuntimePolicy::new(bytes, source, seed, 1)?;
+    let blob = *probe.sampler.blob();
+    let (mut lo, mut hi) = ([0.0f32; ACTION_DIM], [0.0f32; ACTION_DIM]);
+    let (mut scale, mut offset) = ([0.0f32; ACTION_DIM], [0.0f32; ACTION_DIM]);
+    for j in 0..ACTION_DIM {
+        (scale[j], offset[j], lo[j], hi[j]) = blob.act_channel(j);
+    }
+    let controller = crate::runtime_policy::wide_controller(lo, hi, control_hz, tick_hz);
+    let host = DiffusionHost::new(*controller, probe.sampler).map_err(|e| TrainError::RunDir {
+        path: source.into(),
+        message: format!("the runtime refused the student: {e:?}"),
+    })?;
+    Ok((Box::new(host), scale, offset))
 }

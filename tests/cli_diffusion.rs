@@ -53,6 +53,36 @@ fn diffusion_run_evaluates_four_policies_and_resumes_bit_identically() {
             "{eval}"
         );
     }
+    // The golden vectors: the runtime reproduces every int8 sample bit for bit.
+    let golden: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(a.join("student.golden.json")).unwrap()).unwrap();
+    let cases = golden["cases"].as_array().unwrap();
+    assert!(!cases.is_empty());
+    {
+        let bytes = std::fs::read(a.join("student.udxd")).unwrap();
+        let blob = unidex_runtime::diffusion::DiffusionBlob::parse(&bytes).unwrap();
+        let mut scratch = Box::new(unidex_runtime::diffusion::DiffusionScratch::new());
+        for c in cases {
+            let floats = |k: &str| -> Vec<f32> {
+                c[k].as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|v| v.as_f64().unwrap() as f32)
+                    .collect()
+            };
+            let mut got = vec![0.0f32; floats("int8").len()];
+            unidex_runtime::diffusion::reference_sample(
+                &blob,
+                &floats("frames"),
+                golden["seed"].as_u64().unwrap(),
+                c["index"].as_u64().unwrap(),
+                &mut scratch,
+                &mut got,
+            )
+            .unwrap();
+            assert_eq!(got, floats("int8"));
+        }
+    }
     // The exported int8 student parses and samples in the runtime.
     let bytes = std::fs::read(a.join("student.udxd")).unwrap();
     let blob = unidex_runtime::diffusion::DiffusionBlob::parse(&bytes).unwrap();

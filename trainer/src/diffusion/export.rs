@@ -3,8 +3,10 @@
 //! [`unidex_runtime::diffusion::write_diffusion_blob`].
 
 use faer::Par;
+use serde::{Deserialize, Serialize};
 use unidex_runtime::diffusion::{
-    write_diffusion_blob, BlockSpec, DenseSpec, DiffusionDims, DiffusionLayout, DiffusionSpec,
+    reference_sample, write_diffusion_blob, BlockSpec, DenseSpec, DiffusionBlob, DiffusionDims,
+    DiffusionLayout, DiffusionScratch, DiffusionSpec, NoiseStream,
 };
 
 use super::dataset::ObsNormalizer;
@@ -158,6 +160,80 @@ pub fn diffusion_blob(
     Ok(out)
 }
 
+/// Golden vectors of a diffusion blob: for each case, the raw observation frames, the runtime's
+/// int8 sample ([`unidex_runtime::diffusion::reference_sample`] with the noise of
+/// `NoiseStream::for_sample(seed, index)`) and the trainer's f32 sample on the same noise. A host
+/// checks its build of the runtime against `int8` bit for bit; `f32` shows what quantisation costs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DiffusionGolden {
+    /// The sampler seed of every case.
+    pub seed: u64,
+    /// The cases.
+    pub cases: Vec<GoldenSample>,
+    /// Largest `|int8 − f32|` over every case's sequence.
+    pub max_abs_diff: f32,
+    /// Mean `|int8 − f32|`.
+    pub mean_abs_diff: f32,
+}
+
+/// One case of [`DiffusionGolden`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GoldenSample {
+    /// The sample index (its noise stream).
+    pub index: u64,
+    /// Raw observation frames, oldest first (`T_o · O`).
+    pub frames: Vec<f32>,
+    /// The int8 sequence (`T_p · A`).
+    pub int8: Vec<f32>,
+    /// The f32 sequence on the same noise.
+    pub f32: Vec<f32>,
+}
+
+/// The golden vectors of `blob` (exported from `policy` with `norm`) for the raw frame sets `frames`
+/// (each `T_o · O`), sample `i` using index `i`.
+pub fn diffusion_golden(
+    policy: &mut DiffusionPolicy,
+    norm: &ObsNormalizer,
+    blob: &[u8],
+    frames: &[Vec<f32>],
+    seed: u64,
+) -> Result<DiffusionGolden> {
+    let blob = DiffusionBlob::parse(blob)
+        .map_err(|e| TrainError::InvalidNetwork(format!("diffusion golden vectors: {e}")))?;
+    let d = blob.dims();
+    let mut scratch = Box::new(DiffusionScratch::new());
+    let (mut worst, mut sum, mut n) = (0.0f32, 0.0f64, 0usize);
+    let mut cases = Vec::with_capacity(frames.len());
+    for (i, f) in frames.iter().enumerate() {
+        let index = i as u64;
+        let mut int8 = vec![0.0f32; d.horizon * d.n_act];
+        reference_sample(&blob, f, seed, index, &mut scratch, &mut int8).map_err(|e| {
+            TrainError::InvalidNetwork(format!("diffusion golden vectors: case {i}: {e:?}"))
+        })?;
+        let mut x = Tensor::from_vec(1, f.len(), f.clone());
+        norm.apply(x.as_mut_slice());
+        let mut noise = NoiseStream::for_sample(seed, index);
+        let want = policy.sample_with_noise(&x, &mut |out| noise.fill(out), Par::Seq);
+        for (a, b) in int8.iter().zip(want.as_slice()) {
+            worst = worst.max((a - b).abs());
+            sum += (a - b).abs() as f64;
+            n += 1;
+        }
+        cases.push(GoldenSample {
+            index,
+            frames: f.clone(),
+            int8,
+            f32: want.into_vec(),
+        });
+    }
+    Ok(DiffusionGolden {
+        seed,
+        cases,
+        max_abs_diff: worst,
+        mean_abs_diff: (sum / n.max(1) as f64) as f32,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -165,10 +241,7 @@ mod tests {
     use crate::nn::{Init, Parameters};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
-    use unidex_runtime::diffusion::{
-        DiffusionBlob, DiffusionSampler, DiffusionScratch, NoiseStream, SamplerState,
-        DEFAULT_UNIT_MACS,
-    };
+    use unidex_runtime::diffusion::{DiffusionSampler, SamplerState, DEFAULT_UNIT_MACS};
     use unidex_runtime::VerifiedKernel;
 
     /// A random student with a full-gain head and random biases and norms (so `ε̂` is not ≈ 0 and

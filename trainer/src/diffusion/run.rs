@@ -11,6 +11,7 @@
 //! R/student_ema.safetensors      its EMA weights (the evaluated student)
 //! R/student.udxd                 the EMA student as the runtime's int8 diffusion blob
 //! R/student.run.toml             the teacher's config (its env), for `unidex rollout --policy`
+//! R/student.golden.json          golden vectors: frames → the int8 sample (bit-exact) and the f32 one
 //! R/bc.safetensors               the BC baseline
 //! R/dagger.safetensors           the DAgger baseline (with `[dagger] enabled = true`)
 //! R/metrics.jsonl                one line per student checkpoint (mean ε loss since the last one)
@@ -802,6 +803,29 @@ fn train_inner(
     let scaling = crate::export::action_scaling(&tcfg.env, &model).map(|s| s.to_vec());
     let student_blob = super::export::diffusion_blob(&student, &norm, &scaling)?;
     write_atomic(&out.join("student.udxd"), &student_blob)?;
+    // Golden vectors: 8 windows' frames spread over the demos.
+    let to = cfg.denoiser.obs_frames;
+    let all = windows_of(&demos);
+    let frames: Vec<Vec<f32>> = all
+        .iter()
+        .step_by((all.len() / 8).max(1))
+        .take(8)
+        .map(|&(e, t)| {
+            let ep = &demos[e];
+            (0..to)
+                .flat_map(|f| {
+                    let s = (t + f + 1).saturating_sub(to);
+                    ep.obs[s * OBS_DIM..(s + 1) * OBS_DIM].to_vec()
+                })
+                .collect()
+        })
+        .collect();
+    let golden =
+        super::export::diffusion_golden(&mut student, &norm, &student_blob, &frames, cfg.seed)?;
+    write_atomic(
+        &out.join("student.golden.json"),
+        &serde_json::to_vec_pretty(&golden).expect("golden vectors serialise"),
+    )?;
     // The teacher's config beside it: the env a rollout of the blob runs in.
     write_atomic(&out.join("student.run.toml"), tcfg.to_toml().as_bytes())?;
     let mut dagger = if cfg.dagger.enabled {

@@ -124,6 +124,14 @@ pub fn train(config: Option<&Path>, out: &Path, resume: bool, executor: Executor
     // A vision config (`teacher` / `teacher_config`): the vision student's run, which resumes on
     // its own (same config, same folder).
     let vision_cfg = config.map_or_else(|| out.join("config.toml"), Path::to_path_buf);
+    // A diffusion config (`teacher` with `[denoiser]` / `[demos]`): `unidex diffusion`'s run,
+    // which resumes on its own too.
+    if (config.is_some() || resume) && crate::vision_cmd::is_diffusion_config(&vision_cfg) {
+        if executor != Executor::Local {
+            anyhow::bail!("--executor slurm runs pipeline stages; a diffusion run runs locally");
+        }
+        return crate::diffusion_cmd::diffusion(&vision_cfg, out);
+    }
     if (config.is_some() || resume) && crate::vision_cmd::is_vision_config(&vision_cfg) {
         if executor != Executor::Local {
             anyhow::bail!("--executor slurm runs pipeline stages; a vision run runs locally");

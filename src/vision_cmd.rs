@@ -56,11 +56,30 @@ pub fn vision(config: &Path, out: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Whether the TOML file at `path` is a vision config (it names a `teacher` or a
-/// `teacher_config` at the top level, which no `unidex train` config has).
-pub fn is_vision_config(path: &Path) -> bool {
+/// The top-level keys of the TOML file at `path` (`None` when it cannot be read or parsed).
+fn top_level(path: &Path) -> Option<toml::Table> {
     std::fs::read_to_string(path)
         .ok()
         .and_then(|t| t.parse::<toml::Table>().ok())
-        .is_some_and(|t| t.contains_key("teacher") || t.contains_key("teacher_config"))
+}
+
+/// Whether the TOML file at `path` is a diffusion config of `unidex diffusion` (a `teacher` with a
+/// `[denoiser]`, `[demos]` or `diffusion_steps`, which neither a vision nor a `unidex train`
+/// config has).
+pub fn is_diffusion_config(path: &Path) -> bool {
+    top_level(path).is_some_and(|t| {
+        t.contains_key("teacher")
+            && ["denoiser", "demos", "diffusion_steps"]
+                .iter()
+                .any(|k| t.contains_key(*k))
+    })
+}
+
+/// Whether the TOML file at `path` is a vision config (it names a `teacher` or a
+/// `teacher_config` at the top level, which no `unidex train` config has, and is not a diffusion
+/// config).
+pub fn is_vision_config(path: &Path) -> bool {
+    !is_diffusion_config(path)
+        && top_level(path)
+            .is_some_and(|t| t.contains_key("teacher") || t.contains_key("teacher_config"))
 }

@@ -211,6 +211,25 @@ fn diffusion_run_evaluates_four_policies_and_resumes_bit_identically() {
 }
 
 #[test]
+fn unidex_train_on_a_diffusion_config_runs_the_diffusion_student() {
+    let dir = tempfile::tempdir().unwrap();
+    let teacher = tiny_teacher(dir.path());
+    let cfg = diffusion_config(dir.path(), &teacher, 20);
+    let out = dir.path().join("d");
+    run_ok(
+        unidex()
+            .args(["train", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out),
+    );
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(eval["diffusion"].as_array().unwrap().len(), 3, "{eval}");
+    assert!(out.join("student.udxd").exists());
+}
+
+#[test]
 fn demos_command_writes_replayable_logs_and_refuses_a_finished_set() {
     let dir = tempfile::tempdir().unwrap();
     let teacher = tiny_teacher(dir.path());

@@ -169,24 +169,26 @@ fn attention(s: &mut DiffusionScratch, d: DiffusionDims) {
     let dh = w / heads;
     let cond = 1 + d.obs_frames;
     let scale = 1.0 / sqrt_f32(dh as f32);
+    let [q, k, v] = &s.qkv;
     for hd in 0..heads {
         let c0 = hd * dh;
         for i in 0..t {
             let n = if i < cond { cond } else { i + 1 };
+            let qi = &q[i * w + c0..i * w + c0 + dh];
             for j in 0..n {
-                let mut dot = 0.0f32;
-                for c in c0..c0 + dh {
-                    dot += s.qkv[0][i * w + c] * s.qkv[1][j * w + c];
-                }
+                let kj = &k[j * w + c0..j * w + c0 + dh];
+                let dot = qi.iter().zip(kj).fold(0.0f32, |a, (x, y)| a + x * y);
                 s.scores[j] = dot * scale;
             }
             softmax(&mut s.scores[..n]);
-            for c in c0..c0 + dh {
-                let mut acc = 0.0f32;
-                for j in 0..n {
-                    acc += s.scores[j] * s.qkv[2][j * w + c];
+            // out[c] = Σ_j p_j v_j[c], summed in j order for every c.
+            let out = &mut s.tmp[i * w + c0..i * w + c0 + dh];
+            out.fill(0.0);
+            for j in 0..n {
+                let p = s.scores[j];
+                for (o, x) in out.iter_mut().zip(&v[j * w + c0..j * w + c0 + dh]) {
+                    *o += p * x;
                 }
-                s.tmp[i * w + c] = acc;
             }
         }
     }

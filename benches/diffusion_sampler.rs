@@ -61,7 +61,7 @@ fn frame(i: usize) -> Vec<f32> {
 /// Host ticks (`DiffusionHost`: the sampler's share, then the controller's observation checks,
 /// interpolation and safety layer) at 1 kHz with a new observation every `period` ticks, for
 /// `ticks` ticks: each tick's time (µs), sorted, and the samples finished.
-fn host_ticks(blob: DiffusionBlob<'_>, period: u32, ticks: u64) -> (Vec<f64>, u64, usize) {
+fn host_ticks(blob: DiffusionBlob<'_>, period: u32, ticks: u64) -> (Vec<f64>, u64, u64) {
     let mut scratch = Box::new(DiffusionScratch::new());
     let sampler = DiffusionSampler::new(
         blob,
@@ -130,7 +130,7 @@ fn bench(c: &mut Criterion) {
             let (t, samples, share) = host_ticks(blob, period, 4000);
             let q = |p: f64| t[((t.len() - 1) as f64 * p) as usize];
             println!(
-                "host tick {name} ({:?}), {units} units per sample, {share} per tick, a sample every {period} ticks: p50 {:.1} µs, p99 {:.1}, p99.9 {:.1}, max {:.1} ({} ticks, {samples} samples)",
+                "host tick {name} ({:?}), {units} units per sample, work {share} per tick, a sample every {period} ticks: p50 {:.1} µs, p99 {:.1}, p99.9 {:.1}, max {:.1} ({} ticks, {samples} samples)",
                 kernel.kernel(),
                 q(0.5),
                 q(0.99),

@@ -68,7 +68,7 @@ fn run(
             "{} samples",
             host.samples()
         );
-        assert!(host.share() * 16 >= host.sampler().units_per_sample());
+        assert!(host.share() * 16 >= host.sampler().work_per_sample());
     }
     out
 }

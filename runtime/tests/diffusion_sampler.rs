@@ -113,6 +113,44 @@ fn a_sample_finishes_in_the_ticks_it_was_given_and_each_tick_does_its_share() {
 }
 
 #[test]
+fn a_work_budget_per_tick_finishes_in_its_ticks_with_the_same_bits() {
+    let st = Student::random(SMALL, 22);
+    let bytes = st.blob();
+    let blob = DiffusionBlob::parse(&bytes).unwrap();
+    let frames = st.frames(6);
+    let mut want = vec![0.0f32; SMALL.horizon * SMALL.n_act];
+    reference_sample(
+        &blob,
+        &frames,
+        8,
+        0,
+        &mut Box::new(DiffusionScratch::new()),
+        &mut want,
+    )
+    .unwrap();
+    for kernel in available() {
+        let mut scratch = Box::new(DiffusionScratch::new());
+        let mut s = DiffusionSampler::new(blob, kernel, &mut scratch, 8, 4096);
+        for ticks in [1u32, 16, 32] {
+            let budget = s.work_per_tick(ticks);
+            assert!(budget * ticks as u64 >= s.work_per_sample());
+            s = DiffusionSampler::new(blob, kernel, &mut scratch, 8, 4096);
+            for (f, frame) in frames.chunks(SMALL.n_obs).enumerate() {
+                s.push_observation(frame, f == 0).unwrap();
+            }
+            s.begin().unwrap();
+            let mut calls = 0;
+            while s.state() == SamplerState::Running {
+                s.advance_work(budget);
+                calls += 1;
+            }
+            assert!(calls <= ticks, "{calls} calls for {ticks} ticks");
+            assert_eq!(s.sequence().unwrap(), &want[..], "{:?}", kernel.kernel());
+        }
+    }
+}
+
+#[test]
 fn the_same_seed_and_index_give_the_same_bits_and_others_do_not() {
     let st = Student::random(SMALL, 31);
     let bytes = st.blob();

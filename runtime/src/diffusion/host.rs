@@ -7,16 +7,16 @@ use crate::{Command, Controller, Fault, Instant, LoadError, Observation};
 /// A [`Controller`] driven by a [`DiffusionSampler`].
 ///
 /// On each tick: a fresh observation (a new stamp) joins the sampler's history and, when no sample
-/// is running, starts one; the running sample advances by its share, `⌈units / (k − 1)⌉` units for a
-/// policy period of `k` ticks (so a sample started on any tick ends within the period, one tick
-/// spare); a finished sample's first-action targets go to [`Controller::submit_targets`]; then the
+/// is running, starts one; the running sample advances by its share of the modelled work,
+/// `⌈work / (k − 1)⌉` for a policy period of `k` ticks ([`DiffusionSampler::advance_work`], so a
+/// sample started on any tick ends within the period, one tick spare); a finished sample's first-action targets go to [`Controller::submit_targets`]; then the
 /// controller ticks (observation checks, watchdog, interpolation, safety layer). An observation the
 /// sampler refuses latches the matching [`Fault`]. The first targets reach the command one to two
 /// periods after their observation (the sample's period, then the controller's next segment).
 pub struct DiffusionHost<'b, 's, const N: usize, const MAX_W: usize> {
     controller: Controller<'b, N, MAX_W>,
     sampler: DiffusionSampler<'b, 's>,
-    share: usize,
+    share: u64,
     last_stamp: Option<Instant>,
     episode_start: bool,
     samples: u64,
@@ -41,7 +41,7 @@ impl<'b, 's, const N: usize, const MAX_W: usize> DiffusionHost<'b, 's, N, MAX_W>
         }
         controller.use_external_policy()?;
         let k = controller.config().policy_period_ticks.max(2);
-        let share = sampler.units_per_tick(k - 1);
+        let share = sampler.work_per_tick(k - 1);
         Ok(Self {
             controller,
             sampler,
@@ -69,9 +69,9 @@ impl<'b, 's, const N: usize, const MAX_W: usize> DiffusionHost<'b, 's, N, MAX_W>
         &self.sampler
     }
 
-    /// Units of sampler work per tick.
+    /// Modelled sampler work per tick ([`DiffusionSampler::work_per_tick`]).
     #[must_use]
-    pub fn share(&self) -> usize {
+    pub fn share(&self) -> u64 {
         self.share
     }
 
@@ -110,7 +110,7 @@ impl<'b, 's, const N: usize, const MAX_W: usize> DiffusionHost<'b, 's, N, MAX_W>
             }
         }
         if self.sampler.state() == SamplerState::Running
-            && self.sampler.advance(self.share) == SamplerState::Done
+            && self.sampler.advance_work(self.share) == SamplerState::Done
         {
             let mut t = [0.0f32; N];
             if self.sampler.targets(&mut t) == Ok(true) {

@@ -375,12 +375,51 @@ pub(crate) fn normalise_frames(blob: &DiffusionBlob<'_>, s: &mut DiffusionScratc
     }
 }
 
-/// Rows per unit of each op of a pass, and the number of units.
+/// Rows per unit of each op of a pass, the number of units, and the work model of
+/// [`DiffusionSampler::advance_work`].
 #[derive(Clone, Copy, Debug)]
 struct Plan {
     rows: [usize; 3 + 6 * super::MAX_BLOCKS],
     chunks: [usize; 3 + 6 * super::MAX_BLOCKS],
     units: usize,
+    /// Work of each op's preparation (and, for the head, the reverse step), in [`work`] units.
+    prepare: [u64; 3 + 6 * super::MAX_BLOCKS],
+    /// Work of a whole sample.
+    total_work: u64,
+}
+
+/// The work model of a unit, in multiply-add equivalents: one int8 multiply-add of the products
+/// is 1; one dequantised, stored output 76; one quantised input value 56; one LayerNorm value 75;
+/// one attention score-and-sum term (a token pair times a head's width) 100; one reverse-step value
+/// 200. The weights are this project's AVX2 measurements (perf on the width-128 student,
+/// `docs/benchmarks.md`); they only shape the fixed schedule, never the arithmetic.
+mod work {
+    pub const OUT: u64 = 76;
+    pub const QUANT: u64 = 56;
+    pub const LN: u64 = 75;
+    pub const ATTN: u64 = 100;
+    pub const REVERSE: u64 = 200;
+}
+
+/// Work of the preparation of op `j` (what [`prepare`] does before its first unit).
+fn prepare_work(d: DiffusionDims, op: Op) -> u64 {
+    let (t, w) = (d.tokens() as u64, d.width as u64);
+    match op {
+        Op::ObsEmbed => work::QUANT * (d.obs_frames * d.n_obs) as u64,
+        Op::ActEmbed => work::QUANT * (d.horizon * d.n_act) as u64 + (1 + d.obs_frames as u64) * w,
+        Op::Block(_, 0) | Op::Block(_, 4) => (work::LN + work::QUANT) * t * w,
+        Op::Block(_, 1) | Op::Block(_, 2) => 0,
+        Op::Block(_, 3) => {
+            let cond = 1 + d.obs_frames as u64;
+            let pairs = cond * cond + (cond + 1..=t).sum::<u64>();
+            work::ATTN * pairs * w + work::QUANT * t * w
+        }
+        Op::Block(_, _) => work::QUANT * t * d.hidden as u64,
+        Op::Head => {
+            (work::LN + work::QUANT) * d.horizon as u64 * w
+                + work::REVERSE * (d.horizon * d.n_act) as u64
+        }
+    }
 }
 
 fn plan(blob: &DiffusionBlob<'_>, unit_macs: usize) -> Plan {
@@ -389,6 +428,8 @@ fn plan(blob: &DiffusionBlob<'_>, unit_macs: usize) -> Plan {
         rows: [0; 3 + 6 * super::MAX_BLOCKS],
         chunks: [0; 3 + 6 * super::MAX_BLOCKS],
         units: 0,
+        prepare: [0; 3 + 6 * super::MAX_BLOCKS],
+        total_work: 0,
     };
     let mut per_pass = 0;
     for j in 0..ops_per_pass(d.blocks) {
@@ -404,6 +445,20 @@ fn plan(blob: &DiffusionBlob<'_>, unit_macs: usize) -> Plan {
         }
     }
     p.units = p.chunks[0] + d.steps * per_pass;
+    let mut pass_work = 0;
+    for j in 0..ops_per_pass(d.blocks) {
+        let op = op_at(j, d.blocks);
+        p.prepare[j] = prepare_work(d, op);
+        let (dense, _, tokens) = op_shape(blob, op);
+        let op_work =
+            p.prepare[j] + ((dense.n_in as u64 + work::OUT) * tokens as u64) * dense.n_out as u64;
+        if j == 0 {
+            p.total_work += op_work;
+        } else {
+            pass_work += op_work;
+        }
+    }
+    p.total_work += d.steps as u64 * pass_work;
     p
 }
 
@@ -470,6 +525,49 @@ impl<'b, 's> DiffusionSampler<'b, 's> {
     #[must_use]
     pub fn units_per_tick(&self, ticks: u32) -> usize {
         self.plan.units.div_ceil(ticks.max(1) as usize)
+    }
+
+    /// Work of one sample in the model of [`Self::advance_work`] (multiply-add equivalents).
+    #[must_use]
+    pub fn work_per_sample(&self) -> u64 {
+        self.plan.total_work
+    }
+
+    /// Work per tick that finishes a sample in `ticks` ticks with [`Self::advance_work`]
+    /// (`⌈work / ticks⌉`, `ticks ≥ 1`).
+    #[must_use]
+    pub fn work_per_tick(&self, ticks: u32) -> u64 {
+        self.plan.total_work.div_ceil(ticks.max(1) as u64)
+    }
+
+    /// Runs units of the current sample until their modelled work reaches `budget` (at least one
+    /// unit; a unit's work is its multiply-adds, its outputs, and the preparation it starts with);
+    /// returns the state after them. Every call but a sample's last does at least `budget`, so
+    /// `budget = work_per_tick(n)` finishes a sample within `n` calls, and each does at most
+    /// `budget` plus one unit: the work is spread more evenly over the ticks than by a count of
+    /// units, whose work differs (a layer's first unit prepares its input).
+    pub fn advance_work(&mut self, budget: u64) -> SamplerState {
+        let mut done = 0u64;
+        while self.state == SamplerState::Running && (done == 0 || done < budget) {
+            done += self.next_unit_work();
+            self.run_unit();
+        }
+        self.state
+    }
+
+    /// Modelled work of the unit [`Self::run_unit`] runs next.
+    fn next_unit_work(&self) -> u64 {
+        let d = self.blob.dims();
+        let op = op_at(self.op, d.blocks);
+        let (dense, _, tokens) = op_shape(&self.blob, op);
+        let rows = self.plan.rows[self.op];
+        let o0 = self.chunk * rows;
+        let r = (o0 + rows).min(dense.n_out) - o0;
+        let mut w = (dense.n_in as u64 + work::OUT) * (tokens * r) as u64;
+        if self.chunk == 0 {
+            w += self.plan.prepare[self.op];
+        }
+        w
     }
 
     /// Where the sampler stands.

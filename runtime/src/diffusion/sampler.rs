@@ -1,14 +1,16 @@
-//! The DDPM reverse process in the runtime, cut into units of equal work.
+//! The DDPM reverse process in the runtime, cut into units of work.
 //!
 //! A sample is `K` denoiser passes (UniDexFPM eq. 9, Ho et al. 2020 eqs. 6-7): per pass the action
 //! tokens are embedded, the `L` pre-norm blocks run over all `1 + T_o + T_p` tokens, the head
 //! predicts `ε̂`, and the reverse step moves `x_k` to `x_{k−1}`. Each dense layer is split by output
 //! rows into chunks of about `unit_macs` multiply-adds (whole row groups of 8); one chunk is one
-//! *unit*. [`DiffusionSampler::advance`] runs a given number of units, so a host that calls it
-//! with [`DiffusionSampler::units_per_tick`] units on each 1 kHz tick finishes a sample within the
-//! policy period, no tick doing more than its share. The work between dense layers (LayerNorm,
-//! attention's scores and softmax, the quantisation of a layer's input) runs in the unit that first
-//! needs it.
+//! *unit*. The work between dense layers (LayerNorm, attention's scores and softmax, the
+//! quantisation of a layer's input) runs in the unit that first needs it. A host spreads a sample
+//! over the ticks of a policy period with a fixed schedule: [`DiffusionSampler::advance_work`]
+//! with [`DiffusionSampler::work_per_tick`] (units until a share of the modelled work is done: the
+//! even split, what [`super::DiffusionHost`] uses), or [`DiffusionSampler::advance`] with
+//! [`DiffusionSampler::units_per_tick`] (a count of units). Either way the sample ends within the
+//! period and its bits do not depend on the cut.
 
 use super::layout::{DenseLayout, DiffusionDims};
 use super::math::{dequantise, elu, layer_norm, quantise_token, softmax};

@@ -3,7 +3,7 @@
 #
 #   scripts/fuzz.sh [--execs N] [--seconds S] [--smoke S] [TARGET ...]
 #
-# TARGET: policy_blob mcap_log env_config train_config urdf mesh_obj mesh_stl (default: all).
+# TARGET: policy_blob diffusion_blob mcap_log env_config train_config urdf mesh_obj mesh_stl (default: all).
 # --execs N    stop each target after about N executions (default 10000000);
 # --seconds S  stop each target after S seconds (with --execs: whichever comes first);
 # --smoke S    CI mode: S seconds per target, no exec count, AFL's seed fixed; fail on any crash
@@ -35,7 +35,7 @@ while [[ $# -gt 0 ]]; do
         *) targets+=("$1"); shift ;;
     esac
 done
-all=(policy_blob mcap_log env_config train_config urdf mesh_obj mesh_stl)
+all=(policy_blob diffusion_blob mcap_log env_config train_config urdf mesh_obj mesh_stl)
 [[ ${#targets[@]} -eq 0 ]] && targets=("${all[@]}")
 for t in "${targets[@]}"; do
     [[ " ${all[*]} " == *" $t "* ]] || { echo "scripts/fuzz.sh: unknown target '$t' (one of: ${all[*]})" >&2; exit 2; }

@@ -7,6 +7,7 @@
 //! | target | parser | property checked |
 //! |---|---|---|
 //! | `policy_blob` | [`PolicyBlob::parse`] | an accepted blob's accessors and a full quantised forward pass stay in bounds; every kernel this CPU runs equals the scalar reference bit for bit; the checksum is re-fixed so mutations reach the value checks behind it |
+//! | `diffusion_blob` | [`DiffusionBlob::parse`] | an accepted diffusion blob samples (its work capped) without NaN and with its targets inside the joint ranges; the unit-by-unit sampler on every kernel this CPU runs equals the plain reference bit for bit; the checksum is re-fixed as for `policy_blob` |
 //! | `mcap_log` | [`EpisodeLog::from_bytes`] | errors name the file |
 //! | `env_config` | [`EnvConfig::from_toml_str`] | errors name the source; an accepted config survives TOML → struct → TOML (what a recording stores) |
 //! | `train_config` | [`TrainConfig::from_toml_str`] | errors name the source; an accepted config survives the round trip through its run folder's `config.toml` |
@@ -19,6 +20,10 @@
 
 use std::path::Path;
 
+use unidex_runtime::diffusion::{
+    reference_sample, DiffusionBlob, DiffusionBlobError, DiffusionSampler, DiffusionScratch,
+    SamplerState,
+};
 use unidex_runtime::reference::forward_quantised_q15;
 use unidex_runtime::{BlobError, InferenceScratch, Kernel, PolicyBlob};
 use unidex_sim::hand::HandModel;
@@ -28,8 +33,9 @@ use unidex_sim::EnvConfig;
 use unidex_trainer::train::TrainConfig;
 
 /// Every fuzz target's name, as `scripts/fuzz.sh`, the corpus folders and [`run`] spell it.
-pub const TARGETS: [&str; 7] = [
+pub const TARGETS: [&str; 8] = [
     "policy_blob",
+    "diffusion_blob",
     "mcap_log",
     "env_config",
     "train_config",
@@ -42,6 +48,7 @@ pub const TARGETS: [&str; 7] = [
 pub fn run(target: &str, data: &[u8]) -> bool {
     match target {
         "policy_blob" => policy_blob(data),
+        "diffusion_blob" => diffusion_blob(data),
         "mcap_log" => mcap_log(data),
         "env_config" => env_config(data),
         "train_config" => train_config(data),
@@ -111,6 +118,89 @@ fn exercise_blob(blob: &PolicyBlob<'_>) {
             "kernel {:?} differs from the scalar reference",
             k.kernel()
         );
+    }
+}
+
+/// Largest modelled work of one sample the diffusion harness runs (about 20 ms; a fuzzed header may
+/// declare the runtime's largest shapes, whose sample takes seconds).
+const MAX_SAMPLE_WORK: u64 = 40_000_000;
+
+/// Diffusion blob: parse as given, then with the checksum made to match (as for `policy_blob`).
+pub fn diffusion_blob(data: &[u8]) {
+    match DiffusionBlob::parse(data) {
+        Ok(blob) => exercise_diffusion(blob),
+        Err(DiffusionBlobError::ChecksumMismatch { computed, .. }) => {
+            let mut fixed = data.to_vec();
+            let n = fixed.len();
+            fixed[n - 4..].copy_from_slice(&computed.to_le_bytes());
+            match DiffusionBlob::parse(&fixed) {
+                Ok(blob) => exercise_diffusion(blob),
+                Err(DiffusionBlobError::ChecksumMismatch { .. }) => {
+                    panic!(
+                        "a diffusion blob with its checksum re-computed still fails the checksum"
+                    )
+                }
+                Err(_) => {}
+            }
+        }
+        Err(_) => {}
+    }
+}
+
+fn exercise_diffusion(blob: DiffusionBlob<'_>) {
+    let d = blob.dims();
+    let mut scratch = Box::new(DiffusionScratch::new());
+    let probe = DiffusionSampler::new(
+        blob,
+        Kernel::Portable.verify().unwrap(),
+        &mut scratch,
+        1,
+        4096,
+    );
+    if probe.work_per_sample() > MAX_SAMPLE_WORK {
+        return;
+    }
+    // One observation inside the blob's valid range, every frame.
+    let frame: Vec<f32> = (0..d.n_obs)
+        .map(|i| {
+            let (_, _, lo, hi) = blob.obs_channel(i);
+            (0.5 * lo + 0.5 * hi).clamp(lo, hi)
+        })
+        .collect();
+    let frames: Vec<f32> = (0..d.obs_frames).flat_map(|_| frame.clone()).collect();
+    let mut want = vec![0.0f32; d.horizon * d.n_act];
+    let mut ref_scratch = Box::new(DiffusionScratch::new());
+    reference_sample(&blob, &frames, 1, 0, &mut ref_scratch, &mut want)
+        .expect("frames and output of the blob's own shapes");
+    let clip = blob.sample_clip();
+    for (i, v) in want.iter().enumerate() {
+        // Every step ends in c0·x̂₀ + c1·x (+ σ z), so only the last step's x̂₀ is clipped; NaN
+        // would mean the arithmetic broke.
+        assert!(!v.is_nan(), "sequence value {i} is NaN (clip {clip})");
+    }
+    for k in Kernel::ALL.iter().filter_map(|k| k.verify().ok()) {
+        let mut s = DiffusionSampler::new(blob, k, &mut scratch, 1, 4096);
+        s.push_observation(&frame, true)
+            .expect("an observation inside the blob's own range");
+        s.begin().expect("an observation was pushed");
+        let budget = s.work_per_tick(7);
+        while s.advance_work(budget) == SamplerState::Running {}
+        let got = s.sequence().expect("a finished sample");
+        assert_eq!(
+            got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            "kernel {:?} differs from the plain reference",
+            k.kernel()
+        );
+        let mut t = vec![0.0f32; d.n_act];
+        assert_eq!(s.targets(&mut t), Ok(true));
+        for (j, &tj) in t.iter().enumerate() {
+            let (_, _, lo, hi) = blob.act_channel(j);
+            assert!(
+                tj >= lo && tj <= hi,
+                "target {j}: {tj} outside [{lo}, {hi}]"
+            );
+        }
     }
 }
 

@@ -296,6 +296,18 @@ fn bad_blobs_get_named_errors() {
             index: 0
         }
     );
+    // c1 of step 1 above 1: no DDPM has it.
+    let mut b = good.clone();
+    let at = l.schedule + 20 + 12;
+    b[at..at + 4].copy_from_slice(&2.0f32.to_le_bytes());
+    refresh_crc(&mut b);
+    assert_eq!(
+        DiffusionBlob::parse(&b).unwrap_err(),
+        DiffusionBlobError::BadValue {
+            section: "schedule",
+            index: 1
+        }
+    );
     let mut b = good.clone();
     b[l.obs + 4..l.obs + 8].copy_from_slice(&0.0f32.to_le_bytes()); // std 0
     refresh_crc(&mut b);

@@ -312,8 +312,9 @@ impl<'a> DiffusionBlob<'a> {
         }
         for k in 0..d.steps {
             let at = l.schedule + k * SCHEDULE_ENTRY_LEN;
+            // √ᾱ, √(1−ᾱ), c0, c1 and σ of a DDPM all lie in [0, 1] (√ᾱ > 0).
             let v = [0, 4, 8, 12, 16].map(|o| rd_f32(b, at + o));
-            if !(v.iter().all(|x| x.is_finite() && *x >= 0.0) && v[0] > 0.0) {
+            if !(v.iter().all(|x| (0.0..=1.0).contains(x)) && v[0] > 0.0) {
                 return Err(E::BadValue {
                     section: "schedule",
                     index: k,

@@ -343,7 +343,8 @@ fn store_rows(
 }
 
 /// The reverse step after a pass's head: `x̂₀ = clip((x − √(1−ᾱ_k)·ε̂)/√ᾱ_k)`,
-/// `x ← c0·x̂₀ + c1·x (+ σ·z for k > 0)`, `z` drawn from `noise` in order.
+/// `x ← c0·x̂₀ + c1·x (+ σ·z for k > 0)`, `z` drawn from `noise` in order; a non-finite result
+/// (only from a corrupted blob) becomes 0.
 pub(crate) fn reverse_step(
     blob: &DiffusionBlob<'_>,
     s: &mut DiffusionScratch,
@@ -360,7 +361,10 @@ pub(crate) fn reverse_step(
         if k > 0 {
             next += sigma * noise.normal();
         }
-        s.x[i] = next;
+        // Finite for every blob the exporter writes; a corrupted one that passes validation (a
+        // weight scale near the f32 maximum) can still overflow: a non-finite value restarts from
+        // 0, so a sample's actions are always finite.
+        s.x[i] = if next.is_finite() { next } else { 0.0 };
     }
 }
 

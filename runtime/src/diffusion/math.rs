@@ -39,8 +39,8 @@ fn poly_expm1(r: f32) -> f32 {
 }
 
 /// `e^x` (relative error below 2e-7), clamped to `[−87.3, 88.3]` first so the result is a normal
-/// float; NaN stays NaN.
-#[inline]
+/// float; NaN stays NaN. Also the trainer's `nn::fast_exp`.
+#[inline(always)]
 #[must_use]
 pub fn exp_f32(x: f32) -> f32 {
     let (scale, r) = reduce(x.clamp(MIN_X, MAX_X));
@@ -48,7 +48,8 @@ pub fn exp_f32(x: f32) -> f32 {
 }
 
 /// `e^x − 1`, accurate near 0 as well, with [`exp_f32`]'s clamp (so ≈ −1 for very negative `x`).
-#[inline]
+/// Also the trainer's `nn::fast_expm1`.
+#[inline(always)]
 #[must_use]
 pub fn expm1_f32(x: f32) -> f32 {
     let (scale, r) = reduce(x.clamp(MIN_X, MAX_X));

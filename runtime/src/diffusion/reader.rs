@@ -285,13 +285,7 @@ impl<'a> DiffusionBlob<'a> {
         use DiffusionBlobError as E;
         let (b, l, d) = (self.bytes, &self.layout, self.layout.dims);
         for i in 0..d.n_obs {
-            let at = l.obs + i * OBS_ENTRY_LEN;
-            let (mean, std, lo, hi) = (
-                rd_f32(b, at),
-                rd_f32(b, at + 4),
-                rd_f32(b, at + 8),
-                rd_f32(b, at + 12),
-            );
+            let (mean, std, lo, hi) = self.obs_channel(i);
             let ok = mean.is_finite() && std.is_finite() && std > 0.0 && lo.is_finite();
             if !(ok && hi.is_finite() && lo <= hi) {
                 return Err(E::BadValue {
@@ -301,9 +295,9 @@ impl<'a> DiffusionBlob<'a> {
             }
         }
         for j in 0..d.n_act {
-            let at = l.act + j * ACT_ENTRY_LEN;
-            let v = [0, 4, 8, 12].map(|o| rd_f32(b, at + o));
-            if !(v.iter().all(|x| x.is_finite()) && v[2] <= v[3]) {
+            let (scale, offset, lo, hi) = self.act_channel(j);
+            let finite = [scale, offset, lo, hi].iter().all(|x| x.is_finite());
+            if !(finite && lo <= hi) {
                 return Err(E::BadValue {
                     section: "act",
                     index: j,
@@ -399,7 +393,11 @@ impl<'a> DiffusionBlob<'a> {
     /// Observation channel `i`: (mean, std, valid min, valid max).
     #[must_use]
     pub fn obs_channel(&self, i: usize) -> (f32, f32, f32, f32) {
-        let at = self.layout.obs + i * OBS_ENTRY_LEN;
+        self.four(self.layout.obs + i * OBS_ENTRY_LEN)
+    }
+
+    /// The four consecutive f32 of an observation or action entry at byte `at`.
+    fn four(&self, at: usize) -> (f32, f32, f32, f32) {
         let b = self.bytes;
         (
             rd_f32(b, at),
@@ -412,14 +410,7 @@ impl<'a> DiffusionBlob<'a> {
     /// Action channel `j`: (scale, offset, joint min, joint max): `target = offset + scale · a`.
     #[must_use]
     pub fn act_channel(&self, j: usize) -> (f32, f32, f32, f32) {
-        let at = self.layout.act + j * ACT_ENTRY_LEN;
-        let b = self.bytes;
-        (
-            rd_f32(b, at),
-            rd_f32(b, at + 4),
-            rd_f32(b, at + 8),
-            rd_f32(b, at + 12),
-        )
+        self.four(self.layout.act + j * ACT_ENTRY_LEN)
     }
 
     /// Reverse-step coefficients of step `k`: `[√ᾱ_k, √(1−ᾱ_k), c0_k, c1_k, σ_k]`.

@@ -196,12 +196,33 @@ fn attention(s: &mut DiffusionScratch, d: DiffusionDims) {
     }
 }
 
+/// LayerNorm (γ, β at byte `at` of the blob) of the residual tokens `first .. first + count` into
+/// rows `0 .. count` of `tmp`.
+fn norm_tokens(
+    blob: &DiffusionBlob<'_>,
+    s: &mut DiffusionScratch,
+    at: usize,
+    first: usize,
+    count: usize,
+) {
+    let w = blob.dims().width;
+    let (gb, eps) = (blob.layer_norm(at), blob.ln_eps());
+    for j in 0..count {
+        let i = first + j;
+        layer_norm(
+            &s.h[i * w..(i + 1) * w],
+            gb,
+            eps,
+            &mut s.tmp[j * w..(j + 1) * w],
+        );
+    }
+}
+
 /// The work before an op's first unit: build and quantise its input tokens.
 pub(crate) fn prepare(blob: &DiffusionBlob<'_>, s: &mut DiffusionScratch, op: Op, k: usize) {
     let l = blob.layout();
     let d = l.dims;
     let (w, t) = (d.width, d.tokens());
-    let eps = blob.ln_eps();
     match op {
         Op::ObsEmbed => quantise_rows(s, Source::Frames(d.n_obs), d.obs_frames, d.n_obs),
         Op::ActEmbed => {
@@ -217,15 +238,7 @@ pub(crate) fn prepare(blob: &DiffusionBlob<'_>, s: &mut DiffusionScratch, op: Op
             } else {
                 l.blocks[b].ln2
             };
-            let gb = blob.layer_norm(at);
-            for i in 0..t {
-                layer_norm(
-                    &s.h[i * w..(i + 1) * w],
-                    gb,
-                    eps,
-                    &mut s.tmp[i * w..(i + 1) * w],
-                );
-            }
+            norm_tokens(blob, s, at, 0, t);
             quantise_rows(s, Source::Tmp(w), t, w);
         }
         // k and v read q's input.
@@ -236,17 +249,7 @@ pub(crate) fn prepare(blob: &DiffusionBlob<'_>, s: &mut DiffusionScratch, op: Op
         }
         Op::Block(_, _) => quantise_rows(s, Source::F(d.hidden), t, d.hidden),
         Op::Head => {
-            let gb = blob.layer_norm(l.ln);
-            let first = 1 + d.obs_frames;
-            for j in 0..d.horizon {
-                let i = first + j;
-                layer_norm(
-                    &s.h[i * w..(i + 1) * w],
-                    gb,
-                    eps,
-                    &mut s.tmp[j * w..(j + 1) * w],
-                );
-            }
+            norm_tokens(blob, s, l.ln, 1 + d.obs_frames, d.horizon);
             quantise_rows(s, Source::Tmp(w), d.horizon, w);
         }
     }

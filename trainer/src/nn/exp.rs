@@ -11,47 +11,14 @@
 //! `≈ 1.2e-38` rather than a subnormal or zero, and above `88.3` it returns `≈ 2.1e38` rather than infinity.
 //! NaN stays NaN.
 
-const LOG2E: f32 = std::f32::consts::LOG2_E;
-/// High part of `ln 2` (bits `0x3f31_7200`): its low 9 mantissa bits are zero, so `n · LN2_HI` is exact.
-const LN2_HI: f32 = 0.693_145_75;
-/// `ln 2 - LN2_HI`.
-const LN2_LO: f32 = 1.428_606_8e-6;
-/// `1.5 · 2^23`: adding it rounds to an integer and leaves that integer in the low mantissa bits.
-const ROUNDER: f32 = 12_582_912.0;
-const ROUNDER_BITS: i32 = 0x4B40_0000;
-const MIN_X: f32 = -87.3;
-const MAX_X: f32 = 88.3;
-
-/// Splits `x` (already clamped) into `(2^n, r)` with `x = n·ln 2 + r`.
-#[inline(always)]
-fn reduce(x: f32) -> (f32, f32) {
-    let t = x * LOG2E + ROUNDER;
-    let n = t.to_bits() as i32 - ROUNDER_BITS;
-    let nf = t - ROUNDER;
-    let r = x - nf * LN2_HI - nf * LN2_LO;
-    let scale = f32::from_bits(((n + 127) << 23) as u32);
-    (scale, r)
-}
-
-/// `e^r - 1` for `|r| <= ln2/2`, by the degree-7 Taylor polynomial without its constant term, so it keeps
-/// full relative precision for tiny `r`.
-#[inline(always)]
-fn poly_expm1(r: f32) -> f32 {
-    const C2: f32 = 1.0 / 2.0;
-    const C3: f32 = 1.0 / 6.0;
-    const C4: f32 = 1.0 / 24.0;
-    const C5: f32 = 1.0 / 120.0;
-    const C6: f32 = 1.0 / 720.0;
-    const C7: f32 = 1.0 / 5040.0;
-    let p = ((((C7 * r + C6) * r + C5) * r + C4) * r + C3) * r + C2;
-    (p * r + 1.0) * r
-}
+// The arithmetic is the runtime's (`unidex_runtime::diffusion::{exp_f32, expm1_f32}`, plain f32
+// operations, `no_std`), so the trainer's activations and the runtime's diffusion sampler share
+// one implementation; these wrappers keep the inlining that lets slice loops vectorise.
 
 /// `e^x` with a relative error below `2e-7` on `[-87.3, 88.3]` (the tests check it against `f64::exp`).
 #[inline(always)]
 pub fn fast_exp(x: f32) -> f32 {
-    let (scale, r) = reduce(x.clamp(MIN_X, MAX_X));
-    (poly_expm1(r) + 1.0) * scale
+    unidex_runtime::diffusion::exp_f32(x)
 }
 
 /// `e^x - 1`, accurate in relative terms near zero too (where `fast_exp(x) - 1` would cancel): for
@@ -59,13 +26,16 @@ pub fn fast_exp(x: f32) -> f32 {
 /// [`fast_exp`], so it returns `≈ -1` for very negative `x`.
 #[inline(always)]
 pub fn fast_expm1(x: f32) -> f32 {
-    let (scale, r) = reduce(x.clamp(MIN_X, MAX_X));
-    scale * poly_expm1(r) + (scale - 1.0)
+    unidex_runtime::diffusion::expm1_f32(x)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The clamp of the implementation.
+    const MIN_X: f32 = -87.3;
+    const MAX_X: f32 = 88.3;
 
     fn sweep() -> impl Iterator<Item = f32> {
         (0..=200_000).map(|i| MIN_X + (MAX_X - MIN_X) * (i as f32 / 200_000.0))

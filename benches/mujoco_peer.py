@@ -20,7 +20,10 @@ def rpy_quat(r, p, y):
     return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
-def build_mjcf():
+def hand_bodies(pos, attrs="", indent="    "):
+    """The hand of assets/hands/unidex_hand.urdf as MJCF bodies: the palm at `pos` with the extra
+    body attributes `attrs`, its fingers as hinge joints; returns (lines, [(joint, lower, upper,
+    effort)] of every revolute joint)."""
     root = ET.parse(URDF).getroot()
     links = {l.get("name"): l for l in root.findall("link")}
     joints = root.findall("joint")
@@ -62,10 +65,15 @@ def build_mjcf():
         out.append(f"{indent}</body>")
         return out
 
+    lines = body_xml("palm", pos, None, indent)
+    lines[0] = lines[0].replace(">", f" {attrs}>", 1) if attrs else lines[0]
+    return lines, actuators
+
+
+def build_mjcf():
     # Palm-down pose: hand x,y,z -> world y,z,x.
-    palm = body_xml("palm", "-0.09 0 0.12")
+    palm, actuators = hand_bodies("-0.09 0 0.12", 'quat="0.5 0.5 0.5 0.5" gravcomp="1"')
     palm.insert(1, '      <freejoint name="root"/>')
-    palm[0] = palm[0].replace(">", ' quat="0.5 0.5 0.5 0.5" gravcomp="1">', 1)
     acts = []
     for k, (name, lo, hi, eff) in enumerate(actuators):
         acts.append(f'    <position name="a_{name}" joint="{name}" kp="3" ctrlrange="{lo} {hi}" forcerange="{-eff} {eff}" forcelimited="true"/>')

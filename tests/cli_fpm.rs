@@ -260,3 +260,168 @@ fn goal_clusters_then_an_expert_on_one_cluster() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("cluster"), "{err}");
 }
+
+/// `goal_indices` picks goals of the filtered list in order (an index past its end is refused by
+/// name), and the periodic mean-action validation logs its figures without changing a bit of the
+/// training: the metrics with the validation keys removed equal a run without it.
+#[test]
+fn chosen_goals_and_a_validation_that_leaves_training_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let goals = dir.path().join("goals");
+    run_ok(
+        unidex()
+            .args(["goals", "--config"])
+            .arg(config("tiny-fpm-goals.toml"))
+            .arg("--out")
+            .arg(&goals),
+    );
+    let goals_json = goals.join("goals.json");
+    let run = |name: &str, extra: &str| {
+        let cfg = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&cfg, config_with_goals("tiny-fpm.toml", &goals_json, extra)).unwrap();
+        let r = dir.path().join(name);
+        let out = unidex()
+            .args(["fpm", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&r)
+            .output()
+            .unwrap();
+        (r, out)
+    };
+    let (plain, out) = run("plain", "\ngoal_indices = [2, 0]");
+    assert!(out.status.success(), "{out:?}");
+    let (checked, out) = run("checked", "\ngoal_indices = [2, 0]\nvalidate_every = 1");
+    assert!(out.status.success(), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("validation (mean action)"));
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(plain.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(eval["goals"], 2, "the two chosen goals");
+    let lines = |p: &Path, strip: bool| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(p.join("metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                if strip {
+                    let o = v.as_object_mut().unwrap();
+                    assert!(o.remove("validation_success").unwrap().as_f64().unwrap() <= 1.0);
+                    assert!(o.remove("validation_min_factor").is_some());
+                }
+                v
+            })
+            .collect()
+    };
+    assert_eq!(lines(&plain, false), lines(&checked, true));
+    let (_, out) = run("past", "\ngoal_indices = [0, 9]");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("goal_indices") && err.contains("index 9"),
+        "{err}"
+    );
+}
+
+/// The tolerance curriculum: with tolerances so wide that every step succeeds, each iteration
+/// (window 1) tightens them by `factor`, the metrics log the multiplier in use, and a run
+/// resumed from a checkpoint in the middle ends with the same metrics and evaluation.
+#[test]
+fn the_tolerance_curriculum_tightens_and_resumes_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let goals = dir.path().join("goals");
+    run_ok(
+        unidex()
+            .args(["goals", "--config"])
+            .arg(config("tiny-fpm-goals.toml"))
+            .arg("--out")
+            .arg(&goals),
+    );
+    let text = config_with_goals(
+        "tiny-fpm.toml",
+        &goals.join("goals.json"),
+        "\ncheckpoint_every = 1\nkeep_checkpoints = 5",
+    ) + "\n[tolerance]\nstart = 1000.0\nfactor = 0.5\nwindow = 1\n";
+    let cfg = dir.path().join("tol.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let full = dir.path().join("full");
+    let out = run_ok(
+        unidex()
+            .args(["fpm", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&full),
+    );
+    assert!(out.contains("tolerances tightened"), "{out}");
+    let metrics = std::fs::read_to_string(full.join("metrics.jsonl")).unwrap();
+    let used: Vec<f64> = metrics
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            assert_eq!(
+                v["success_rate"], 1.0,
+                "every episode succeeds at 1000 ε: {l}"
+            );
+            v["tolerance"].as_f64().unwrap()
+        })
+        .collect();
+    assert_eq!(used, [1000.0, 500.0, 250.0]);
+    // The final evaluation uses the paper's tolerances: an untrained policy does not succeed.
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(full.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(eval["successes"], 0, "{eval}");
+    // Resumed from iteration 1's checkpoint (what a run killed after it leaves).
+    let cut = dir.path().join("cut");
+    std::fs::create_dir_all(cut.join("checkpoints")).unwrap();
+    for f in ["config.toml", "metrics.jsonl"] {
+        std::fs::copy(full.join(f), cut.join(f)).unwrap();
+    }
+    let src = full.join("checkpoints/iter-000001");
+    let dst = cut.join("checkpoints/iter-000001");
+    std::fs::create_dir_all(&dst).unwrap();
+    for f in ["model.safetensors", "state.json"] {
+        std::fs::copy(src.join(f), dst.join(f)).unwrap();
+    }
+    let out = run_ok(
+        unidex()
+            .args(["fpm", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&cut)
+            .arg("--resume"),
+    );
+    assert!(out.contains("resuming at iteration 2"), "{out}");
+    assert_eq!(
+        std::fs::read_to_string(cut.join("metrics.jsonl")).unwrap(),
+        metrics
+    );
+    let strip = |p: &Path| {
+        let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
+        v.as_object_mut().unwrap().remove("wall_s");
+        v
+    };
+    assert_eq!(
+        strip(&cut.join("eval.json")),
+        strip(&full.join("eval.json"))
+    );
+    // A multiplier below 1 is refused by name.
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(&cfg)
+            .unwrap()
+            .replace("start = 1000.0", "start = 0.5"),
+    )
+    .unwrap();
+    let out = unidex()
+        .args(["fpm", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.path().join("bad"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("tolerance.start") && err.contains("tol.toml"),
+        "{err}"
+    );
+}

@@ -16,7 +16,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use unidex_sim::objects::splitmix64;
-use unidex_sim::tasks::fpm::{FpmEnv, FpmPose, FPM_ACTION_DIM, FPM_OBS_DIM};
+use unidex_sim::tasks::fpm::{FpmEnv, FpmPose, FpmRewardConfig, FPM_ACTION_DIM, FPM_OBS_DIM};
 use unidex_sim::TaskObject;
 
 use crate::nn::Adam;
@@ -52,6 +52,10 @@ pub struct FpmIteration {
     /// The mean over the rollout of the smallest normalised goal term, min(r̃_p, r̃_θ, r̃_j) (the
     /// mutual reward's scale, eq. 6; logged for PPO-Sum too, where it does not enter the reward).
     pub step_min_factor: f64,
+    /// The mean over the rollout of the goal errors φ_p (m), φ_θ (rad), φ_j (rad) (eqs. 2-4):
+    /// which of the three keeps the min factor low.
+    #[serde(default)]
+    pub step_errors: [f64; 3],
     /// The PPO update.
     #[serde(flatten)]
     pub update: UpdateStats,
@@ -100,6 +104,13 @@ impl FpmRunner {
             reward: vec![0.0; n],
             actions: vec![Vec::new(); n],
             seed,
+        }
+    }
+
+    /// Sets every env's reward settings (see [`FpmEnv::set_reward`]).
+    pub fn set_reward(&mut self, reward: FpmRewardConfig) {
+        for env in &mut self.envs {
+            env.set_reward(reward);
         }
     }
 
@@ -198,8 +209,8 @@ impl FpmRunner {
     }
 
     /// Collects `buf.steps` steps of every env with actions sampled from `ac`; returns the ended
-    /// episodes' (count, successes, off-table, summed reward) and the rollout's summed step reward
-    /// and minimum factor.
+    /// episodes' (count, successes, off-table, summed reward), the rollout's summed step reward
+    /// and minimum factor, and its summed goal errors φ_p (m), φ_θ (rad), φ_j (rad).
     pub fn collect(
         &mut self,
         ac: &mut ActorCritic,
@@ -208,9 +219,9 @@ impl FpmRunner {
         rng: &mut ChaCha8Rng,
         cfg: &PpoConfig,
         par: Par,
-    ) -> Result<[f64; 6]> {
+    ) -> Result<[f64; 9]> {
         let n = self.len();
-        let mut out = [0.0f64; 6];
+        let mut out = [0.0f64; 9];
         buf.clear();
         buf.log_std = ac.log_std.value.as_slice().to_vec();
         let mut actions = vec![0.0f32; n * FPM_ACTION_DIM];
@@ -263,6 +274,10 @@ impl FpmRunner {
                         .copied()
                         .fold(f32::INFINITY, f32::min),
                 );
+                let err = &r.reward.errors;
+                out[6] += f64::from(err.position);
+                out[7] += f64::from(err.rotation);
+                out[8] += f64::from(err.joints);
                 self.steps[e] += 1;
                 if r.done {
                     out[0] += 1.0;
@@ -371,7 +386,7 @@ pub fn fpm_iteration(
     env_steps: &mut u64,
     par: Par,
 ) -> Result<FpmIteration> {
-    let [ended, ok, off, reward, step_reward, factor] =
+    let [ended, ok, off, reward, step_reward, factor, e_p, e_r, e_j] =
         runner.collect(ac, tasks, buf, rng, cfg, par)?;
     let samples = (buf.steps * runner.len()) as f64;
     *env_steps += samples as u64;
@@ -386,6 +401,7 @@ pub fn fpm_iteration(
         episode_reward: per(reward),
         step_reward: step_reward / samples,
         step_min_factor: factor / samples,
+        step_errors: [e_p / samples, e_r / samples, e_j / samples],
         update,
     })
 }

@@ -14,4 +14,4 @@ pub use expert::{fpm_iteration, FpmIteration, FpmRunner, FpmRunnerState, FpmTask
 pub use goal_clusters::{
     cluster_goals, load_goals, write_goal_clusters, GoalAssignment, GoalClusterConfig, GoalClusters,
 };
-pub use run::{load_tasks, run_fpm, FpmConfig};
+pub use run::{load_tasks, run_fpm, FpmConfig, ToleranceCurriculum};

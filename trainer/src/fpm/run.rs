@@ -24,7 +24,9 @@ use unidex_sim::arm::ArmModel;
 use unidex_sim::config::asset_path;
 use unidex_sim::hand::HandModel;
 use unidex_sim::objects::{default_cache_dir, LibraryConfig, ObjectLibrary, Split};
-use unidex_sim::tasks::fpm::{FpmEnv, FpmEnvConfig, Goal, FPM_ACTION_DIM, FPM_OBS_DIM};
+use unidex_sim::tasks::fpm::{
+    FpmEnv, FpmEnvConfig, FpmRewardConfig, Goal, FPM_ACTION_DIM, FPM_OBS_DIM,
+};
 use unidex_sim::TaskObject;
 
 use super::expert::{fpm_iteration, metrics_path, FpmRunner, FpmRunnerState, FpmTask};
@@ -33,6 +35,9 @@ use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer, RunningNorm};
 use crate::train::run_dir::{commit_folder, numbered_folders, write_atomic, RngState};
 use crate::train::with_threads;
 use crate::{Result, TrainError};
+
+/// The first placement seed of the periodic validation (the final evaluation's start at 10^6).
+const VALIDATION_SEED: u64 = 2_000_000;
 
 /// The config of one expert run (TOML).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -59,6 +64,10 @@ pub struct FpmConfig {
     /// At most this many goals, the first of the file after the filter (0: all).
     #[serde(default)]
     pub max_goals: usize,
+    /// Only these goals: indices into the goals left after the split, cluster and `objects`
+    /// filters, in this order (before `max_goals`). Default empty: all of them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub goal_indices: Vec<usize>,
     /// Seed of the object library the goals were made on (`unidex goals`' `library_seed`).
     #[serde(default)]
     pub library_seed: u64,
@@ -70,6 +79,12 @@ pub struct FpmConfig {
     /// Mean-action episodes per goal in the final evaluation. Default 10.
     #[serde(default = "ten")]
     pub eval_episodes: usize,
+    /// Every this many iterations, the mean-action policy is validated on `eval_episodes`
+    /// placements of every goal (seeds apart from the final evaluation's, envs of its own, so the
+    /// training is bit-identical with or without it); logged as `validation_success` and
+    /// `validation_min_factor` and drawn on the learning curve. Default 0 (none).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub validate_every: usize,
     /// A checkpoint every this many iterations (0: none). Default 50.
     #[serde(default = "fifty")]
     pub checkpoint_every: usize,
@@ -82,6 +97,82 @@ pub struct FpmConfig {
     /// PPO.
     #[serde(default)]
     pub ppo: PpoConfig,
+    /// The tolerance curriculum (off by default).
+    #[serde(default, skip_serializing_if = "ToleranceCurriculum::is_off")]
+    pub tolerance: ToleranceCurriculum,
+}
+
+/// A curriculum on the success tolerances (not in the paper or the release): training starts with
+/// ε_p, ε_θ, ε_j (`[env.reward]`) multiplied by `start`, which widens both eq. 5's scale and the
+/// success test, so the success bonus is found early; whenever the training success over the
+/// last `window` iterations at the current multiplier reaches `success`, the multiplier is
+/// multiplied by `factor`, down to 1 (the paper's tolerances). The validation and the final
+/// evaluation always use the paper's tolerances. `start = 1` (the default) is off.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ToleranceCurriculum {
+    /// The first multiplier (≥ 1). Default 1 (off).
+    pub start: f32,
+    /// The multiplier's step (in (0, 1)). Default 0.7.
+    pub factor: f32,
+    /// Training success (ended episodes, 0..1] that tightens the tolerances. Default 0.5.
+    pub success: f64,
+    /// Iterations the success is measured over, all at the current multiplier. Default 20.
+    pub window: usize,
+}
+
+impl Default for ToleranceCurriculum {
+    fn default() -> Self {
+        ToleranceCurriculum {
+            start: 1.0,
+            factor: 0.7,
+            success: 0.5,
+            window: 20,
+        }
+    }
+}
+
+impl ToleranceCurriculum {
+    /// Whether the curriculum is off (the multiplier is 1 throughout).
+    pub fn is_off(&self) -> bool {
+        self.start == 1.0
+    }
+
+    fn validate(&self, source: &str) -> Result<()> {
+        let field = |f: &str, what: String| Err(bad(source, &format!("tolerance.{f}"), what));
+        if !(self.start.is_finite() && self.start >= 1.0) {
+            return field(
+                "start",
+                format!("{}: expected a multiplier >= 1", self.start),
+            );
+        }
+        if !(self.factor > 0.0 && self.factor < 1.0) {
+            return field(
+                "factor",
+                format!("{}: expected a value in (0, 1)", self.factor),
+            );
+        }
+        if !(self.success > 0.0 && self.success <= 1.0) {
+            return field(
+                "success",
+                format!("{}: expected a rate in (0, 1]", self.success),
+            );
+        }
+        if self.window == 0 {
+            return field("window", "expected at least 1 iteration".into());
+        }
+        Ok(())
+    }
+
+    /// The reward settings of `base` with every tolerance multiplied by `multiplier`.
+    pub fn scaled(base: &FpmRewardConfig, multiplier: f32) -> FpmRewardConfig {
+        FpmRewardConfig {
+            eps_position: base.eps_position * multiplier,
+            eps_rotation: base.eps_rotation * multiplier,
+            eps_joints: base.eps_joints * multiplier,
+            ..*base
+        }
+    }
 }
 
 fn one() -> u64 {
@@ -95,6 +186,9 @@ fn ten() -> usize {
 }
 fn fifty() -> usize {
     50
+}
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 fn instances() -> usize {
     LibraryConfig::default().instances_per_category
@@ -132,6 +226,7 @@ impl FpmConfig {
             ));
         }
         cfg.env.validate()?;
+        cfg.tolerance.validate(source)?;
         Ok(cfg)
     }
 }
@@ -207,6 +302,17 @@ pub fn load_tasks(cfg: &FpmConfig, source: &str) -> Result<Vec<FpmTask>> {
         .filter(|g| g.split == Split::Train)
         .filter(|g| cfg.objects.is_empty() || cfg.objects.contains(&g.object))
         .collect();
+    if !cfg.goal_indices.is_empty() {
+        let n = goals.len();
+        if let Some(&i) = cfg.goal_indices.iter().find(|&&i| i >= n) {
+            return Err(bad(
+                source,
+                "goal_indices",
+                format!("index {i}: only {n} goals are left after the filters"),
+            ));
+        }
+        goals = cfg.goal_indices.iter().map(|&i| goals[i].clone()).collect();
+    }
     if cfg.max_goals > 0 {
         goals.truncate(cfg.max_goals);
     }
@@ -241,6 +347,15 @@ struct FpmState {
     value_norm: Option<RunningNorm>,
     rng: RngState,
     runner: FpmRunnerState,
+    /// The tolerance multiplier and the (episodes, successes) of each iteration at it so far.
+    #[serde(default = "one_f32")]
+    tolerance: f32,
+    #[serde(default)]
+    tolerance_window: Vec<(f64, f64)>,
+}
+
+fn one_f32() -> f32 {
+    1.0
 }
 
 fn io(path: &Path, e: std::io::Error) -> TrainError {
@@ -284,6 +399,15 @@ pub fn run_fpm(
         .map(|_| FpmEnv::new(cfg.env.clone(), hand.clone(), arm.clone()))
         .collect::<std::result::Result<Vec<_>, _>>()?;
     let mut runner = FpmRunner::new(envs, cfg.seed);
+    let mut validator = if cfg.validate_every > 0 {
+        let n = (tasks.len() * cfg.eval_episodes).clamp(1, cfg.ppo.num_envs);
+        let envs = (0..n)
+            .map(|_| FpmEnv::new(cfg.env.clone(), hand.clone(), arm.clone()))
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        Some(FpmRunner::new(envs, cfg.seed))
+    } else {
+        None
+    };
     let mut init = ChaCha8Rng::seed_from_u64(cfg.seed);
     init.set_stream(1);
     let mut ac = ActorCritic::new(FPM_OBS_DIM, FPM_ACTION_DIM, &cfg.ppo, &mut init);
@@ -299,6 +423,8 @@ pub fn run_fpm(
     rng.set_stream(2);
     let metrics = metrics_path(out);
     let (mut first, mut env_steps) = (1usize, 0u64);
+    let mut tolerance = cfg.tolerance.start;
+    let mut window: Vec<(f64, f64)> = Vec::new();
     let mut lines: Vec<serde_json::Value> = Vec::new();
     match latest.filter(|_| resume) {
         Some(it) => {
@@ -316,6 +442,8 @@ pub fn run_fpm(
             }
             rng = st.rng.restore(&sp)?;
             runner.restore(st.runner, &tasks)?;
+            tolerance = st.tolerance;
+            window = st.tolerance_window;
             first = st.iteration + 1;
             env_steps = st.env_steps;
             // The metrics up to the checkpoint; later lines came from the killed process.
@@ -359,6 +487,7 @@ pub fn run_fpm(
     );
     let (ok, n, factor) = with_threads(cfg.threads, |par| -> Result<(usize, usize, f64)> {
         for it in first..=cfg.iterations {
+            runner.set_reward(ToleranceCurriculum::scaled(&cfg.env.reward, tolerance));
             let m = fpm_iteration(
                 &mut runner,
                 &mut ac,
@@ -371,8 +500,38 @@ pub fn run_fpm(
                 &mut env_steps,
                 par,
             )?;
-            let line =
+            let mut line =
                 serde_json::to_value(&m).map_err(|e| bad(source, "(metrics)", e.to_string()))?;
+            if let Some(v) = validator.as_mut().filter(|_| it % cfg.validate_every == 0) {
+                let (ok, n, factor) =
+                    v.evaluate(&mut ac, &tasks, cfg.eval_episodes, VALIDATION_SEED, par)?;
+                line["validation_success"] = (ok as f64 / n.max(1) as f64).into();
+                line["validation_min_factor"] = factor.into();
+                println!(
+                    "it {it:>5}  validation (mean action): {ok}/{n} success, last-step min factor {factor:.3}"
+                );
+            }
+            if !cfg.tolerance.is_off() {
+                line["tolerance"] = f64::from(tolerance).into();
+                if tolerance > 1.0 {
+                    let ended = m.episodes as f64;
+                    window.push((ended, ended * m.success_rate.unwrap_or(0.0)));
+                    if window.len() > cfg.tolerance.window {
+                        window.remove(0);
+                    }
+                    let (e, s) = window
+                        .iter()
+                        .fold((0.0, 0.0), |(a, b), w| (a + w.0, b + w.1));
+                    if window.len() == cfg.tolerance.window
+                        && e > 0.0
+                        && s / e >= cfg.tolerance.success
+                    {
+                        tolerance = (tolerance * cfg.tolerance.factor).max(1.0);
+                        window.clear();
+                        println!("it {it:>5}  tolerances tightened: {tolerance:.3} × ε");
+                    }
+                }
+            }
             writeln!(file, "{line}").map_err(|e| io(&metrics, e))?;
             file.flush().map_err(|e| io(&metrics, e))?;
             lines.push(line);
@@ -384,6 +543,8 @@ pub fn run_fpm(
                     value_norm: ac.value_norm.clone(),
                     rng: RngState::of(&rng),
                     runner: runner.state(),
+                    tolerance,
+                    tolerance_window: window.clone(),
                 };
                 let threads = rayon::current_num_threads();
                 commit_folder(
@@ -411,12 +572,15 @@ pub fn run_fpm(
                     (e + k, s + k * l["success_rate"].as_f64().unwrap_or(0.0))
                 });
                 println!(
-                    "it {it:>5}  steps {:>9}  episodes {:>4}  success {:>5.1}%  step reward {:.3}  min factor {:.3}  lr {:.1e}  {:.0} s",
+                    "it {it:>5}  steps {:>9}  episodes {:>4}  success {:>5.1}%  step reward {:.3}  min factor {:.3}  errors {:.3} m {:.2} rad {:.2} rad  lr {:.1e}  {:.0} s",
                     env_steps,
                     eps,
                     if eps > 0.0 { 100.0 * succ / eps } else { 0.0 },
                     m.step_reward,
                     m.step_min_factor,
+                    m.step_errors[0],
+                    m.step_errors[1],
+                    m.step_errors[2],
                     m.update.learning_rate,
                     t0.elapsed().as_secs_f64()
                 );
@@ -424,6 +588,7 @@ pub fn run_fpm(
         }
         let _ =
             crate::plot::learning_curve(&out.join("learning_curve.png"), "FPM expert", &lines, 10);
+        runner.set_reward(cfg.env.reward);
         runner.evaluate(&mut ac, &tasks, cfg.eval_episodes, 1_000_000, par)
     })??;
     let eval = serde_json::json!({

@@ -360,6 +360,12 @@ impl FpmEnv {
         &self.cfg
     }
 
+    /// Replaces the reward's settings (its tolerances, weights or kind) from the next step on;
+    /// the physics is untouched. The trainer's tolerance curriculum uses it.
+    pub fn set_reward(&mut self, reward: FpmRewardConfig) {
+        self.cfg.reward = reward;
+    }
+
     /// The arm's home joint angles (rad).
     pub fn home(&self) -> [f64; ARM_JOINTS] {
         self.home

@@ -1,0 +1,131 @@
+//! What an FPM expert does, step by step: loads a run folder's newest checkpoint (or the one given)
+//! and plays one mean-action episode of a goal, printing the goal errors φ_p, φ_θ, φ_j every few
+//! steps and, at the end, every finger joint against its goal, so that the criterion (and the
+//! joints) holding the min factor down can be read off.
+//!
+//! ```text
+//! cargo run --release -p unidex-trainer --example fpm_trace -- RUN [CHECKPOINT_DIR] [GOAL] [SEED]
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use unidex_sim::arm::ArmModel;
+use unidex_sim::config::asset_path;
+use unidex_sim::hand::HandModel;
+use unidex_sim::tasks::fpm::{FpmEnv, FPM_ACTION_DIM, FPM_OBS_DIM};
+use unidex_trainer::fpm::{load_tasks, FpmConfig};
+use unidex_trainer::nn::load_checkpoint;
+use unidex_trainer::ppo::{ActorCritic, RunningNorm};
+
+type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let run = PathBuf::from(
+        args.first()
+            .ok_or("usage: fpm_trace RUN [CHECKPOINT_DIR] [GOAL] [SEED]")?,
+    );
+    let ckpt = match args.get(1).filter(|a| !a.is_empty() && a.as_str() != "-") {
+        Some(c) => PathBuf::from(c),
+        None => newest(&run.join("checkpoints"))?,
+    };
+    let goal: usize = args.get(2).map_or(Ok(0), |g| g.parse())?;
+    let seed: u64 = args.get(3).map_or(Ok(1_000_000), |s| s.parse())?;
+    let cfg_path = run.join("config.toml");
+    let text = std::fs::read_to_string(&cfg_path)?;
+    let cfg = FpmConfig::from_toml_str(&text, &cfg_path.display().to_string())?;
+    let tasks = load_tasks(&cfg, &cfg_path.display().to_string())?;
+    let task = tasks
+        .get(goal)
+        .ok_or_else(|| format!("goal {goal}: the run has {} goals", tasks.len()))?;
+    let mut init = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut ac = ActorCritic::new(FPM_OBS_DIM, FPM_ACTION_DIM, &cfg.ppo, &mut init);
+    load_checkpoint(&ckpt.join("model.safetensors"), &mut ac, None)?;
+    let state: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(ckpt.join("state.json"))?)?;
+    ac.norm = serde_json::from_value::<RunningNorm>(state["norm"].clone())?;
+    let hand = Arc::new(HandModel::from_urdf_file(&asset_path(&cfg.env.hand_urdf))?);
+    let arm = Arc::new(ArmModel::from_urdf_file(&asset_path(&cfg.env.arm_urdf))?);
+    let mut env = FpmEnv::new(cfg.env.clone(), hand.clone(), arm)?;
+    let mut obs = env.reset(&task.object, task.goal, seed);
+    println!(
+        "{} goal {goal}, placement seed {seed}, checkpoint {}",
+        run.display(),
+        ckpt.display()
+    );
+    println!("step  φ_p (m)  φ_θ (rad)  φ_j (rad)  min r̃   reward");
+    let mut step = 0;
+    let last = loop {
+        let x = ac.normalized(&obs);
+        let a = ac.mean(&x, faer::Par::Seq);
+        let (r, o) = env.step(a.as_slice())?;
+        obs = o;
+        step += 1;
+        let e = r.reward.errors;
+        let min = r
+            .reward
+            .normalized
+            .iter()
+            .copied()
+            .fold(f32::INFINITY, f32::min);
+        if step % 25 == 0 || r.done {
+            println!(
+                "{step:>4}  {:>7.4}  {:>9.3}  {:>9.3}  {min:>6.3}  {:>7.3}{}",
+                e.position,
+                e.rotation,
+                e.joints,
+                r.reward.total,
+                if r.success {
+                    "  success"
+                } else if r.off_table {
+                    "  off the table"
+                } else {
+                    ""
+                }
+            );
+        }
+        if r.done {
+            break r;
+        }
+    };
+    let s = env.state();
+    let (_, targets) = env.hand_targets();
+    println!("\nfinger joint   goal    actual  target  |actual − goal|");
+    for (j, joint) in hand.joints.iter().enumerate() {
+        println!(
+            "{:<12} {:>7.3} {:>8.3} {:>7.3} {:>8.3}",
+            joint.name,
+            task.goal.joints[j],
+            s.joints[j],
+            targets[j],
+            (s.joints[j] - task.goal.joints[j]).abs()
+        );
+    }
+    println!(
+        "\nobject in the palm: position {:?} (goal {:?}); the episode ended at step {step} ({})",
+        s.position,
+        task.goal.position,
+        if last.success {
+            "success"
+        } else {
+            "no success"
+        }
+    );
+    Ok(())
+}
+
+fn newest(dir: &Path) -> Result<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("iter-"))
+        })
+        .collect();
+    v.sort();
+    Ok(v.pop()
+        .ok_or_else(|| format!("no checkpoint in {}", dir.display()))?)
+}

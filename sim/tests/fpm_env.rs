@@ -202,3 +202,43 @@ fn a_bad_config_names_its_field_and_an_unreachable_home_is_refused() {
         assert!(err.contains(field), "{err}");
     }
 }
+
+#[test]
+fn absolute_finger_targets_map_the_action_onto_each_joint_range_and_deltas_accumulate() {
+    use unidex_sim::tasks::fpm::FingerTargets;
+    let joints = &common::model().joints;
+    let at = |finger_targets: FingerTargets, steps: usize| {
+        let mut e = env(FpmEnvConfig {
+            finger_targets,
+            ..Default::default()
+        });
+        e.reset(&common::cube(0.03), goal(), 1);
+        let mut a = [0.0f32; FPM_ACTION_DIM];
+        a[8] = 1.0; // the first finger joint: its upper limit, or +0.67 rad per step
+        a[9] = -0.5; // the second: a quarter of its range
+        a[10] = 0.3; // the third: 65% of its range, or +0.2 rad per step
+        for _ in 0..steps {
+            e.step(&a).unwrap();
+        }
+        e.hand_targets().1
+    };
+    let (j0, j1) = (&joints[0], &joints[1]);
+    for steps in [1, 3] {
+        let t = at(FingerTargets::Absolute, steps);
+        assert_eq!(t[0], j0.upper, "the same target whatever the steps");
+        assert!((t[1] - (j1.lower + 0.25 * (j1.upper - j1.lower))).abs() < 1e-6);
+        let j2 = &joints[2];
+        assert!((t[2] - (j2.lower + 0.65 * (j2.upper - j2.lower))).abs() < 1e-6);
+        assert!(
+            (t[3] - 0.5 * (joints[3].lower + joints[3].upper)).abs() < 1e-6,
+            "a = 0: mid-range"
+        );
+    }
+    let step = 0.3 * 20.0 / 30.0;
+    let start = 0.0f32.clamp(joints[2].lower, joints[2].upper);
+    assert!((at(FingerTargets::Delta, 1)[2] - (start + step)).abs() < 1e-6);
+    assert!(
+        (at(FingerTargets::Delta, 3)[2] - (start + 3.0 * step)).abs() < 1e-5,
+        "deltas accumulate"
+    );
+}

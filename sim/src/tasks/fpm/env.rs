@@ -18,7 +18,9 @@
 //! by the Euler-XYZ angles `a·wrist_turn_rate·dt`; both turned into arm joint-target deltas by one
 //! damped least-squares step (λ = [`FpmEnvConfig::ik_lambda`]) from the current targets and
 //! saturated to the joint limits (the convention of the runtime's `pose_delta_targets`). `a[6..8]`: wrist
-//! and `a[8..26]`: finger joint-target deltas `a·hand_rate·dt`, saturated to the limits.
+//! and `a[8..26]`: finger joint-target deltas `a·hand_rate·dt`, saturated to the limits; with
+//! [`FpmEnvConfig::finger_targets`] `= "absolute"` the finger channels are the grasp task's
+//! absolute targets instead (`a = −1 … 1` spans each joint's range, [`finger_target`]).
 //!
 //! # Episode
 //! 30 Hz control, 300 steps; the object gets a uniformly random orientation with probability 0.8
@@ -37,6 +39,8 @@ use rapier3d::math::{Pose, Rotation, Vector};
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::tasks::grasp::env::finger_target;
+
 use super::observation::{layout, ARM_JOINTS, FPM_ACTION_DIM, FPM_OBS_DIM, OBS_CLIP, WRIST_JOINTS};
 use super::reward::{fpm_reward, FpmPose, FpmReward, FpmRewardConfig, FINGER_JOINTS};
 use crate::arm::ArmModel;
@@ -53,6 +57,21 @@ use crate::world::{
 pub const WRIST_LIMITS: [[f32; 2]; WRIST_JOINTS] = [[-0.524, 0.175], [-0.698, 0.489]];
 /// Speed limit of the wrist servos (rad/s).
 pub const WRIST_SPEED: f32 = 2.0;
+
+/// How the 18 finger channels `a[8..26]` set the finger joint targets.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FingerTargets {
+    /// Target deltas `a·hand_rate·dt` added to the previous targets, saturated to the limits: the
+    /// paper's and the release's (default).
+    #[default]
+    Delta,
+    /// Absolute targets, `a = −1 … 1` spanning each joint's range: the grasp task's mapping
+    /// (UniDexGrasp++ B.1, [`finger_target`]). Not in UniDexFPM: exploration noise on an absolute
+    /// target does not accumulate from step to step as it does on a delta, and holding a target
+    /// inside the range is a constant action instead of a zero-mean one.
+    Absolute,
+}
 
 /// Settings of the FPM environment (every field has a default).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -82,6 +101,10 @@ pub struct FpmEnvConfig {
     pub wrist_turn_rate: f32,
     /// Hand joint-target rate at |a| = 1 (rad/s). Default 20 (0.67 rad per step at 30 Hz).
     pub hand_rate: f32,
+    /// How the finger channels set their targets. Default delta (the release). The wrist joints
+    /// always take deltas at `hand_rate`.
+    #[serde(skip_serializing_if = "is_delta")]
+    pub finger_targets: FingerTargets,
     /// DLS damping λ. Default 0.05.
     pub ik_lambda: f64,
     /// Probability of a uniformly random object orientation at reset. Default 0.8.
@@ -111,6 +134,7 @@ impl Default for FpmEnvConfig {
             wrist_speed: 1.0,
             wrist_turn_rate: std::f32::consts::PI,
             hand_rate: 20.0,
+            finger_targets: FingerTargets::Delta,
             ik_lambda: 0.05,
             random_orientation: 0.8,
             object_region: [0.2, 0.2],
@@ -119,6 +143,10 @@ impl Default for FpmEnvConfig {
             reward: FpmRewardConfig::default(),
         }
     }
+}
+
+fn is_delta(f: &FingerTargets) -> bool {
+    *f == FingerTargets::Delta
 }
 
 fn bad(field: &str, message: String) -> SimError {
@@ -504,8 +532,12 @@ impl FpmEnv {
         }
         let world = self.world.as_mut().expect("checked above");
         for (j, joint) in self.hand.joints.iter().enumerate() {
-            self.finger_target[j] =
-                (self.finger_target[j] + a[8 + j] * rate).clamp(joint.lower, joint.upper);
+            self.finger_target[j] = match self.cfg.finger_targets {
+                FingerTargets::Delta => {
+                    (self.finger_target[j] + a[8 + j] * rate).clamp(joint.lower, joint.upper)
+                }
+                FingerTargets::Absolute => finger_target(a[8 + j], joint.lower, joint.upper),
+            };
             world
                 .hand
                 .set_joint_target(&mut world.physics, j, self.finger_target[j]);

@@ -18,7 +18,7 @@ pub mod observation;
 pub mod parts;
 pub mod reward;
 
-pub use env::{FpmEnv, FpmEnvConfig, FpmStep};
+pub use env::{FingerTargets, FpmEnv, FpmEnvConfig, FpmStep};
 pub use goal_cloud::{goal_cloud, GOAL_RENDER_WRIST};
 pub use goals::{Goal, GoalConfig, GoalSynthesis, ObjectGoals, SynthesisStats};
 pub use observation::{FPM_ACTION_DIM, FPM_OBS_DIM, RIG_JOINTS};

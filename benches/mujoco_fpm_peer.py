@@ -22,7 +22,7 @@ import argparse, math, os, time, xml.etree.ElementTree as ET
 import mujoco
 import numpy as np
 
-from mujoco_peer import hand_bodies, rpy_quat
+from mujoco_peer import hand_bodies, rpy_quat, scene_xml
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ARM_URDF = os.path.join(HERE, "..", "assets", "arms", "ur10e.urdf")
@@ -75,22 +75,7 @@ def arm_mjcf():
 
 def scene_mjcf():
     palm, actuators = hand_bodies("0 0 0.3", 'mocap="true" quat="0.5 0.5 0.5 0.5"')
-    acts = [
-        f'    <position name="a_{n}" joint="{n}" kp="3" ctrlrange="{lo} {hi}" forcerange="{-e} {e}" forcelimited="true"/>'
-        for (n, lo, hi, e) in actuators
-    ]
-    xml = f"""<mujoco model="unidex_fpm_peer">
-  <option timestep="{1 / PHYSICS_HZ}" gravity="0 0 -9.81" integrator="implicitfast"/>
-  <worldbody>
-    <geom name="table" type="box" size="0.6 0.6 0.05" pos="0 0 -0.05" contype="2" conaffinity="3" friction="1"/>
-    <body name="object" pos="0 0 0.03"><freejoint/><geom type="box" size="0.03 0.03 0.03" mass="0.1" contype="2" conaffinity="3" friction="1"/></body>
-{chr(10).join(palm)}
-  </worldbody>
-  <actuator>
-{chr(10).join(acts)}
-  </actuator>
-</mujoco>"""
-    return xml, actuators
+    return scene_xml("unidex_fpm_peer", palm, actuators), actuators
 
 
 def quat_mul(a, b):

@@ -74,23 +74,28 @@ def build_mjcf():
     # Palm-down pose: hand x,y,z -> world y,z,x.
     palm, actuators = hand_bodies("-0.09 0 0.12", 'quat="0.5 0.5 0.5 0.5" gravcomp="1"')
     palm.insert(1, '      <freejoint name="root"/>')
-    acts = []
-    for k, (name, lo, hi, eff) in enumerate(actuators):
-        acts.append(f'    <position name="a_{name}" joint="{name}" kp="3" ctrlrange="{lo} {hi}" forcerange="{-eff} {eff}" forcelimited="true"/>')
-    xml = f"""<mujoco model="unidex_peer">
-  <option timestep="{1/120}" gravity="0 0 -9.81" integrator="implicitfast"/>
+    return scene_xml("unidex_peer", palm, actuators), actuators
+
+
+def scene_xml(model, palm, actuators):
+    """The peers' MJCF: 120 Hz physics, the table, a 6 cm cube of 0.1 kg, the hand bodies `palm`
+    and a position actuator (kp 3, the hand's effort limits) on every revolute joint in
+    `actuators`."""
+    acts = [
+        f'    <position name="a_{n}" joint="{n}" kp="3" ctrlrange="{lo} {hi}" forcerange="{-e} {e}" forcelimited="true"/>'
+        for (n, lo, hi, e) in actuators
+    ]
+    return f"""<mujoco model="{model}">
+  <option timestep="{1 / 120}" gravity="0 0 -9.81" integrator="implicitfast"/>
   <worldbody>
     <geom name="table" type="box" size="0.6 0.6 0.05" pos="0 0 -0.05" contype="2" conaffinity="3" friction="1"/>
     <body name="object" pos="0 0 0.03"><freejoint/><geom type="box" size="0.03 0.03 0.03" mass="0.1" contype="2" conaffinity="3" friction="1"/></body>
 {chr(10).join(palm)}
   </worldbody>
   <actuator>
-    <motor name="fx" site="palm_site" gear="1 0 0 0 0 0" ctrlrange="-12 12"/>
+{chr(10).join(acts)}
   </actuator>
 </mujoco>"""
-    # Root wrench: applied through xfrc_applied (like rapier add_force), so no site actuator needed.
-    xml = xml.replace('    <motor name="fx" site="palm_site" gear="1 0 0 0 0 0" ctrlrange="-12 12"/>\n', "\n".join(acts) + "\n")
-    return xml, actuators
 
 
 def main():

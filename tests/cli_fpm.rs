@@ -22,6 +22,19 @@ fn config_with_goals(name: &str, goals: &Path, extra: &str) -> String {
     )
 }
 
+/// Synthesises the smoke goals (`tiny-fpm-goals.toml`) into `dir/goals`; returns that folder.
+fn smoke_goals(dir: &Path) -> PathBuf {
+    let goals = dir.join("goals");
+    run_ok(
+        unidex()
+            .args(["goals", "--config"])
+            .arg(config("tiny-fpm-goals.toml"))
+            .arg("--out")
+            .arg(&goals),
+    );
+    goals
+}
+
 #[test]
 fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
@@ -168,14 +181,7 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
 #[test]
 fn goal_clusters_then_an_expert_on_one_cluster() {
     let dir = tempfile::tempdir().unwrap();
-    let goals = dir.path().join("goals");
-    run_ok(
-        unidex()
-            .args(["goals", "--config"])
-            .arg(config("tiny-fpm-goals.toml"))
-            .arg("--out")
-            .arg(&goals),
-    );
+    let goals = smoke_goals(dir.path());
     let goals_json = goals.join("goals.json");
     let text = config_with_goals("tiny-goal-clusters.toml", &goals_json, "");
     let cfg = dir.path().join("clusters.toml");
@@ -267,14 +273,7 @@ fn goal_clusters_then_an_expert_on_one_cluster() {
 #[test]
 fn chosen_goals_and_a_validation_that_leaves_training_unchanged() {
     let dir = tempfile::tempdir().unwrap();
-    let goals = dir.path().join("goals");
-    run_ok(
-        unidex()
-            .args(["goals", "--config"])
-            .arg(config("tiny-fpm-goals.toml"))
-            .arg("--out")
-            .arg(&goals),
-    );
+    let goals = smoke_goals(dir.path());
     let goals_json = goals.join("goals.json");
     let run = |name: &str, extra: &str| {
         let cfg = dir.path().join(format!("{name}.toml"));
@@ -328,14 +327,7 @@ fn chosen_goals_and_a_validation_that_leaves_training_unchanged() {
 #[test]
 fn the_tolerance_curriculum_tightens_and_resumes_bit_identically() {
     let dir = tempfile::tempdir().unwrap();
-    let goals = dir.path().join("goals");
-    run_ok(
-        unidex()
-            .args(["goals", "--config"])
-            .arg(config("tiny-fpm-goals.toml"))
-            .arg("--out")
-            .arg(&goals),
-    );
+    let goals = smoke_goals(dir.path());
     let text = config_with_goals(
         "tiny-fpm.toml",
         &goals.join("goals.json"),

@@ -619,6 +619,22 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_committed_expert_configs_parse() {
+        for name in [
+            "fpm-expert.toml",
+            "fpm-expert-sum.toml",
+            "fpm-one-goal.toml",
+        ] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../assets/configs")
+                .join(name);
+            let text = std::fs::read_to_string(&path).unwrap();
+            let cfg = FpmConfig::from_toml_str(&text, name).unwrap();
+            assert!(cfg.iterations > 0, "{name}");
+        }
+    }
+
+    #[test]
     fn grasp_only_ppo_options_are_refused_naming_their_field() {
         let base = "goals = \"g.json\"\niterations = 10\n[ppo]\n";
         assert!(FpmConfig::from_toml_str(base, "f.toml").is_ok());

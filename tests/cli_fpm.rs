@@ -290,7 +290,10 @@ fn chosen_goals_and_a_validation_that_leaves_training_unchanged() {
     };
     let (plain, out) = run("plain", "\ngoal_indices = [2, 0]");
     assert!(out.status.success(), "{out:?}");
-    let (checked, out) = run("checked", "\ngoal_indices = [2, 0]\nvalidate_every = 1");
+    let (checked, out) = run(
+        "checked",
+        "\ngoal_indices = [2, 0]\nvalidate_every = 1\neval_object_region = [0.01, 0.01]",
+    );
     assert!(out.status.success(), "{out:?}");
     assert!(String::from_utf8_lossy(&out.stdout).contains("validation (mean action)"));
     let eval: serde_json::Value =
@@ -312,6 +315,11 @@ fn chosen_goals_and_a_validation_that_leaves_training_unchanged() {
             .collect()
     };
     assert_eq!(lines(&plain, false), lines(&checked, true));
+    // The evaluation's placement region is checked like the env's.
+    let (_, out) = run("region", "\neval_object_region = [0.7, 0.0]");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("eval_object_region"), "{err}");
     let (_, out) = run("past", "\ngoal_indices = [0, 9]");
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);

@@ -6,6 +6,11 @@
 //! ```text
 //! cargo run --release -p unidex-trainer --example fpm_trace -- RUN [CHECKPOINT_DIR] [GOAL] [SEED]
 //! ```
+//!
+//! With `FPM_EVAL=N,R` in the environment it instead evaluates the mean action on N placements of
+//! every goal of the run (seeds 10^6, 10^6 + 1, …, as the run's final evaluation), the object
+//! placed within ±R m of the training placement (`eval_object_region`), and prints the success
+//! count and the mean last-step min factor.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -49,6 +54,28 @@ fn main() -> Result<()> {
     ac.norm = serde_json::from_value::<RunningNorm>(state["norm"].clone())?;
     let hand = Arc::new(HandModel::from_urdf_file(&asset_path(&cfg.env.hand_urdf))?);
     let arm = Arc::new(ArmModel::from_urdf_file(&asset_path(&cfg.env.arm_urdf))?);
+    if let Ok(spec) = std::env::var("FPM_EVAL") {
+        let (n, r) = spec
+            .split_once(',')
+            .ok_or("FPM_EVAL: expected N,R (episodes per goal, placement half extent in m)")?;
+        let (n, r): (usize, f32) = (n.parse()?, r.parse()?);
+        let env_cfg = unidex_sim::tasks::fpm::FpmEnvConfig {
+            object_region: [r, r],
+            ..cfg.env.clone()
+        };
+        let envs = (0..(n * tasks.len()).min(64))
+            .map(|_| FpmEnv::new(env_cfg.clone(), hand.clone(), arm.clone()))
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        let mut runner = unidex_trainer::fpm::FpmRunner::new(envs, cfg.seed);
+        let (ok, total, factor) = runner.evaluate(&mut ac, &tasks, n, 1_000_000, faer::Par::Seq)?;
+        println!(
+            "{}: mean action, {ok}/{total} successes ({:.1}%) over {n} placements within ±{r} m of each of {} goals; mean last-step min factor {factor:.3}",
+            ckpt.display(),
+            100.0 * ok as f64 / total.max(1) as f64,
+            tasks.len()
+        );
+        return Ok(());
+    }
     let mut env = FpmEnv::new(cfg.env.clone(), hand.clone(), arm)?;
     let mut obs = env.reset(&task.object, task.goal, seed);
     println!(

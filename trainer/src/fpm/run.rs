@@ -79,6 +79,12 @@ pub struct FpmConfig {
     /// Mean-action episodes per goal in the final evaluation. Default 10.
     #[serde(default = "ten")]
     pub eval_episodes: usize,
+    /// Half extents (m) of the table region the validation and the final evaluation place the
+    /// object in, instead of `[env] object_region`: e.g. ±1 cm around a one-goal task's fixed
+    /// placement, so that its `eval_episodes` are different episodes (the grasp's jittered
+    /// starts). Default unset (the training's region).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_object_region: Option<[f32; 2]>,
     /// Every this many iterations, the mean-action policy is validated on `eval_episodes`
     /// placements of every goal (seeds apart from the final evaluation's, envs of its own, so the
     /// training is bit-identical with or without it); logged as `validation_success` and
@@ -226,6 +232,14 @@ impl FpmConfig {
             ));
         }
         cfg.env.validate()?;
+        if let Some(region) = cfg.eval_object_region {
+            FpmEnvConfig {
+                object_region: region,
+                ..cfg.env.clone()
+            }
+            .validate()
+            .map_err(|e| bad(source, "eval_object_region", e.to_string()))?;
+        }
         cfg.tolerance.validate(source)?;
         Ok(cfg)
     }
@@ -399,14 +413,18 @@ pub fn run_fpm(
         .map(|_| FpmEnv::new(cfg.env.clone(), hand.clone(), arm.clone()))
         .collect::<std::result::Result<Vec<_>, _>>()?;
     let mut runner = FpmRunner::new(envs, cfg.seed);
-    let mut validator = if cfg.validate_every > 0 {
+    // The validation and the final evaluation run on envs of their own (each episode is a fresh
+    // reset, so the figures do not depend on which envs run them), placed by `eval_object_region`.
+    let eval_env = FpmEnvConfig {
+        object_region: cfg.eval_object_region.unwrap_or(cfg.env.object_region),
+        ..cfg.env.clone()
+    };
+    let mut evaluator = {
         let n = (tasks.len() * cfg.eval_episodes).clamp(1, cfg.ppo.num_envs);
         let envs = (0..n)
-            .map(|_| FpmEnv::new(cfg.env.clone(), hand.clone(), arm.clone()))
+            .map(|_| FpmEnv::new(eval_env.clone(), hand.clone(), arm.clone()))
             .collect::<std::result::Result<Vec<_>, _>>()?;
-        Some(FpmRunner::new(envs, cfg.seed))
-    } else {
-        None
+        FpmRunner::new(envs, cfg.seed)
     };
     let mut init = ChaCha8Rng::seed_from_u64(cfg.seed);
     init.set_stream(1);
@@ -502,9 +520,9 @@ pub fn run_fpm(
             )?;
             let mut line =
                 serde_json::to_value(&m).map_err(|e| bad(source, "(metrics)", e.to_string()))?;
-            if let Some(v) = validator.as_mut().filter(|_| it % cfg.validate_every == 0) {
+            if cfg.validate_every > 0 && it % cfg.validate_every == 0 {
                 let (ok, n, factor) =
-                    v.evaluate(&mut ac, &tasks, cfg.eval_episodes, VALIDATION_SEED, par)?;
+                    evaluator.evaluate(&mut ac, &tasks, cfg.eval_episodes, VALIDATION_SEED, par)?;
                 line["validation_success"] = (ok as f64 / n.max(1) as f64).into();
                 line["validation_min_factor"] = factor.into();
                 println!(
@@ -588,8 +606,7 @@ pub fn run_fpm(
         }
         let _ =
             crate::plot::learning_curve(&out.join("learning_curve.png"), "FPM expert", &lines, 10);
-        runner.set_reward(cfg.env.reward);
-        runner.evaluate(&mut ac, &tasks, cfg.eval_episodes, 1_000_000, par)
+        evaluator.evaluate(&mut ac, &tasks, cfg.eval_episodes, 1_000_000, par)
     })??;
     let eval = serde_json::json!({
         "goals": tasks.len(),

@@ -22,6 +22,16 @@ fn config_with_goals(name: &str, goals: &Path, extra: &str) -> String {
     )
 }
 
+/// `unidex fpm --config cfg --out out`.
+fn fpm(
+    cfg: impl AsRef<std::ffi::OsStr>,
+    out: impl AsRef<std::ffi::OsStr>,
+) -> std::process::Command {
+    let mut c = unidex();
+    c.args(["fpm", "--config"]).arg(cfg).arg("--out").arg(out);
+    c
+}
+
 /// Synthesises the smoke goals (`tiny-fpm-goals.toml`) into `dir/goals`; returns that folder.
 fn smoke_goals(dir: &Path) -> PathBuf {
     let goals = dir.join("goals");
@@ -70,13 +80,7 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
     std::fs::write(&cfg, text).unwrap();
     let run = |name: &str| {
         let r = dir.path().join(name);
-        run_ok(
-            unidex()
-                .args(["fpm", "--config"])
-                .arg(&cfg)
-                .arg("--out")
-                .arg(&r),
-        );
+        run_ok(&mut fpm(&cfg, &r));
         r
     };
     let (a, b) = (run("a"), run("b"));
@@ -108,19 +112,9 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
     let cfg = dir.path().join("tiny-fpm-ckpt.toml");
     std::fs::write(&cfg, text).unwrap();
     let full = dir.path().join("full");
-    run_ok(
-        unidex()
-            .args(["fpm", "--config"])
-            .arg(&cfg)
-            .arg("--out")
-            .arg(&full),
-    );
+    run_ok(&mut fpm(&cfg, &full));
     let killed = dir.path().join("killed");
-    let child = unidex()
-        .args(["fpm", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&killed)
+    let child = fpm(&cfg, &killed)
         .stdout(std::process::Stdio::null())
         .spawn()
         .unwrap();
@@ -133,14 +127,7 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
         !killed.join("eval.json").exists(),
         "the run ended before it was killed: resume not exercised"
     );
-    let out = run_ok(
-        unidex()
-            .args(["fpm", "--config"])
-            .arg(&cfg)
-            .arg("--out")
-            .arg(&killed)
-            .arg("--resume"),
-    );
+    let out = run_ok(fpm(&cfg, &killed).arg("--resume"));
     assert!(out.contains("resuming at iteration"), "{out}");
     assert_eq!(
         std::fs::read_to_string(full.join("metrics.jsonl")).unwrap(),
@@ -163,14 +150,7 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
             .replace("iterations = 12", "iterations = 14"),
     )
     .unwrap();
-    let out = unidex()
-        .args(["fpm", "--config"])
-        .arg(&other)
-        .arg("--out")
-        .arg(&killed)
-        .arg("--resume")
-        .output()
-        .unwrap();
+    let out = fpm(&other, &killed).arg("--resume").output().unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("another config"));
 }
@@ -245,13 +225,7 @@ fn goal_clusters_then_an_expert_on_one_cluster() {
     let ecfg = dir.path().join("expert.toml");
     std::fs::write(&ecfg, &expert).unwrap();
     let run = dir.path().join("expert");
-    run_ok(
-        unidex()
-            .args(["fpm", "--config"])
-            .arg(&ecfg)
-            .arg("--out")
-            .arg(&run),
-    );
+    run_ok(&mut fpm(&ecfg, &run));
     let eval: serde_json::Value =
         serde_json::from_slice(&std::fs::read(run.join("eval.json")).unwrap()).unwrap();
     assert_eq!(eval["episodes"], train_in(0) as u64, "{eval}");
@@ -279,13 +253,7 @@ fn chosen_goals_and_a_validation_that_leaves_training_unchanged() {
         let cfg = dir.path().join(format!("{name}.toml"));
         std::fs::write(&cfg, config_with_goals("tiny-fpm.toml", &goals_json, extra)).unwrap();
         let r = dir.path().join(name);
-        let out = unidex()
-            .args(["fpm", "--config"])
-            .arg(&cfg)
-            .arg("--out")
-            .arg(&r)
-            .output()
-            .unwrap();
+        let out = fpm(&cfg, &r).output().unwrap();
         (r, out)
     };
     let (plain, out) = run("plain", "\ngoal_indices = [2, 0]");
@@ -344,13 +312,7 @@ fn the_tolerance_curriculum_tightens_and_resumes_bit_identically() {
     let cfg = dir.path().join("tol.toml");
     std::fs::write(&cfg, text).unwrap();
     let full = dir.path().join("full");
-    let out = run_ok(
-        unidex()
-            .args(["fpm", "--config"])
-            .arg(&cfg)
-            .arg("--out")
-            .arg(&full),
-    );
+    let out = run_ok(&mut fpm(&cfg, &full));
     assert!(out.contains("tolerances tightened"), "{out}");
     let metrics = std::fs::read_to_string(full.join("metrics.jsonl")).unwrap();
     let used: Vec<f64> = metrics
@@ -381,14 +343,7 @@ fn the_tolerance_curriculum_tightens_and_resumes_bit_identically() {
     for f in ["model.safetensors", "state.json"] {
         std::fs::copy(src.join(f), dst.join(f)).unwrap();
     }
-    let out = run_ok(
-        unidex()
-            .args(["fpm", "--config"])
-            .arg(&cfg)
-            .arg("--out")
-            .arg(&cut)
-            .arg("--resume"),
-    );
+    let out = run_ok(fpm(&cfg, &cut).arg("--resume"));
     assert!(out.contains("resuming at iteration 2"), "{out}");
     assert_eq!(
         std::fs::read_to_string(cut.join("metrics.jsonl")).unwrap(),

@@ -32,6 +32,13 @@ fn fpm(
     c
 }
 
+/// An `eval.json` without its wall time (the part two runs of one config share).
+fn eval_without_wall_time(p: &Path) -> serde_json::Value {
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
+    v.as_object_mut().unwrap().remove("wall_s");
+    v
+}
+
 /// Synthesises the smoke goals (`tiny-fpm-goals.toml`) into `dir/goals`; returns that folder.
 fn smoke_goals(dir: &Path) -> PathBuf {
     let goals = dir.join("goals");
@@ -96,12 +103,10 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
         std::fs::read(a.join("metrics.jsonl")).unwrap(),
         std::fs::read(b.join("metrics.jsonl")).unwrap()
     );
-    let strip = |p: &Path| {
-        let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
-        v.as_object_mut().unwrap().remove("wall_s");
-        v
-    };
-    assert_eq!(strip(&a.join("eval.json")), strip(&b.join("eval.json")));
+    assert_eq!(
+        eval_without_wall_time(&a.join("eval.json")),
+        eval_without_wall_time(&b.join("eval.json"))
+    );
 
     // Killed with SIGKILL after a checkpoint and resumed: the same metrics, evaluation and weights
     // as a run never stopped.
@@ -134,8 +139,8 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
         std::fs::read_to_string(killed.join("metrics.jsonl")).unwrap()
     );
     assert_eq!(
-        strip(&full.join("eval.json")),
-        strip(&killed.join("eval.json"))
+        eval_without_wall_time(&full.join("eval.json")),
+        eval_without_wall_time(&killed.join("eval.json"))
     );
     assert_eq!(
         std::fs::read(full.join("checkpoints/iter-000012/model.safetensors")).unwrap(),
@@ -230,13 +235,7 @@ fn goal_clusters_then_an_expert_on_one_cluster() {
         serde_json::from_slice(&std::fs::read(run.join("eval.json")).unwrap()).unwrap();
     assert_eq!(eval["episodes"], train_in(0) as u64, "{eval}");
     std::fs::write(&ecfg, expert.replace("cluster = 0", "cluster = 5")).unwrap();
-    let out = unidex()
-        .args(["fpm", "--config"])
-        .arg(&ecfg)
-        .arg("--out")
-        .arg(dir.path().join("bad"))
-        .output()
-        .unwrap();
+    let out = fpm(&ecfg, dir.path().join("bad")).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("cluster"), "{err}");
 }
@@ -349,14 +348,9 @@ fn the_tolerance_curriculum_tightens_and_resumes_bit_identically() {
         std::fs::read_to_string(cut.join("metrics.jsonl")).unwrap(),
         metrics
     );
-    let strip = |p: &Path| {
-        let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
-        v.as_object_mut().unwrap().remove("wall_s");
-        v
-    };
     assert_eq!(
-        strip(&cut.join("eval.json")),
-        strip(&full.join("eval.json"))
+        eval_without_wall_time(&cut.join("eval.json")),
+        eval_without_wall_time(&full.join("eval.json"))
     );
     // A multiplier below 1 is refused by name.
     std::fs::write(
@@ -366,13 +360,7 @@ fn the_tolerance_curriculum_tightens_and_resumes_bit_identically() {
             .replace("start = 1000.0", "start = 0.5"),
     )
     .unwrap();
-    let out = unidex()
-        .args(["fpm", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(dir.path().join("bad"))
-        .output()
-        .unwrap();
+    let out = fpm(&cfg, dir.path().join("bad")).output().unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(

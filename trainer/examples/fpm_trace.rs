@@ -63,10 +63,9 @@ fn main() -> Result<()> {
             object_region: [r, r],
             ..cfg.env.clone()
         };
-        let envs = (0..(n * tasks.len()).min(64))
-            .map(|_| FpmEnv::new(env_cfg.clone(), hand.clone(), arm.clone()))
-            .collect::<std::result::Result<Vec<_>, _>>()?;
-        let mut runner = unidex_trainer::fpm::FpmRunner::new(envs, cfg.seed);
+        let n_envs = (n * tasks.len()).clamp(1, cfg.ppo.num_envs);
+        let mut runner =
+            unidex_trainer::fpm::FpmRunner::build(&env_cfg, &hand, &arm, n_envs, cfg.seed)?;
         let (ok, total, factor) = runner.evaluate(&mut ac, &tasks, n, 1_000_000, faer::Par::Seq)?;
         println!(
             "{}: mean action, {ok}/{total} successes ({:.1}%) over {n} placements within ±{r} m of each of {} goals; mean last-step min factor {factor:.3}",

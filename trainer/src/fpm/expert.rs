@@ -15,8 +15,12 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use unidex_sim::arm::ArmModel;
+use unidex_sim::hand::HandModel;
 use unidex_sim::objects::splitmix64;
-use unidex_sim::tasks::fpm::{FpmEnv, FpmPose, FpmRewardConfig, FPM_ACTION_DIM, FPM_OBS_DIM};
+use unidex_sim::tasks::fpm::{
+    FpmEnv, FpmEnvConfig, FpmPose, FpmRewardConfig, FPM_ACTION_DIM, FPM_OBS_DIM,
+};
 use unidex_sim::TaskObject;
 
 use crate::nn::Adam;
@@ -105,6 +109,20 @@ impl FpmRunner {
             actions: vec![Vec::new(); n],
             seed,
         }
+    }
+
+    /// A runner over `n` fresh envs of `cfg` on the rig `hand` + `arm`.
+    pub fn build(
+        cfg: &FpmEnvConfig,
+        hand: &Arc<HandModel>,
+        arm: &Arc<ArmModel>,
+        n: usize,
+        seed: u64,
+    ) -> Result<Self> {
+        let envs = (0..n)
+            .map(|_| FpmEnv::new(cfg.clone(), hand.clone(), arm.clone()))
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        Ok(Self::new(envs, seed))
     }
 
     /// Sets every env's reward settings (see [`FpmEnv::set_reward`]).

@@ -24,9 +24,7 @@ use unidex_sim::arm::ArmModel;
 use unidex_sim::config::asset_path;
 use unidex_sim::hand::HandModel;
 use unidex_sim::objects::{default_cache_dir, LibraryConfig, ObjectLibrary, Split};
-use unidex_sim::tasks::fpm::{
-    FpmEnv, FpmEnvConfig, FpmRewardConfig, Goal, FPM_ACTION_DIM, FPM_OBS_DIM,
-};
+use unidex_sim::tasks::fpm::{FpmEnvConfig, FpmRewardConfig, Goal, FPM_ACTION_DIM, FPM_OBS_DIM};
 use unidex_sim::TaskObject;
 
 use super::expert::{fpm_iteration, metrics_path, FpmRunner, FpmRunnerState, FpmTask};
@@ -409,23 +407,15 @@ pub fn run_fpm(
     let hand_path = asset_path(&cfg.env.hand_urdf);
     let hand = Arc::new(HandModel::from_urdf_file(&hand_path)?);
     let arm = Arc::new(ArmModel::from_urdf_file(&asset_path(&cfg.env.arm_urdf))?);
-    let envs = (0..cfg.ppo.num_envs)
-        .map(|_| FpmEnv::new(cfg.env.clone(), hand.clone(), arm.clone()))
-        .collect::<std::result::Result<Vec<_>, _>>()?;
-    let mut runner = FpmRunner::new(envs, cfg.seed);
+    let mut runner = FpmRunner::build(&cfg.env, &hand, &arm, cfg.ppo.num_envs, cfg.seed)?;
     // The validation and the final evaluation run on envs of their own (each episode is a fresh
     // reset, so the figures do not depend on which envs run them), placed by `eval_object_region`.
     let eval_env = FpmEnvConfig {
         object_region: cfg.eval_object_region.unwrap_or(cfg.env.object_region),
         ..cfg.env.clone()
     };
-    let mut evaluator = {
-        let n = (tasks.len() * cfg.eval_episodes).clamp(1, cfg.ppo.num_envs);
-        let envs = (0..n)
-            .map(|_| FpmEnv::new(eval_env.clone(), hand.clone(), arm.clone()))
-            .collect::<std::result::Result<Vec<_>, _>>()?;
-        FpmRunner::new(envs, cfg.seed)
-    };
+    let n_eval = (tasks.len() * cfg.eval_episodes).clamp(1, cfg.ppo.num_envs);
+    let mut evaluator = FpmRunner::build(&eval_env, &hand, &arm, n_eval, cfg.seed)?;
     let mut init = ChaCha8Rng::seed_from_u64(cfg.seed);
     init.set_stream(1);
     let mut ac = ActorCritic::new(FPM_OBS_DIM, FPM_ACTION_DIM, &cfg.ppo, &mut init);

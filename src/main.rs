@@ -289,6 +289,17 @@ enum Command {
         #[arg(long)]
         resume: bool,
     },
+    /// Evaluate a UniDexFPM mixture of experts (each goal routed to its cluster's `unidex fpm`
+    /// expert) and a single expert on the same goals (moe.json, moe.md in --out).
+    FpmMoe {
+        /// Mixture config (TOML: experts, single, splits, eval_episodes), e.g.
+        /// assets/configs/fpm-moe.toml.
+        #[arg(long)]
+        config: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Redraw a run's learning curve (RUN/learning_curve.png) from its metrics, also while it trains.
     Plot {
         /// Run folder of `unidex train` (or of `unidex vision`: its distillation curve).
@@ -611,6 +622,16 @@ fn main() -> Result<()> {
             let source = config.display().to_string();
             let cfg = unidex_trainer::fpm::FpmConfig::from_toml_str(&text, &source)?;
             unidex_trainer::fpm::run_fpm(&cfg, &source, &out, 25, resume)?;
+            Ok(())
+        }
+        Command::FpmMoe { config, out } => {
+            let cfg = unidex_trainer::fpm::MoeConfig::from_toml_file(&config)?;
+            unidex_trainer::fpm::run_moe(&cfg, &config.display().to_string(), &out)?;
+            print!(
+                "{}",
+                std::fs::read_to_string(out.join("moe.md"))
+                    .with_context(|| format!("reading {}", out.join("moe.md").display()))?
+            );
             Ok(())
         }
         Command::Probe {

@@ -234,10 +234,114 @@ fn goal_clusters_then_an_expert_on_one_cluster() {
     let eval: serde_json::Value =
         serde_json::from_slice(&std::fs::read(run.join("eval.json")).unwrap()).unwrap();
     assert_eq!(eval["episodes"], train_in(0) as u64, "{eval}");
-    std::fs::write(&ecfg, expert.replace("cluster = 0", "cluster = 5")).unwrap();
-    let out = fpm(&ecfg, dir.path().join("bad")).output().unwrap();
+    assert_eq!(
+        eval["per_goal"].as_array().unwrap().len(),
+        train_in(0),
+        "{eval}"
+    );
+    assert_eq!(eval["per_cluster"][0]["cluster"], 0, "{eval}");
+    assert_eq!(
+        eval["per_cluster"][0]["episodes"],
+        train_in(0) as u64,
+        "{eval}"
+    );
+
+    // One expert on the union of two clusters (the paper's SE on a subset) reports each.
+    std::fs::write(&ecfg, expert.replace("cluster = 0", "cluster = [1, 0]")).unwrap();
+    let union = dir.path().join("union");
+    run_ok(&mut fpm(&ecfg, &union));
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(union.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(
+        eval["episodes"],
+        (train_in(0) + train_in(1)) as u64,
+        "{eval}"
+    );
+    let per: Vec<(u64, u64)> = eval["per_cluster"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| {
+            (
+                c["cluster"].as_u64().unwrap(),
+                c["episodes"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        per,
+        [(0, train_in(0) as u64), (1, train_in(1) as u64)],
+        "{eval}"
+    );
+
+    for (bad, expected) in [
+        ("cluster = 5", "cluster 5"),
+        ("cluster = []", "at least one"),
+    ] {
+        std::fs::write(&ecfg, expert.replace("cluster = 0", bad)).unwrap();
+        let out = fpm(&ecfg, dir.path().join("bad")).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(expected),
+            "{bad}: {err}"
+        );
+    }
+
+    // The mixture of the experts of clusters 0 and 1 against the single expert on both: on the
+    // training goals each cluster's figures are its expert's and the single expert's own final
+    // evaluations (the same goals and placement seeds), and a test split is evaluated too.
+    std::fs::write(&ecfg, expert.replace("cluster = 0", "cluster = 1")).unwrap();
+    let run1 = dir.path().join("expert1");
+    run_ok(&mut fpm(&ecfg, &run1));
+    let moe_cfg = dir.path().join("moe.toml");
+    let moe = |text: String| {
+        std::fs::write(&moe_cfg, text).unwrap();
+        let mut c = unidex();
+        c.args(["fpm-moe", "--config"])
+            .arg(&moe_cfg)
+            .arg("--out")
+            .arg(dir.path().join("moe"));
+        c
+    };
+    let experts = format!(
+        "eval_episodes = 1\nsplits = [\"train\", \"test_seen_category\"]\nsingle = {:?}\n[experts]\n0 = {:?}\n1 = {:?}\n",
+        union.display().to_string(),
+        run.display().to_string(),
+        run1.display().to_string()
+    );
+    let printed = run_ok(&mut moe(experts.clone()));
+    assert!(printed.contains("| cluster | goals | mixture"), "{printed}");
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("moe/moe.json")).unwrap()).unwrap();
+    let train = &m["splits"][0];
+    assert_eq!(train["split"], "train", "{m}");
+    let own = |r: &Path, k: u64| -> serde_json::Value {
+        let e: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(r.join("eval.json")).unwrap()).unwrap();
+        e["per_cluster"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["cluster"] == k)
+            .unwrap()["successes"]
+            .clone()
+    };
+    for (i, (k, r)) in [(0u64, &run), (1, &run1)].into_iter().enumerate() {
+        let row = &train["clusters"][i];
+        assert_eq!(row["cluster"], k, "{m}");
+        assert_eq!(row["episodes"], train_in(k) as u64, "{m}");
+        assert_eq!(row["moe_successes"], own(r, k), "{m}");
+        assert_eq!(row["single_successes"], own(&union, k), "{m}");
+    }
+    assert_eq!(m["splits"][1]["split"], "test_seen_category", "{m}");
+
+    // An expert filed under another cluster than it was trained on is refused by name.
+    let out = moe(experts.replace("\n1 = ", "\n2 = ")).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("cluster"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("cluster 2") && err.contains("expert1"),
+        "{err}"
+    );
 }
 
 /// `goal_indices` picks goals of the filtered list in order (an index past its end is refused by

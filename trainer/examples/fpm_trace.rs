@@ -66,7 +66,12 @@ fn main() -> Result<()> {
         let n_envs = (n * tasks.len()).clamp(1, cfg.ppo.num_envs);
         let mut runner =
             unidex_trainer::fpm::FpmRunner::build(&env_cfg, &hand, &arm, n_envs, cfg.seed)?;
-        let (ok, total, factor) = runner.evaluate(&mut ac, &tasks, n, 1_000_000, faer::Par::Seq)?;
+        let e = runner.evaluate(&mut ac, &tasks, n, 1_000_000, faer::Par::Seq)?;
+        let (ok, total, factor) = (
+            e.total_successes(),
+            e.total_episodes(),
+            e.mean_last_min_factor,
+        );
         println!(
             "{}: mean action, {ok}/{total} successes ({:.1}%) over {n} placements within ±{r} m of each of {} goals; mean last-step min factor {factor:.3}",
             ckpt.display(),

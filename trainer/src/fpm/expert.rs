@@ -34,6 +34,38 @@ pub struct FpmTask {
     pub object: Arc<TaskObject>,
     /// The goal (object pose in the palm frame, finger joints).
     pub goal: FpmPose,
+    /// A name for reports: object, candidate and part of the goal.
+    pub name: String,
+    /// The goal's cluster, when the expert was trained on clusters.
+    pub cluster: Option<usize>,
+}
+
+/// A mean-action evaluation: `episodes` episodes of every task (fresh placements each).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FpmEval {
+    /// Successful episodes of each task, in task order.
+    pub successes: Vec<usize>,
+    /// Episodes of each task.
+    pub episodes: usize,
+    /// The mean over all episodes of the last step's min factor min(r̃_p, r̃_θ, r̃_j) (eq. 6).
+    pub mean_last_min_factor: f64,
+}
+
+impl FpmEval {
+    /// Successful episodes over all tasks.
+    pub fn total_successes(&self) -> usize {
+        self.successes.iter().sum()
+    }
+
+    /// Episodes over all tasks.
+    pub fn total_episodes(&self) -> usize {
+        self.successes.len() * self.episodes
+    }
+
+    /// The success rate over all tasks (0 when there were none).
+    pub fn success_rate(&self) -> f64 {
+        self.total_successes() as f64 / self.total_episodes().max(1) as f64
+    }
 }
 
 /// The metrics of one PPO iteration of an expert (one line of `metrics.jsonl`).
@@ -326,8 +358,7 @@ impl FpmRunner {
     }
 
     /// The mean-action success of `ac` over `episodes` episodes of every task (placement seeds
-    /// `eval_seed`, `eval_seed + 1`, …), envs in parallel; returns (successes, episodes, mean of
-    /// the last step's min factor).
+    /// `eval_seed`, `eval_seed + 1`, …), envs in parallel.
     pub fn evaluate(
         &mut self,
         ac: &mut ActorCritic,
@@ -335,11 +366,12 @@ impl FpmRunner {
         episodes: usize,
         eval_seed: u64,
         par: Par,
-    ) -> Result<(usize, usize, f64)> {
+    ) -> Result<FpmEval> {
         let jobs: Vec<(usize, u64)> = (0..tasks.len())
             .flat_map(|t| (0..episodes).map(move |k| (t, eval_seed + k as u64)))
             .collect();
-        let (mut ok, mut factor) = (0usize, 0.0f64);
+        let mut successes = vec![0usize; tasks.len()];
+        let mut factor = 0.0f64;
         let n = self.len();
         for chunk in jobs.chunks(n) {
             let m = chunk.len();
@@ -379,14 +411,18 @@ impl FpmRunner {
                             .fold(f32::INFINITY, f32::min);
                         if r.done {
                             live[e] = false;
-                            ok += usize::from(r.success);
+                            successes[chunk[e].0] += usize::from(r.success);
                         }
                     }
                 }
             }
             factor += last_factor.iter().map(|&f| f64::from(f)).sum::<f64>();
         }
-        Ok((ok, jobs.len(), factor / jobs.len().max(1) as f64))
+        Ok(FpmEval {
+            successes,
+            episodes,
+            mean_last_min_factor: factor / jobs.len().max(1) as f64,
+        })
     }
 }
 

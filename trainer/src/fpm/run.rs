@@ -27,7 +27,7 @@ use unidex_sim::objects::{default_cache_dir, LibraryConfig, ObjectLibrary, Split
 use unidex_sim::tasks::fpm::{FpmEnvConfig, FpmRewardConfig, Goal, FPM_ACTION_DIM, FPM_OBS_DIM};
 use unidex_sim::TaskObject;
 
-use super::expert::{fpm_iteration, metrics_path, FpmRunner, FpmRunnerState, FpmTask};
+use super::expert::{fpm_iteration, metrics_path, FpmEval, FpmRunner, FpmRunnerState, FpmTask};
 use crate::nn::{load_checkpoint, save_checkpoint, Adam};
 use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer, RunningNorm};
 use crate::train::run_dir::{commit_folder, numbered_folders, write_atomic, RngState};
@@ -36,6 +36,29 @@ use crate::{Result, TrainError};
 
 /// The first placement seed of the periodic validation (the final evaluation's start at 10^6).
 const VALIDATION_SEED: u64 = 2_000_000;
+/// The first placement seed of an expert's final evaluation (and of `unidex fpm-moe`'s).
+pub const FINAL_EVAL_SEED: u64 = 1_000_000;
+
+/// The clusters of an expert: one (`cluster = 3`, one expert of the mixture) or several
+/// (`cluster = [2, 17]`, a single expert on their union).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ClusterSet {
+    /// One cluster.
+    One(usize),
+    /// Several clusters.
+    Many(Vec<usize>),
+}
+
+impl ClusterSet {
+    /// The clusters, in the config's order.
+    pub fn clusters(&self) -> Vec<usize> {
+        match self {
+            ClusterSet::One(k) => vec![*k],
+            ClusterSet::Many(ks) => ks.clone(),
+        }
+    }
+}
 
 /// The config of one expert run (TOML).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -56,9 +79,10 @@ pub struct FpmConfig {
     /// cluster's training goals are used: one expert of the mixture. Default unset.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clusters: Option<PathBuf>,
-    /// The goal cluster this expert trains on (needs `clusters`). Default unset (every cluster).
+    /// The goal cluster this expert trains on, or a list of clusters (one expert on their union:
+    /// the paper's SE on a subset); needs `clusters`. Default unset (every cluster).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cluster: Option<usize>,
+    pub cluster: Option<ClusterSet>,
     /// At most this many goals, the first of the file after the filter (0: all).
     #[serde(default)]
     pub max_goals: usize,
@@ -89,7 +113,8 @@ pub struct FpmConfig {
     /// `validation_min_factor` and drawn on the learning curve. Default 0 (none).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub validate_every: usize,
-    /// A checkpoint every this many iterations (0: none). Default 50.
+    /// A checkpoint every this many iterations (0: only the last); the last iteration always has
+    /// one (the trained policy `unidex fpm-moe` loads). Default 50.
     #[serde(default = "fifty")]
     pub checkpoint_every: usize,
     /// Checkpoints kept. Default 2.
@@ -221,6 +246,17 @@ impl FpmConfig {
                 "expected both `clusters` (an assignment.json) and `cluster`, or neither".into(),
             ));
         }
+        if cfg
+            .cluster
+            .as_ref()
+            .is_some_and(|c| c.clusters().is_empty())
+        {
+            return Err(bad(
+                source,
+                "cluster",
+                "expected at least one cluster".into(),
+            ));
+        }
         cfg.ppo.validate(source)?;
         if let Some((field, what)) = cfg.ppo.grasp_only_option() {
             return Err(bad(
@@ -285,6 +321,24 @@ pub fn goal_objects(
 
 /// The training tasks of `cfg`: its goals with their objects built from the library.
 pub fn load_tasks(cfg: &FpmConfig, source: &str) -> Result<Vec<FpmTask>> {
+    let tasks = load_tasks_of_split(cfg, source, Split::Train)?;
+    if tasks.is_empty() {
+        return Err(bad(
+            source,
+            "objects",
+            format!(
+                "{}: no training goals of these objects and clusters",
+                cfg.goals.display()
+            ),
+        ));
+    }
+    Ok(tasks)
+}
+
+/// The goals of `split` that pass `cfg`'s cluster and object filters, with their objects (the
+/// tasks of an evaluation on unseen objects or categories when `split` is a test split); possibly
+/// none. `goal_indices` and `max_goals` pick among training goals, so they apply to `Train` only.
+pub fn load_tasks_of_split(cfg: &FpmConfig, source: &str, split: Split) -> Result<Vec<FpmTask>> {
     let text = std::fs::read_to_string(&cfg.goals).map_err(|e| TrainError::Io {
         path: cfg.goals.clone(),
         source: e,
@@ -293,28 +347,33 @@ pub fn load_tasks(cfg: &FpmConfig, source: &str) -> Result<Vec<FpmTask>> {
         path: cfg.goals.clone(),
         message: format!("not a goals.json of `unidex goals`: {e}"),
     })?;
-    let in_cluster: Vec<bool> = match (&cfg.clusters, cfg.cluster) {
-        (Some(path), Some(k)) => {
+    let cluster_of: Vec<Option<usize>> = match (&cfg.clusters, &cfg.cluster) {
+        (Some(path), Some(set)) => {
             let a = super::GoalAssignment::load(path, goals.len())?;
-            if k >= a.n_clusters {
+            let set = set.clusters();
+            if let Some(k) = set.iter().find(|&&k| k >= a.n_clusters) {
                 return Err(bad(
                     source,
                     "cluster",
                     format!("cluster {k} of the {} in {}", a.n_clusters, path.display()),
                 ));
             }
-            a.cluster.iter().map(|&c| c == k).collect()
+            a.cluster
+                .iter()
+                .map(|&c| set.contains(&c).then_some(c))
+                .collect()
         }
-        _ => vec![true; goals.len()],
+        _ => vec![None; goals.len()],
     };
-    let mut goals: Vec<Goal> = goals
+    let all_clusters = cfg.cluster.is_none();
+    let mut goals: Vec<(Goal, Option<usize>)> = goals
         .into_iter()
-        .zip(in_cluster)
-        .filter_map(|(g, keep)| keep.then_some(g))
-        .filter(|g| g.split == Split::Train)
-        .filter(|g| cfg.objects.is_empty() || cfg.objects.contains(&g.object))
+        .zip(cluster_of)
+        .filter(|(_, c)| all_clusters || c.is_some())
+        .filter(|(g, _)| g.split == split)
+        .filter(|(g, _)| cfg.objects.is_empty() || cfg.objects.contains(&g.object))
         .collect();
-    if !cfg.goal_indices.is_empty() {
+    if split == Split::Train && !cfg.goal_indices.is_empty() {
         let n = goals.len();
         if let Some(&i) = cfg.goal_indices.iter().find(|&&i| i >= n) {
             return Err(bad(
@@ -325,25 +384,18 @@ pub fn load_tasks(cfg: &FpmConfig, source: &str) -> Result<Vec<FpmTask>> {
         }
         goals = cfg.goal_indices.iter().map(|&i| goals[i].clone()).collect();
     }
-    if cfg.max_goals > 0 {
+    if split == Split::Train && cfg.max_goals > 0 {
         goals.truncate(cfg.max_goals);
     }
-    if goals.is_empty() {
-        return Err(bad(
-            source,
-            "objects",
-            format!(
-                "{}: no training goals of these objects",
-                cfg.goals.display()
-            ),
-        ));
-    }
-    let objects = goal_objects(&goals, cfg.library_seed, cfg.instances_per_category, source)?;
+    let plain: Vec<Goal> = goals.iter().map(|(g, _)| g.clone()).collect();
+    let objects = goal_objects(&plain, cfg.library_seed, cfg.instances_per_category, source)?;
     let mut tasks = Vec::with_capacity(goals.len());
-    for g in goals {
+    for (g, cluster) in goals {
         tasks.push(FpmTask {
             object: objects[&g.object].clone(),
             goal: g.grasp,
+            name: format!("{} candidate {} ({})", g.object, g.candidate, g.part),
+            cluster,
         });
     }
     Ok(tasks)
@@ -493,7 +545,7 @@ pub fn run_fpm(
         cfg.iterations,
         cfg.iterations * cfg.ppo.num_envs * cfg.ppo.rollout_steps
     );
-    let (ok, n, factor) = with_threads(cfg.threads, |par| -> Result<(usize, usize, f64)> {
+    let result = with_threads(cfg.threads, |par| -> Result<FpmEval> {
         for it in first..=cfg.iterations {
             runner.set_reward(ToleranceCurriculum::scaled(&cfg.env.reward, tolerance));
             let m = fpm_iteration(
@@ -511,9 +563,14 @@ pub fn run_fpm(
             let mut line =
                 serde_json::to_value(&m).map_err(|e| bad(source, "(metrics)", e.to_string()))?;
             if cfg.validate_every > 0 && it % cfg.validate_every == 0 {
-                let (ok, n, factor) =
+                let v =
                     evaluator.evaluate(&mut ac, &tasks, cfg.eval_episodes, VALIDATION_SEED, par)?;
-                line["validation_success"] = (ok as f64 / n.max(1) as f64).into();
+                let (ok, n, factor) = (
+                    v.total_successes(),
+                    v.total_episodes(),
+                    v.mean_last_min_factor,
+                );
+                line["validation_success"] = v.success_rate().into();
                 line["validation_min_factor"] = factor.into();
                 println!(
                     "it {it:>5}  validation (mean action): {ok}/{n} success, last-step min factor {factor:.3}"
@@ -543,7 +600,8 @@ pub fn run_fpm(
             writeln!(file, "{line}").map_err(|e| io(&metrics, e))?;
             file.flush().map_err(|e| io(&metrics, e))?;
             lines.push(line);
-            if cfg.checkpoint_every > 0 && it % cfg.checkpoint_every == 0 {
+            if (cfg.checkpoint_every > 0 && it % cfg.checkpoint_every == 0) || it == cfg.iterations
+            {
                 let state = FpmState {
                     iteration: it,
                     env_steps,
@@ -596,16 +654,14 @@ pub fn run_fpm(
         }
         let _ =
             crate::plot::learning_curve(&out.join("learning_curve.png"), "FPM expert", &lines, 10);
-        evaluator.evaluate(&mut ac, &tasks, cfg.eval_episodes, 1_000_000, par)
+        evaluator.evaluate(&mut ac, &tasks, cfg.eval_episodes, FINAL_EVAL_SEED, par)
     })??;
-    let eval = serde_json::json!({
-        "goals": tasks.len(),
-        "episodes": n,
-        "successes": ok,
-        "success_rate": ok as f64 / n.max(1) as f64,
-        "mean_last_min_factor": factor,
-        "env_steps": env_steps,
-    });
+    let (ok, n, factor) = (
+        result.total_successes(),
+        result.total_episodes(),
+        result.mean_last_min_factor,
+    );
+    let eval = eval_json(&tasks, &result, env_steps);
     let path = out.join("eval.json");
     write_atomic(
         &path,
@@ -621,6 +677,51 @@ pub fn run_fpm(
     Ok(())
 }
 
+/// `eval.json`: the totals, every goal's successes and, for an expert on clusters, each
+/// cluster's (for SE against MoE on the same goals, paper Table II).
+fn eval_json(tasks: &[FpmTask], e: &FpmEval, env_steps: u64) -> serde_json::Value {
+    let per_goal: Vec<serde_json::Value> = tasks
+        .iter()
+        .zip(&e.successes)
+        .map(|(t, &ok)| {
+            serde_json::json!({
+                "goal": t.name,
+                "cluster": t.cluster,
+                "successes": ok,
+                "episodes": e.episodes,
+            })
+        })
+        .collect();
+    let mut per_cluster: BTreeMap<usize, (usize, usize)> = BTreeMap::new();
+    for (t, &ok) in tasks.iter().zip(&e.successes) {
+        if let Some(k) = t.cluster {
+            let c = per_cluster.entry(k).or_default();
+            *c = (c.0 + ok, c.1 + e.episodes);
+        }
+    }
+    let per_cluster: Vec<serde_json::Value> = per_cluster
+        .into_iter()
+        .map(|(k, (ok, n))| {
+            serde_json::json!({
+                "cluster": k,
+                "successes": ok,
+                "episodes": n,
+                "success_rate": ok as f64 / n.max(1) as f64,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "goals": tasks.len(),
+        "episodes": e.total_episodes(),
+        "successes": e.total_successes(),
+        "success_rate": e.success_rate(),
+        "mean_last_min_factor": e.mean_last_min_factor,
+        "env_steps": env_steps,
+        "per_goal": per_goal,
+        "per_cluster": per_cluster,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -631,6 +732,7 @@ mod tests {
             "fpm-expert.toml",
             "fpm-expert-sum.toml",
             "fpm-one-goal.toml",
+            "fpm-cluster.toml",
         ] {
             let path = Path::new(env!("CARGO_MANIFEST_DIR"))
                 .join("../assets/configs")

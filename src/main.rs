@@ -292,8 +292,8 @@ enum Command {
     /// Evaluate a UniDexFPM mixture of experts (each goal routed to its cluster's `unidex fpm`
     /// expert) and a single expert on the same goals (moe.json, moe.md in --out).
     FpmMoe {
-        /// Mixture config (TOML: experts, single, splits, eval_episodes), e.g.
-        /// assets/configs/fpm-moe.toml.
+        /// Mixture config (TOML: [experts] cluster = run folder, single, splits,
+        /// eval_episodes), e.g. the moe.toml that scripts/fpm-moe.sh writes.
         #[arg(long)]
         config: PathBuf,
         /// Output folder.

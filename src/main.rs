@@ -6,6 +6,7 @@ use std::sync::Arc;
 mod demo_cmd;
 mod diffusion_cmd;
 mod export_cmd;
+mod fpm_rollout;
 mod goals_cmd;
 mod policy_load;
 mod probe_cmd;
@@ -64,8 +65,11 @@ enum Command {
     Rollout {
         /// Policy: `scripted` (privileged top-down grasp), an exported blob (`policy.udx`, run
         /// through the runtime controller), a diffusion student's blob (`R/student.udxd` of
-        /// `unidex diffusion`, sampled by the runtime's int8 sampler), or a run folder of `unidex
-        /// train` (f32 checkpoint).
+        /// `unidex diffusion`, sampled by the runtime's int8 sampler), a run folder of `unidex
+        /// train` (f32 checkpoint), or a finished run folder of `unidex fpm` (the FPM expert's
+        /// mean action on its goals, episode k on goal k mod goals from placement seed
+        /// `seed + k`; the recorded goal is drawn in Foxglove; --categories, --config and the
+        /// mesh options do not apply).
         #[arg(long, default_value = "scripted")]
         policy: String,
         /// Number of episodes.
@@ -498,6 +502,9 @@ fn main() -> Result<()> {
             mesh_scale,
             record_points,
         } => {
+            if fpm_rollout::is_fpm_run(&policy) {
+                return fpm_rollout::fpm_rollout(Path::new(&policy), episodes, seed, record);
+            }
             let meshes = user_meshes(&mesh, mesh_dir.as_deref(), mesh_scale)?;
             rollout(
                 &policy,

@@ -108,6 +108,25 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
         eval_without_wall_time(&b.join("eval.json"))
     );
 
+    // The finished expert's rollout, recorded with its goal, replays bit-exactly.
+    let log = dir.path().join("fpm.mcap");
+    let printed = run_ok(
+        unidex()
+            .args(["rollout", "--episodes", "2", "--policy"])
+            .arg(&a)
+            .arg("--record")
+            .arg(&log),
+    );
+    assert!(
+        printed.contains("success ") && printed.contains("candidate"),
+        "{printed}"
+    );
+    for k in 0..2 {
+        let file = dir.path().join(format!("fpm-{k:03}.mcap"));
+        let replayed = run_ok(unidex().arg("replay").arg(&file));
+        assert!(replayed.contains("replayed bit-exactly"), "{replayed}");
+    }
+
     // Killed with SIGKILL after a checkpoint and resumed: the same metrics, evaluation and weights
     // as a run never stopped.
     let text = std::fs::read_to_string(&cfg).unwrap().replace(

@@ -61,6 +61,34 @@ pub struct GraspWorld {
 }
 
 impl GraspWorld {
+    /// Feeds every body's pose and velocity (bit patterns, in arena order) to `h`: the dynamic
+    /// part of a task's state hash.
+    pub fn hash_bodies(&self, h: &mut sha2::Sha256) {
+        use sha2::Digest;
+        for (_, b) in self.physics.bodies.iter() {
+            let p = b.position();
+            let v = b.linvel();
+            let av = b.angvel();
+            for x in [
+                p.translation.x,
+                p.translation.y,
+                p.translation.z,
+                p.rotation.x,
+                p.rotation.y,
+                p.rotation.z,
+                p.rotation.w,
+                v.x,
+                v.y,
+                v.z,
+                av.x,
+                av.y,
+                av.z,
+            ] {
+                h.update(x.to_bits().to_le_bytes());
+            }
+        }
+    }
+
     /// Builds a world with the hand at `palm_pose`, joints at `q`, and an object made
     /// of `object_parts` (colliders in the object frame) at `object_pose`.
     pub fn new(

@@ -108,7 +108,7 @@ fn tampered_log_reports_the_first_diverging_step() {
     )
     .unwrap();
     let mut env = GraspEnv::new(h.config().unwrap(), common::model());
-    env.reset(h.task, &object);
+    env.reset(h.task.unwrap(), &object);
     let hex = |x: [u8; 32]| x.iter().map(|b| format!("{b:02x}")).collect::<String>();
     let mut first = if hex(env.state_hash()) != log.initial_hash {
         Some(0)

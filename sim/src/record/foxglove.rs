@@ -3,9 +3,10 @@
 use rapier3d::math::Pose;
 use serde_json::{json, Value};
 
-use crate::env::GraspEnv;
+use super::RecordedEnv;
 use crate::hand::HandShape;
 use crate::objects::ObjectShape;
+use crate::tasks::fpm::FpmPose;
 use crate::vision::PointCloud;
 
 /// JSON schema text for a schema name (Foxglove matches on the name; the schema
@@ -38,12 +39,12 @@ fn pose(p: &Pose) -> Value {
 }
 
 /// Frame name of hand body `i`.
-pub fn body_frame(env: &GraspEnv, i: usize) -> String {
+pub fn body_frame(env: &dyn RecordedEnv, i: usize) -> String {
     env.model().bodies[i].name.clone()
 }
 
 /// `foxglove.FrameTransforms` with every hand body and the object relative to `world`.
-pub fn frame_transforms(env: &GraspEnv, ns: u64) -> Value {
+pub fn frame_transforms(env: &dyn RecordedEnv, ns: u64) -> Value {
     let w = env.world().expect("reset first");
     let mut tfs = Vec::new();
     for (i, h) in w.hand.bodies.iter().enumerate() {
@@ -78,7 +79,7 @@ fn size(x: f32, y: f32, z: f32) -> Value {
 }
 
 /// `foxglove.SceneUpdate` drawing the table, the hand shapes and the object.
-pub fn scene(env: &GraspEnv, object: &ObjectShape) -> Value {
+pub fn scene(env: &dyn RecordedEnv, object: &ObjectShape) -> Value {
     let skin = json!({"r":0.85,"g":0.7,"b":0.55,"a":1.0});
     let mut entities = Vec::new();
     let [hx, hy, hz] = crate::world::TABLE_HALF_EXTENTS;
@@ -109,10 +110,21 @@ pub fn scene(env: &GraspEnv, object: &ObjectShape) -> Value {
             vec![],
         ));
     }
-    // The object as a triangle list of its collision shape's mesh.
-    let shared = object.to_shared_shape();
+    entities.push(entity(
+        "object",
+        "object",
+        vec![],
+        vec![],
+        vec![],
+        vec![triangles(object, &Pose::IDENTITY, 1.0)],
+    ));
+    json!({"deletions":[],"entities":entities})
+}
+
+/// The object as a triangle list of its collision shape's mesh at `at`, with opacity `alpha`.
+fn triangles(object: &ObjectShape, at: &Pose, alpha: f32) -> Value {
     let mut points = Vec::new();
-    if let Some(s) = shared {
+    if let Some(s) = object.to_shared_shape() {
         let (vtx, idx) = mesh_of(&s);
         for t in idx {
             for k in t {
@@ -121,16 +133,28 @@ pub fn scene(env: &GraspEnv, object: &ObjectShape) -> Value {
             }
         }
     }
-    let tri = json!({"pose":pose(&Pose::IDENTITY),"points":points,"color":{"r":0.2,"g":0.5,"b":0.9,"a":1.0},"colors":[],"indices":[]});
-    entities.push(entity(
-        "object",
-        "object",
+    json!({"pose":pose(at),"points":points,"color":{"r":0.2,"g":0.5,"b":0.9,"a":alpha},"colors":[],"indices":[]})
+}
+
+/// `foxglove.SceneUpdate` of an FPM goal (entity `goal/object`): the object at the goal's pose
+/// in the palm frame (the hand's first body), translucent, so a rollout shows where the grasp
+/// must bring it.
+pub fn goal_scene(env: &dyn RecordedEnv, object: &ObjectShape, goal: &FpmPose) -> Value {
+    let [x, y, z] = goal.position;
+    let [qx, qy, qz, qw] = goal.rotation;
+    let at = Pose::from_parts(
+        rapier3d::math::Vector::new(x, y, z),
+        rapier3d::math::Rotation::from_xyzw(qx, qy, qz, qw).normalize(),
+    );
+    let e = entity(
+        &body_frame(env, 0),
+        "goal/object",
         vec![],
         vec![],
         vec![],
-        vec![tri],
-    ));
-    json!({"deletions":[],"entities":entities})
+        vec![triangles(object, &at, 0.35)],
+    );
+    json!({"deletions":[],"entities":[e]})
 }
 
 /// Triangle mesh of a parry shape (compounds: all parts in the object frame).

@@ -14,6 +14,13 @@
 //!
 //! The metadata record `unidex.episode` holds the [`EpisodeHeader`]: format version,
 //! env config, seed, task, object description and the hand URDF hash.
+//!
+//! An FPM episode (the arm + hand task of `tasks::fpm`) has the same channels with its own sizes
+//! (`action[26]`, `obs[208]`), `/unidex/reward` = `{step, position_error, rotation_error,
+//! joint_error, normalized[3], scale, distance, arm_penalty, total, success}` (eqs. 2-8), a second
+//! `/scene` message with the goal (`goal/object`: the object at its goal pose in the palm frame,
+//! translucent), and [`FpmEpisode`] in its header (the goal, the arm URDF hash; `config_toml` an
+//! `FpmEnvConfig`).
 
 mod foxglove;
 mod header;
@@ -23,7 +30,61 @@ mod replay;
 mod scan;
 mod writer;
 
-pub use header::{EpisodeHeader, LOG_FORMAT_VERSION};
+pub use header::{EpisodeHeader, FpmEpisode, LOG_FORMAT_VERSION};
 pub use reader::{EpisodeLog, LoggedStep};
 pub use replay::{replay, ReplayReport};
-pub use writer::{header_for, EpisodeRecorder};
+pub use writer::{fpm_header_for, header_for, EpisodeRecorder};
+
+use crate::hand::HandModel;
+use crate::world::GraspWorld;
+
+/// What the recorder needs of a task's env: the grasp task's [`crate::GraspEnv`] and the FPM
+/// task's [`crate::tasks::fpm::FpmEnv`] (both a hand in a [`GraspWorld`]).
+pub trait RecordedEnv {
+    /// Control rate (Hz): the log's clock is `steps / control_hz`.
+    fn control_hz(&self) -> f32;
+    /// Control steps since the reset.
+    fn steps(&self) -> usize;
+    /// sha256 of the full state, what replay compares.
+    fn state_hash(&self) -> [u8; 32];
+    /// The hand model (body names and shapes for `/scene` and `/tf`).
+    fn model(&self) -> &HandModel;
+    /// The world (`None` before the first reset).
+    fn world(&self) -> Option<&GraspWorld>;
+}
+
+impl RecordedEnv for crate::GraspEnv {
+    fn control_hz(&self) -> f32 {
+        self.config().control_hz
+    }
+    fn steps(&self) -> usize {
+        self.steps()
+    }
+    fn state_hash(&self) -> [u8; 32] {
+        self.state_hash()
+    }
+    fn model(&self) -> &HandModel {
+        self.model()
+    }
+    fn world(&self) -> Option<&GraspWorld> {
+        self.world()
+    }
+}
+
+impl RecordedEnv for crate::tasks::fpm::FpmEnv {
+    fn control_hz(&self) -> f32 {
+        self.config().control_hz
+    }
+    fn steps(&self) -> usize {
+        self.steps()
+    }
+    fn state_hash(&self) -> [u8; 32] {
+        self.state_hash()
+    }
+    fn model(&self) -> &HandModel {
+        self.hand()
+    }
+    fn world(&self) -> Option<&GraspWorld> {
+        self.world()
+    }
+}

@@ -5,7 +5,6 @@ use std::path::Path;
 use super::header::{EpisodeHeader, LOG_FORMAT_VERSION};
 use super::record_fields::{OP_CHANNEL, OP_FOOTER, OP_MESSAGE, OP_METADATA};
 use crate::error::{Result, SimError};
-use crate::observation::{ACTION_DIM, OBS_DIM};
 
 /// One recorded control step.
 #[derive(Clone, Debug)]
@@ -155,12 +154,16 @@ impl EpisodeLog {
                         }
                         Ok(x)
                     };
+                    let (obs_dim, action_dim) = header.as_ref().map_or(
+                        (crate::observation::OBS_DIM, crate::observation::ACTION_DIM),
+                        EpisodeHeader::dims,
+                    );
                     if topic == "/unidex/observation" {
-                        observations.insert(step, floats("obs", OBS_DIM)?);
+                        observations.insert(step, floats("obs", obs_dim)?);
                     } else if topic == "/unidex/teacher_action" {
-                        teacher_actions.insert(step, floats("action", ACTION_DIM)?);
+                        teacher_actions.insert(step, floats("action", action_dim)?);
                     } else if topic == "/unidex/action" {
-                        pending_action = Some((step, floats("action", ACTION_DIM)?));
+                        pending_action = Some((step, floats("action", action_dim)?));
                     } else {
                         let hash = v["hash"].as_str().ok_or_else(|| {
                             fail(

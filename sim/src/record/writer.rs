@@ -9,14 +9,16 @@ use std::path::{Path, PathBuf};
 use serde_json::json;
 
 use super::foxglove;
-use super::header::{hex, EpisodeHeader};
+use super::header::{hex, EpisodeHeader, FpmEpisode};
+use super::RecordedEnv;
 use crate::env::{GraspEnv, StepResult};
 use crate::error::{Result, SimError};
+use crate::tasks::fpm::{FpmEnv, FpmStep};
 use crate::vision::{VisionConfig, VisionScratch};
 
 /// Nanoseconds of simulated time per control step.
-fn step_ns(env: &GraspEnv) -> u64 {
-    (1e9 / env.config().control_hz as f64).round() as u64
+fn step_ns(env: &dyn RecordedEnv) -> u64 {
+    (1e9 / env.control_hz() as f64).round() as u64
 }
 
 /// An episode being recorded.
@@ -30,9 +32,9 @@ pub struct EpisodeRecorder {
 }
 
 impl EpisodeRecorder {
-    /// Creates `path` (through `path.tmp`), writes the header metadata, the scene
-    /// and the initial transforms and state hash (step 0).
-    pub fn create(path: &Path, header: &EpisodeHeader, env: &GraspEnv) -> Result<Self> {
+    /// Creates `path` (through `path.tmp`), writes the header metadata, the scene (for an FPM
+    /// episode also its goal) and the initial transforms and state hash (step 0).
+    pub fn create(path: &Path, header: &EpisodeHeader, env: &dyn RecordedEnv) -> Result<Self> {
         let tmp = path.with_extension("mcap.tmp");
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| SimError::io(dir, e))?;
@@ -83,6 +85,9 @@ impl EpisodeRecorder {
         };
         let desc = header.object_shape.clone();
         rec.write("/scene", 0, &foxglove::scene(env, &desc))?;
+        if let Some(f) = &header.fpm {
+            rec.write("/scene", 0, &foxglove::goal_scene(env, &desc, &f.goal))?;
+        }
         rec.write("/tf", 0, &foxglove::frame_transforms(env, 0))?;
         rec.write(
             "/unidex/state_hash",
@@ -156,7 +161,7 @@ impl EpisodeRecorder {
 
     /// Records the observation at reset (step 0) on `/unidex/observation`, so a log holds every
     /// observation a policy acted on (a demonstration dataset reads them back).
-    pub fn record_initial_observation(&mut self, env: &GraspEnv, obs: &[f32]) -> Result<()> {
+    pub fn record_initial_observation(&mut self, env: &dyn RecordedEnv, obs: &[f32]) -> Result<()> {
         let step = env.steps();
         self.write(
             "/unidex/observation",
@@ -168,7 +173,7 @@ impl EpisodeRecorder {
     /// Records the label of the coming control step `env.steps() + 1` on `/unidex/teacher_action`:
     /// the teacher's clean (clipped) action where the executed one on `/unidex/action` carries
     /// exploration noise (demonstrations with noise injection, Laskey et al. 2017).
-    pub fn record_teacher_action(&mut self, env: &GraspEnv, action: &[f32]) -> Result<()> {
+    pub fn record_teacher_action(&mut self, env: &dyn RecordedEnv, action: &[f32]) -> Result<()> {
         let step = env.steps() + 1;
         let clipped: Vec<f32> = action.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
         self.write(
@@ -187,6 +192,37 @@ impl EpisodeRecorder {
         result: &StepResult,
         obs: &[f32],
     ) -> Result<()> {
+        let r = result.reward;
+        let reward = json!({"reach": r.reach, "lift": r.lift, "moving": r.moving, "grip": r.grip, "action_rate": r.action_rate, "total": r.total, "success": result.success});
+        self.record_step_of(env, action, reward, obs)?;
+        self.write_points(env, env.steps() as u64 * step_ns(env))?;
+        self.write_hash(env)
+    }
+
+    /// Records control step `env.steps()` of an FPM episode, like [`Self::record_step`]; the
+    /// reward message holds the goal errors and every term of eqs. 5-8.
+    pub fn record_fpm_step(
+        &mut self,
+        env: &FpmEnv,
+        action: &[f32],
+        result: &FpmStep,
+        obs: &[f32],
+    ) -> Result<()> {
+        let r = &result.reward;
+        let reward = json!({"position_error": r.errors.position, "rotation_error": r.errors.rotation, "joint_error": r.errors.joints, "normalized": r.normalized, "scale": r.scale, "distance": r.distance, "arm_penalty": r.arm_penalty, "total": r.total, "success": result.success, "off_table": result.off_table});
+        self.record_step_of(env, action, reward, obs)?;
+        self.write_hash(env)
+    }
+
+    /// The action, observation, reward (`reward`'s fields after `step`) and transforms of step
+    /// `env.steps()`.
+    fn record_step_of(
+        &mut self,
+        env: &dyn RecordedEnv,
+        action: &[f32],
+        reward: serde_json::Value,
+        obs: &[f32],
+    ) -> Result<()> {
         let step = env.steps();
         let ns = step as u64 * step_ns(env);
         let clipped: Vec<f32> = action.iter().map(|a| a.clamp(-1.0, 1.0)).collect();
@@ -200,17 +236,19 @@ impl EpisodeRecorder {
             ns,
             &json!({"step": step, "obs": obs}),
         )?;
-        let r = result.reward;
-        self.write(
-            "/unidex/reward",
-            ns,
-            &json!({"step": step, "reach": r.reach, "lift": r.lift, "moving": r.moving, "grip": r.grip, "action_rate": r.action_rate, "total": r.total, "success": result.success}),
-        )?;
-        self.write("/tf", ns, &foxglove::frame_transforms(env, ns))?;
-        self.write_points(env, ns)?;
+        let mut msg = json!({ "step": step });
+        if let (Some(m), serde_json::Value::Object(r)) = (msg.as_object_mut(), reward) {
+            m.extend(r);
+        }
+        self.write("/unidex/reward", ns, &msg)?;
+        self.write("/tf", ns, &foxglove::frame_transforms(env, ns))
+    }
+
+    fn write_hash(&mut self, env: &dyn RecordedEnv) -> Result<()> {
+        let step = env.steps();
         self.write(
             "/unidex/state_hash",
-            ns,
+            step as u64 * step_ns(env),
             &json!({"step": step, "hash": hex(&env.state_hash())}),
         )
     }
@@ -240,7 +278,7 @@ pub fn header_for(
         format_version: super::header::LOG_FORMAT_VERSION,
         config_toml: toml::to_string(env.config()).expect("config serialises to TOML"),
         seed,
-        task: env.task().expect("reset first"),
+        task: Some(env.task().expect("reset first")),
         object_name: object.name.clone(),
         object_category: object.category.clone(),
         object_shape: object.description.clone(),
@@ -249,5 +287,37 @@ pub fn header_for(
         object_hash: hex(&object.content_hash),
         urdf_hash: hex(&sha2::Sha256::digest(urdf_text.as_bytes())),
         policy: policy.into(),
+        fpm: None,
+    }
+}
+
+/// Builds the header of an FPM episode on `env` (reset with `seed` on `object`); `hand_urdf` and
+/// `arm_urdf` are the texts the rig was built from.
+pub fn fpm_header_for(
+    env: &FpmEnv,
+    seed: u64,
+    object: &crate::task::TaskObject,
+    urdf_texts: [&str; 2],
+    policy: &str,
+) -> EpisodeHeader {
+    use sha2::Digest;
+    let [hand_urdf, arm_urdf] = urdf_texts;
+    EpisodeHeader {
+        format_version: super::header::LOG_FORMAT_VERSION,
+        config_toml: toml::to_string(env.config()).expect("config serialises to TOML"),
+        seed,
+        task: None,
+        object_name: object.name.clone(),
+        object_category: object.category.clone(),
+        object_shape: object.description.clone(),
+        object_mass: object.mass,
+        object_friction: object.friction,
+        object_hash: hex(&object.content_hash),
+        urdf_hash: hex(&sha2::Sha256::digest(hand_urdf.as_bytes())),
+        policy: policy.into(),
+        fpm: Some(FpmEpisode {
+            goal: env.goal(),
+            arm_urdf_hash: hex(&sha2::Sha256::digest(arm_urdf.as_bytes())),
+        }),
     }
 }

@@ -424,6 +424,50 @@ impl FpmEnv {
         self.step
     }
 
+    /// sha256 of the full state: the step counter, the goal, the arm's and wrist's angles,
+    /// velocities and targets, the finger targets, and every body's pose and velocity (bit
+    /// patterns). Equal hashes ⇔ equal states; what a recorded FPM episode's replay checks.
+    pub fn state_hash(&self) -> [u8; 32] {
+        use sha2::{Digest, Sha256};
+        let mut h = Sha256::new();
+        h.update((self.step as u64).to_le_bytes());
+        for x in self
+            .q_arm
+            .iter()
+            .chain(&self.arm_target)
+            .chain(&self.qd_arm)
+        {
+            h.update(x.to_bits().to_le_bytes());
+        }
+        let g = &self.goal;
+        for x in self
+            .q_wrist
+            .iter()
+            .chain(&self.wrist_target)
+            .chain(&self.qd_wrist)
+            .chain(&self.finger_target)
+            .chain(&g.position)
+            .chain(&g.rotation)
+            .chain(&g.joints)
+        {
+            h.update(x.to_bits().to_le_bytes());
+        }
+        if let Some(w) = &self.world {
+            w.hash_bodies(&mut h);
+        }
+        h.finalize().into()
+    }
+
+    /// The hand model.
+    pub fn hand(&self) -> &HandModel {
+        &self.hand
+    }
+
+    /// The goal of the current episode.
+    pub fn goal(&self) -> FpmPose {
+        self.goal
+    }
+
     /// Starts an episode: `object` placed as the config says from `seed`'s draws (orientation,
     /// then position), the arm at home, the fingers open, toward `goal`. Returns the first
     /// observation.

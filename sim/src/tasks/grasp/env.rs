@@ -420,28 +420,7 @@ impl GraspEnv {
                 h.update(x.to_bits().to_le_bytes());
             }
         }
-        for (_, b) in w.physics.bodies.iter() {
-            let p = b.position();
-            let v = b.linvel();
-            let av = b.angvel();
-            for x in [
-                p.translation.x,
-                p.translation.y,
-                p.translation.z,
-                p.rotation.x,
-                p.rotation.y,
-                p.rotation.z,
-                p.rotation.w,
-                v.x,
-                v.y,
-                v.z,
-                av.x,
-                av.y,
-                av.z,
-            ] {
-                h.update(x.to_bits().to_le_bytes());
-            }
-        }
+        w.hash_bodies(&mut h);
         h.finalize().into()
     }
 }

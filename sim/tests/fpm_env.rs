@@ -242,3 +242,28 @@ fn absolute_finger_targets_map_the_action_onto_each_joint_range_and_deltas_accum
         "deltas accumulate"
     );
 }
+
+/// The at-rest clearance of a goal: a goal with the palm 20 cm above the cube, palm down (the palm
+/// normal is the hand's -y), clears the table; the same offset with the palm facing up puts the
+/// hand under the table top.
+#[test]
+fn a_goal_from_above_clears_the_table_and_one_from_below_does_not() {
+    use unidex_sim::tasks::fpm::goal_clearance_at_rest;
+    let cfg = FpmEnvConfig::default();
+    let model = common::model();
+    let cube = common::cube(0.03);
+    let palm_down = palm_down_pose(rapier3d::math::Vector::ZERO).rotation;
+    let goal = |palm: rapier3d::math::Rotation| {
+        let r = palm.inverse();
+        FpmPose {
+            position: [0.0, -0.2, 0.0],
+            rotation: [r.x, r.y, r.z, r.w],
+            joints: [0.0; 18],
+        }
+    };
+    let above = goal_clearance_at_rest(&model, &cfg, &cube, &goal(palm_down));
+    let palm_up = palm_down * rapier3d::math::Rotation::from_rotation_x(std::f32::consts::PI);
+    let below = goal_clearance_at_rest(&model, &cfg, &cube, &goal(palm_up));
+    assert!(above > 0.1, "from above: {above}");
+    assert!(below < -0.1, "from below: {below}");
+}

@@ -7,6 +7,10 @@
 //! cargo run --release -p unidex-trainer --example fpm_trace -- RUN [CHECKPOINT_DIR] [GOAL] [SEED]
 //! ```
 //!
+//! With `FPM_CLEARANCE=1` it instead prints, for every goal of the run, how far above the table
+//! the goal's hand is with the object at rest (`goal_clearance_at_rest`; negative: the object
+//! must be moved before the goal can be reached).
+//!
 //! With `FPM_EVAL=N,R` in the environment it instead evaluates the mean action on N placements of
 //! every goal of the run (seeds 10^6, 10^6 + 1, …, as the run's final evaluation), the object
 //! placed within ±R m of the training placement (`eval_object_region`), and prints the success
@@ -33,16 +37,42 @@ fn main() -> Result<()> {
         args.first()
             .ok_or("usage: fpm_trace RUN [CHECKPOINT_DIR] [GOAL] [SEED]")?,
     );
-    let ckpt = match args.get(1).filter(|a| !a.is_empty() && a.as_str() != "-") {
-        Some(c) => PathBuf::from(c),
-        None => newest(&run.join("checkpoints"))?,
-    };
     let goal: usize = args.get(2).map_or(Ok(0), |g| g.parse())?;
     let seed: u64 = args.get(3).map_or(Ok(1_000_000), |s| s.parse())?;
     let cfg_path = run.join("config.toml");
     let text = std::fs::read_to_string(&cfg_path)?;
     let cfg = FpmConfig::from_toml_str(&text, &cfg_path.display().to_string())?;
     let tasks = load_tasks(&cfg, &cfg_path.display().to_string())?;
+    if std::env::var("FPM_CLEARANCE").is_ok() {
+        let hand_model = HandModel::from_urdf_file(&asset_path(&cfg.env.hand_urdf))?;
+        // Every goal of the run: does its hand clear the table with the object at rest?
+        let (mut clear, mut all) = (0, Vec::new());
+        for (i, t) in tasks.iter().enumerate() {
+            let c = unidex_sim::tasks::fpm::goal_clearance_at_rest(
+                &hand_model,
+                &cfg.env,
+                &t.object,
+                &t.goal,
+            );
+            clear += usize::from(c >= 0.0);
+            all.push(c);
+            println!("goal {i:>3}  {:<40} at-rest clearance {c:+.3} m", t.name);
+        }
+        all.sort_by(f32::total_cmp);
+        let q = |f: f32| all[((all.len() - 1) as f32 * f).round() as usize];
+        println!(
+            "{clear} of {} goals clear the table with the object at rest; clearance quartiles {:+.3} / {:+.3} / {:+.3} m",
+            tasks.len(),
+            q(0.25),
+            q(0.5),
+            q(0.75)
+        );
+        return Ok(());
+    }
+    let ckpt = match args.get(1).filter(|a| !a.is_empty() && a.as_str() != "-") {
+        Some(c) => PathBuf::from(c),
+        None => newest(&run.join("checkpoints"))?,
+    };
     let task = tasks
         .get(goal)
         .ok_or_else(|| format!("goal {goal}: the run has {} goals", tasks.len()))?;

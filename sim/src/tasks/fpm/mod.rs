@@ -2,6 +2,7 @@
 //! in `../shared/reference/unidexfpm-released.md`): bring an object lying anywhere on the table to
 //! a goal pose relative to the palm, with the fingers at the goal grasp's joint angles.
 //!
+//! - [`at_rest`]: whether a goal's hand clears the table with the object at rest (a diagnostic).
 //! - [`env`]: the arm + hand environment (DLS IK wrist action, servoed arm, 30 Hz, 300 steps).
 //! - [`observation`]: the teacher observation (Table I on this 26-joint rig: 200 values).
 //! - [`parts`]: the functional parts of each procedural category, where goal grasps go.
@@ -11,6 +12,7 @@
 //! - [`reward`]: the goal errors φ_p, φ_θ, φ_j (eqs. 2-4), the success test, the mutual reward
 //!   (eqs. 5-8) and the PPO-Sum baseline.
 
+pub mod at_rest;
 pub mod env;
 pub mod goal_cloud;
 pub mod goals;
@@ -18,6 +20,7 @@ pub mod observation;
 pub mod parts;
 pub mod reward;
 
+pub use at_rest::goal_clearance_at_rest;
 pub use env::{FingerTargets, FpmEnv, FpmEnvConfig, FpmStep};
 pub use goal_cloud::{goal_cloud, GOAL_RENDER_WRIST};
 pub use goals::{Goal, GoalConfig, GoalSynthesis, ObjectGoals, SynthesisStats};

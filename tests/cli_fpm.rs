@@ -380,6 +380,19 @@ fn chosen_goals_and_a_validation_that_leaves_training_unchanged() {
     };
     let (plain, out) = run("plain", "\ngoal_indices = [2, 0]");
     assert!(out.status.success(), "{out:?}");
+    // The at-rest clearance filter: a bound below every goal keeps them all, one above every
+    // goal is refused by name.
+    let (all, out) = run("all-clear", "\nmin_clearance = -1.0");
+    assert!(out.status.success(), "{out:?}");
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(all.join("eval.json")).unwrap()).unwrap();
+    assert_eq!(eval["goals"], 4, "{eval}");
+    let (_, out) = run("none-clear", "\nmin_clearance = 1.0");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("min_clearance"),
+        "{err}"
+    );
     let (checked, out) = run(
         "checked",
         "\ngoal_indices = [2, 0]\nvalidate_every = 1\neval_object_region = [0.01, 0.01]",

@@ -24,7 +24,9 @@ use unidex_sim::arm::ArmModel;
 use unidex_sim::config::asset_path;
 use unidex_sim::hand::HandModel;
 use unidex_sim::objects::{default_cache_dir, LibraryConfig, ObjectLibrary, Split};
-use unidex_sim::tasks::fpm::{FpmEnvConfig, FpmRewardConfig, Goal, FPM_ACTION_DIM, FPM_OBS_DIM};
+use unidex_sim::tasks::fpm::{
+    goal_clearance_at_rest, FpmEnvConfig, FpmRewardConfig, Goal, FPM_ACTION_DIM, FPM_OBS_DIM,
+};
 use unidex_sim::TaskObject;
 
 use super::expert::{fpm_iteration, metrics_path, FpmEval, FpmRunner, FpmRunnerState, FpmTask};
@@ -86,10 +88,16 @@ pub struct FpmConfig {
     /// At most this many goals, the first of the file after the filter (0: all).
     #[serde(default)]
     pub max_goals: usize,
-    /// Only these goals: indices into the goals left after the split, cluster and `objects`
-    /// filters, in this order (before `max_goals`). Default empty: all of them.
+    /// Only these goals: indices into the goals left after the split, cluster, `objects` and
+    /// `min_clearance` filters, in this order (before `max_goals`). Default empty: all of them.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub goal_indices: Vec<usize>,
+    /// Only the goals whose hand is at least this far (m) above the table top with the object at
+    /// rest (`unidex_sim::tasks::fpm::goal_clearance_at_rest`; negative: into the table), e.g.
+    /// −0.012 for the goals no more blocked than the one the one-goal expert learned: the goals
+    /// reachable without moving the object first. Not in the paper. Default unset: every goal.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_clearance: Option<f32>,
     /// Seed of the object library the goals were made on (`unidex goals`' `library_seed`).
     #[serde(default)]
     pub library_seed: u64,
@@ -275,6 +283,13 @@ impl FpmConfig {
             .map_err(|e| bad(source, "eval_object_region", e.to_string()))?;
         }
         cfg.tolerance.validate(source)?;
+        if cfg.min_clearance.is_some_and(|c| !c.is_finite()) {
+            return Err(bad(
+                source,
+                "min_clearance",
+                "expected a finite distance in m".into(),
+            ));
+        }
         Ok(cfg)
     }
 }
@@ -323,12 +338,19 @@ pub fn goal_objects(
 pub fn load_tasks(cfg: &FpmConfig, source: &str) -> Result<Vec<FpmTask>> {
     let tasks = load_tasks_of_split(cfg, source, Split::Train)?;
     if tasks.is_empty() {
+        let field = match cfg.min_clearance {
+            Some(_) => "min_clearance",
+            None => "objects",
+        };
         return Err(bad(
             source,
-            "objects",
+            field,
             format!(
-                "{}: no training goals of these objects and clusters",
-                cfg.goals.display()
+                "{}: no training goals of these objects and clusters{}",
+                cfg.goals.display(),
+                cfg.min_clearance.map_or(String::new(), |m| format!(
+                    " clear the table by {m} m at rest"
+                ))
             ),
         ));
     }
@@ -373,6 +395,14 @@ pub fn load_tasks_of_split(cfg: &FpmConfig, source: &str, split: Split) -> Resul
         .filter(|(g, _)| g.split == split)
         .filter(|(g, _)| cfg.objects.is_empty() || cfg.objects.contains(&g.object))
         .collect();
+    if let Some(min) = cfg.min_clearance {
+        let hand = HandModel::from_urdf_file(&asset_path(&cfg.env.hand_urdf))?;
+        let plain: Vec<Goal> = goals.iter().map(|(g, _)| g.clone()).collect();
+        let objects = goal_objects(&plain, cfg.library_seed, cfg.instances_per_category, source)?;
+        goals.retain(|(g, _)| {
+            goal_clearance_at_rest(&hand, &cfg.env, &objects[&g.object], &g.grasp) >= min
+        });
+    }
     if split == Split::Train && !cfg.goal_indices.is_empty() {
         let n = goals.len();
         if let Some(&i) = cfg.goal_indices.iter().find(|&&i| i >= n) {

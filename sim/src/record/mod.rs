@@ -53,38 +53,28 @@ pub trait RecordedEnv {
     fn world(&self) -> Option<&GraspWorld>;
 }
 
-impl RecordedEnv for crate::GraspEnv {
-    fn control_hz(&self) -> f32 {
-        self.config().control_hz
-    }
-    fn steps(&self) -> usize {
-        self.steps()
-    }
-    fn state_hash(&self) -> [u8; 32] {
-        self.state_hash()
-    }
-    fn model(&self) -> &HandModel {
-        self.model()
-    }
-    fn world(&self) -> Option<&GraspWorld> {
-        self.world()
-    }
+/// Both envs have inherent methods of these names; the trait forwards to them.
+macro_rules! recorded_env {
+    ($env:ty, $model:ident) => {
+        impl RecordedEnv for $env {
+            fn control_hz(&self) -> f32 {
+                self.config().control_hz
+            }
+            fn steps(&self) -> usize {
+                self.steps()
+            }
+            fn state_hash(&self) -> [u8; 32] {
+                self.state_hash()
+            }
+            fn model(&self) -> &HandModel {
+                self.$model()
+            }
+            fn world(&self) -> Option<&GraspWorld> {
+                self.world()
+            }
+        }
+    };
 }
 
-impl RecordedEnv for crate::tasks::fpm::FpmEnv {
-    fn control_hz(&self) -> f32 {
-        self.config().control_hz
-    }
-    fn steps(&self) -> usize {
-        self.steps()
-    }
-    fn state_hash(&self) -> [u8; 32] {
-        self.state_hash()
-    }
-    fn model(&self) -> &HandModel {
-        self.hand()
-    }
-    fn world(&self) -> Option<&GraspWorld> {
-        self.world()
-    }
-}
+recorded_env!(crate::GraspEnv, model);
+recorded_env!(crate::tasks::fpm::FpmEnv, hand);

@@ -273,26 +273,14 @@ pub fn header_for(
     urdf_text: &str,
     policy: &str,
 ) -> EpisodeHeader {
-    use sha2::Digest;
-    EpisodeHeader {
-        format_version: super::header::LOG_FORMAT_VERSION,
-        config_toml: toml::to_string(env.config()).expect("config serialises to TOML"),
-        seed,
-        task: Some(env.task().expect("reset first")),
-        object_name: object.name.clone(),
-        object_category: object.category.clone(),
-        object_shape: object.description.clone(),
-        object_mass: object.mass,
-        object_friction: object.friction,
-        object_hash: hex(&object.content_hash),
-        urdf_hash: hex(&sha2::Sha256::digest(urdf_text.as_bytes())),
-        policy: policy.into(),
-        fpm: None,
-    }
+    let config = toml::to_string(env.config()).expect("config serialises to TOML");
+    let mut h = header_of(config, seed, object, urdf_text, policy);
+    h.task = Some(env.task().expect("reset first"));
+    h
 }
 
-/// Builds the header of an FPM episode on `env` (reset with `seed` on `object`); `hand_urdf` and
-/// `arm_urdf` are the texts the rig was built from.
+/// Builds the header of an FPM episode on `env` (reset with `seed` on `object`); `urdf_texts` are
+/// the hand's and the arm's URDF texts the rig was built from.
 pub fn fpm_header_for(
     env: &FpmEnv,
     seed: u64,
@@ -300,11 +288,32 @@ pub fn fpm_header_for(
     urdf_texts: [&str; 2],
     policy: &str,
 ) -> EpisodeHeader {
-    use sha2::Digest;
     let [hand_urdf, arm_urdf] = urdf_texts;
+    let config = toml::to_string(env.config()).expect("config serialises to TOML");
+    let mut h = header_of(config, seed, object, hand_urdf, policy);
+    h.fpm = Some(FpmEpisode {
+        goal: env.goal(),
+        arm_urdf_hash: sha256_hex(arm_urdf),
+    });
+    h
+}
+
+fn sha256_hex(text: &str) -> String {
+    use sha2::Digest;
+    hex(&sha2::Sha256::digest(text.as_bytes()))
+}
+
+/// The fields every task's header has; `task` and `fpm` unset.
+fn header_of(
+    config_toml: String,
+    seed: u64,
+    object: &crate::task::TaskObject,
+    hand_urdf: &str,
+    policy: &str,
+) -> EpisodeHeader {
     EpisodeHeader {
         format_version: super::header::LOG_FORMAT_VERSION,
-        config_toml: toml::to_string(env.config()).expect("config serialises to TOML"),
+        config_toml,
         seed,
         task: None,
         object_name: object.name.clone(),
@@ -313,11 +322,8 @@ pub fn fpm_header_for(
         object_mass: object.mass,
         object_friction: object.friction,
         object_hash: hex(&object.content_hash),
-        urdf_hash: hex(&sha2::Sha256::digest(hand_urdf.as_bytes())),
+        urdf_hash: sha256_hex(hand_urdf),
         policy: policy.into(),
-        fpm: Some(FpmEpisode {
-            goal: env.goal(),
-            arm_urdf_hash: hex(&sha2::Sha256::digest(arm_urdf.as_bytes())),
-        }),
+        fpm: None,
     }
 }

@@ -78,6 +78,33 @@ fn size(x: f32, y: f32, z: f32) -> Value {
     json!({"x":x,"y":y,"z":z})
 }
 
+/// A hand body's shapes as Foxglove cubes, spheres and cylinders, each at `at` × its pose in the
+/// body frame (a capsule: its cylinder and two end spheres).
+fn body_shapes(
+    b: &crate::hand::HandBody,
+    at: &Pose,
+    color: &Value,
+) -> (Vec<Value>, Vec<Value>, Vec<Value>) {
+    let (mut cubes, mut spheres, mut cyls) = (vec![], vec![], vec![]);
+    for (p, s) in &b.shapes {
+        let p = *at * *p;
+        match *s {
+            HandShape::Cuboid { half_extents: h } => cubes.push(json!({"pose":pose(&p),"size":size(2.0*h.x,2.0*h.y,2.0*h.z),"color":color})),
+            HandShape::Ball { radius } => spheres.push(json!({"pose":pose(&p),"size":size(2.0*radius,2.0*radius,2.0*radius),"color":color})),
+            HandShape::CapsuleZ { half_height, radius } | HandShape::CylinderZ { half_height, radius } => {
+                cyls.push(json!({"pose":pose(&p),"size":size(2.0*radius,2.0*radius,2.0*half_height),"bottom_scale":1.0,"top_scale":1.0,"color":color}));
+                if matches!(s, HandShape::CapsuleZ { .. }) {
+                    for sgn in [-1.0f32, 1.0] {
+                        let end = p * Pose::from_translation(rapier3d::math::Vector::new(0.0, 0.0, sgn * half_height));
+                        spheres.push(json!({"pose":pose(&end),"size":size(2.0*radius,2.0*radius,2.0*radius),"color":color}));
+                    }
+                }
+            }
+        }
+    }
+    (cubes, spheres, cyls)
+}
+
 /// `foxglove.SceneUpdate` drawing the table, the hand shapes and the object.
 pub fn scene(env: &dyn RecordedEnv, object: &ObjectShape) -> Value {
     let skin = json!({"r":0.85,"g":0.7,"b":0.55,"a":1.0});
@@ -85,22 +112,7 @@ pub fn scene(env: &dyn RecordedEnv, object: &ObjectShape) -> Value {
     let [hx, hy, hz] = crate::world::TABLE_HALF_EXTENTS;
     entities.push(entity("world", "table", vec![json!({"pose":pose(&Pose::from_translation(rapier3d::math::Vector::new(0.0,0.0,-hz))),"size":size(2.0*hx,2.0*hy,2.0*hz),"color":{"r":0.4,"g":0.3,"b":0.2,"a":1.0}})], vec![], vec![], vec![]));
     for (i, b) in env.model().bodies.iter().enumerate() {
-        let (mut cubes, mut spheres, mut cyls) = (vec![], vec![], vec![]);
-        for (p, s) in &b.shapes {
-            match *s {
-                HandShape::Cuboid { half_extents: h } => cubes.push(json!({"pose":pose(p),"size":size(2.0*h.x,2.0*h.y,2.0*h.z),"color":skin})),
-                HandShape::Ball { radius } => spheres.push(json!({"pose":pose(p),"size":size(2.0*radius,2.0*radius,2.0*radius),"color":skin})),
-                HandShape::CapsuleZ { half_height, radius } | HandShape::CylinderZ { half_height, radius } => {
-                    cyls.push(json!({"pose":pose(p),"size":size(2.0*radius,2.0*radius,2.0*half_height),"bottom_scale":1.0,"top_scale":1.0,"color":skin}));
-                    if matches!(s, HandShape::CapsuleZ { .. }) {
-                        for sgn in [-1.0f32, 1.0] {
-                            let end = *p * Pose::from_translation(rapier3d::math::Vector::new(0.0, 0.0, sgn * half_height));
-                            spheres.push(json!({"pose":pose(&end),"size":size(2.0*radius,2.0*radius,2.0*radius),"color":skin}));
-                        }
-                    }
-                }
-            }
-        }
+        let (cubes, spheres, cyls) = body_shapes(b, &Pose::IDENTITY, &skin);
         entities.push(entity(
             &body_frame(env, i),
             &format!("hand/{}", b.name),
@@ -136,9 +148,9 @@ fn triangles(object: &ObjectShape, at: &Pose, alpha: f32) -> Value {
     json!({"pose":pose(at),"points":points,"color":{"r":0.2,"g":0.5,"b":0.9,"a":alpha},"colors":[],"indices":[]})
 }
 
-/// `foxglove.SceneUpdate` of an FPM goal (entity `goal/object`): the object at the goal's pose
-/// in the palm frame (the hand's first body), translucent, so a rollout shows where the grasp
-/// must bring it.
+/// `foxglove.SceneUpdate` of an FPM goal, translucent in the palm frame (the hand's first body):
+/// the object at the goal's pose (`goal/object`) and the hand with its fingers at the goal's joint
+/// angles (`goal/hand/BODY`), so a rollout shows the grasp it must reach.
 pub fn goal_scene(env: &dyn RecordedEnv, object: &ObjectShape, goal: &FpmPose) -> Value {
     let [x, y, z] = goal.position;
     let [qx, qy, qz, qw] = goal.rotation;
@@ -146,15 +158,43 @@ pub fn goal_scene(env: &dyn RecordedEnv, object: &ObjectShape, goal: &FpmPose) -
         rapier3d::math::Vector::new(x, y, z),
         rapier3d::math::Rotation::from_xyzw(qx, qy, qz, qw).normalize(),
     );
-    let e = entity(
-        &body_frame(env, 0),
+    let palm = body_frame(env, 0);
+    let mut entities = vec![entity(
+        &palm,
         "goal/object",
         vec![],
         vec![],
         vec![],
         vec![triangles(object, &at, 0.35)],
+    )];
+    // The hand's body poses at the goal's joints, relative to the palm (forward kinematics of a
+    // world built with the palm at the origin).
+    let model = env.model();
+    let q: Vec<f32> = (0..model.joints.len())
+        .map(|j| goal.joints.get(j).copied().unwrap_or(0.0))
+        .collect();
+    let world = crate::world::GraspWorld::new(
+        &crate::world::PhysicsConfig::default(),
+        model,
+        Pose::IDENTITY,
+        &q,
+        vec![],
+        Pose::from_translation(rapier3d::math::Vector::new(0.0, 0.0, -10.0)),
     );
-    json!({"deletions":[],"entities":[e]})
+    let ghost = json!({"r":0.3,"g":0.9,"b":0.4,"a":0.35});
+    for (i, b) in model.bodies.iter().enumerate() {
+        let rel = *world.physics.bodies[world.hand.bodies[i]].position();
+        let (cubes, spheres, cyls) = body_shapes(b, &rel, &ghost);
+        entities.push(entity(
+            &palm,
+            &format!("goal/hand/{}", b.name),
+            cubes,
+            spheres,
+            cyls,
+            vec![],
+        ));
+    }
+    json!({"deletions":[],"entities":entities})
 }
 
 /// Triangle mesh of a parry shape (compounds: all parts in the object frame).
@@ -267,5 +307,50 @@ mod tests {
         ] {
             assert_eq!(base64(input.as_bytes()), want);
         }
+    }
+}
+
+#[cfg(test)]
+mod goal_scene_tests {
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::arm::ArmModel;
+    use crate::config::asset_path;
+    use crate::hand::HandModel;
+    use crate::tasks::fpm::{FpmEnv, FpmEnvConfig};
+
+    /// The goal scene draws the object and every hand body in the palm frame, the palm itself at
+    /// the frame's origin and a finger body displaced by the goal's joint angles.
+    #[test]
+    fn the_goal_scene_draws_the_goal_hand_in_the_palm_frame() {
+        let cfg = FpmEnvConfig::default();
+        let hand = Arc::new(HandModel::from_urdf_file(&asset_path(&cfg.hand_urdf)).unwrap());
+        let arm = Arc::new(ArmModel::from_urdf_file(&asset_path(&cfg.arm_urdf)).unwrap());
+        let env = FpmEnv::new(cfg, hand.clone(), arm).unwrap();
+        let cube = ObjectShape::Cuboid {
+            half_extents: [0.03; 3],
+        };
+        let goal = |j: f32| FpmPose {
+            position: [0.0, -0.05, 0.08],
+            rotation: [0.0, 0.0, 0.0, 1.0],
+            joints: [j; 18],
+        };
+        let (open, closed) = (
+            goal_scene(&env, &cube, &goal(0.0)),
+            goal_scene(&env, &cube, &goal(0.8)),
+        );
+        let entities = open["entities"].as_array().unwrap();
+        assert_eq!(entities.len(), 1 + hand.bodies.len());
+        let palm = hand.bodies[0].name.as_str();
+        assert!(entities.iter().all(|e| e["frame_id"] == palm));
+        assert_eq!(entities[0]["id"], "goal/object");
+        assert_eq!(
+            entities[0]["triangles"][0]["pose"]["position"]["z"],
+            0.08f32 as f64
+        );
+        // The last body is a distal finger link: the goal's joints move it.
+        let last = |s: &Value| s["entities"][hand.bodies.len()].to_string();
+        assert_ne!(last(&open), last(&closed));
     }
 }

@@ -18,8 +18,8 @@
 //! An FPM episode (the arm + hand task of `tasks::fpm`) has the same channels with its own sizes
 //! (`action[26]`, `obs[208]`), `/unidex/reward` = `{step, position_error, rotation_error,
 //! joint_error, normalized[3], scale, distance, arm_penalty, total, success}` (eqs. 2-8), a second
-//! `/scene` message with the goal (`goal/object`: the object at its goal pose in the palm frame,
-//! translucent), and [`FpmEpisode`] in its header (the goal, the arm URDF hash; `config_toml` an
+//! `/scene` message with the goal (`goal/object`, `goal/hand/BODY`: the object at its goal pose
+//! and the hand at the goal's finger angles, translucent, in the palm frame), and [`FpmEpisode`] in its header (the goal, the arm URDF hash; `config_toml` an
 //! `FpmEnvConfig`).
 
 mod foxglove;

@@ -1,7 +1,7 @@
 //! `unidex rollout --policy RUN` where RUN is a finished `unidex fpm` expert run: the expert's mean
 //! action on the run's goals (episode k: goal k mod goals, placement seed `seed + k`), each episode
-//! optionally recorded to MCAP with the goal drawn in Foxglove (`/scene`, `goal/object`) and
-//! replayable by `unidex replay`.
+//! optionally recorded to MCAP with the goal grasp drawn in Foxglove (`/scene`, `goal/object` and
+//! `goal/hand/BODY`) and replayable by `unidex replay`.
 
 use std::path::{Path, PathBuf};
 
@@ -25,15 +25,7 @@ pub fn fpm_rollout(run: &Path, episodes: usize, seed: u64, record: Option<PathBu
     let mut expert = FpmExpert::load(run)?;
     let source = run.join("config.toml").display().to_string();
     let tasks = load_tasks(&expert.cfg, &source)?;
-    let env_cfg = expert
-        .cfg
-        .eval_object_region
-        .map_or(expert.cfg.env.clone(), |r| {
-            unidex_sim::tasks::fpm::FpmEnvConfig {
-                object_region: r,
-                ..expert.cfg.env.clone()
-            }
-        });
+    let env_cfg = expert.cfg.eval_env();
     let read = |p: &Path| -> Result<(String, PathBuf)> {
         let path = asset_path(p);
         let text = std::fs::read_to_string(&path)

@@ -19,15 +19,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use unidex_sim::arm::ArmModel;
 use unidex_sim::config::asset_path;
 use unidex_sim::hand::HandModel;
-use unidex_sim::tasks::fpm::{FpmEnv, FPM_ACTION_DIM, FPM_OBS_DIM};
-use unidex_trainer::fpm::{load_tasks, FpmConfig};
-use unidex_trainer::nn::load_checkpoint;
-use unidex_trainer::ppo::{ActorCritic, RunningNorm};
+use unidex_sim::tasks::fpm::FpmEnv;
+use unidex_trainer::fpm::{load_tasks, FpmConfig, FpmExpert, FINAL_EVAL_SEED};
 
 type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
 
@@ -76,12 +72,7 @@ fn main() -> Result<()> {
     let task = tasks
         .get(goal)
         .ok_or_else(|| format!("goal {goal}: the run has {} goals", tasks.len()))?;
-    let mut init = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut ac = ActorCritic::new(FPM_OBS_DIM, FPM_ACTION_DIM, &cfg.ppo, &mut init);
-    load_checkpoint(&ckpt.join("model.safetensors"), &mut ac, None)?;
-    let state: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(ckpt.join("state.json"))?)?;
-    ac.norm = serde_json::from_value::<RunningNorm>(state["norm"].clone())?;
+    let mut ac = FpmExpert::policy_at(&cfg, &ckpt)?;
     let hand = Arc::new(HandModel::from_urdf_file(&asset_path(&cfg.env.hand_urdf))?);
     let arm = Arc::new(ArmModel::from_urdf_file(&asset_path(&cfg.env.arm_urdf))?);
     if let Ok(spec) = std::env::var("FPM_EVAL") {
@@ -96,7 +87,7 @@ fn main() -> Result<()> {
         let n_envs = (n * tasks.len()).clamp(1, cfg.ppo.num_envs);
         let mut runner =
             unidex_trainer::fpm::FpmRunner::build(&env_cfg, &hand, &arm, n_envs, cfg.seed)?;
-        let e = runner.evaluate(&mut ac, &tasks, n, 1_000_000, faer::Par::Seq)?;
+        let e = runner.evaluate(&mut ac, &tasks, n, FINAL_EVAL_SEED, faer::Par::Seq)?;
         let (ok, total, factor) = (
             e.total_successes(),
             e.total_episodes(),

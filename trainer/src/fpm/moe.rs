@@ -138,6 +138,17 @@ impl FpmExpert {
             });
         }
         let dir = ckpts.join(format!("iter-{:06}", cfg.iterations));
+        let ac = Self::policy_at(&cfg, &dir)?;
+        Ok(FpmExpert {
+            run: run.to_path_buf(),
+            cfg,
+            ac,
+        })
+    }
+
+    /// The policy of checkpoint folder `dir` of a run of `cfg`: its networks and its observation
+    /// normaliser (from `state.json`).
+    pub fn policy_at(cfg: &FpmConfig, dir: &Path) -> Result<ActorCritic> {
         let mut init = ChaCha8Rng::seed_from_u64(cfg.seed);
         let mut ac = ActorCritic::new(FPM_OBS_DIM, FPM_ACTION_DIM, &cfg.ppo, &mut init);
         load_checkpoint(&dir.join("model.safetensors"), &mut ac, None)?;
@@ -153,11 +164,7 @@ impl FpmExpert {
                 message: format!("field `norm`: {e}"),
             }
         })?;
-        Ok(FpmExpert {
-            run: run.to_path_buf(),
-            cfg,
-            ac,
-        })
+        Ok(ac)
     }
 }
 
@@ -243,12 +250,10 @@ pub fn run_moe(cfg: &MoeConfig, source: &str, out: &Path) -> Result<Vec<MoeSplit
     for (_, e) in &experts {
         same(e, "clusters", e.cfg.clusters == first.cfg.clusters)?;
     }
+    let own = first.cfg.eval_env();
     let env = FpmEnvConfig {
-        object_region: cfg
-            .eval_object_region
-            .or(first.cfg.eval_object_region)
-            .unwrap_or(first.cfg.env.object_region),
-        ..first.cfg.env.clone()
+        object_region: cfg.eval_object_region.unwrap_or(own.object_region),
+        ..own
     };
     env.validate()
         .map_err(|e| bad(source, "eval_object_region", e.to_string()))?;

@@ -240,6 +240,15 @@ fn bad(source: &str, field: &str, message: String) -> TrainError {
 }
 
 impl FpmConfig {
+    /// The env of the validation and the final evaluation: the training env with the placements
+    /// of `eval_object_region` (else its own `object_region`).
+    pub fn eval_env(&self) -> FpmEnvConfig {
+        FpmEnvConfig {
+            object_region: self.eval_object_region.unwrap_or(self.env.object_region),
+            ..self.env.clone()
+        }
+    }
+
     /// Parses and checks a config; errors name the file and the field.
     pub fn from_toml_str(text: &str, source: &str) -> Result<Self> {
         let cfg: FpmConfig =
@@ -297,8 +306,8 @@ impl FpmConfig {
 /// The object of every goal in `goals`, by instance name, built from the library of
 /// `library_seed` and `instances_per_category` (geometry from the on-disk cache); an object the
 /// library does not have is an error naming `source`'s `library_seed`.
-pub fn goal_objects(
-    goals: &[Goal],
+pub fn goal_objects<'a>(
+    goals: impl IntoIterator<Item = &'a Goal>,
     library_seed: u64,
     instances_per_category: usize,
     source: &str,
@@ -395,13 +404,23 @@ pub fn load_tasks_of_split(cfg: &FpmConfig, source: &str, split: Split) -> Resul
         .filter(|(g, _)| g.split == split)
         .filter(|(g, _)| cfg.objects.is_empty() || cfg.objects.contains(&g.object))
         .collect();
+    let objects_of = |goals: &[(Goal, Option<usize>)]| {
+        goal_objects(
+            goals.iter().map(|(g, _)| g),
+            cfg.library_seed,
+            cfg.instances_per_category,
+            source,
+        )
+    };
+    // The clearance filter needs the objects of every goal it looks at; they serve the tasks too.
+    let mut objects = None;
     if let Some(min) = cfg.min_clearance {
         let hand = HandModel::from_urdf_file(&asset_path(&cfg.env.hand_urdf))?;
-        let plain: Vec<Goal> = goals.iter().map(|(g, _)| g.clone()).collect();
-        let objects = goal_objects(&plain, cfg.library_seed, cfg.instances_per_category, source)?;
+        let all = objects_of(&goals)?;
         goals.retain(|(g, _)| {
-            goal_clearance_at_rest(&hand, &cfg.env, &objects[&g.object], &g.grasp) >= min
+            goal_clearance_at_rest(&hand, &cfg.env, &all[&g.object], &g.grasp) >= min
         });
+        objects = Some(all);
     }
     if split == Split::Train && !cfg.goal_indices.is_empty() {
         let n = goals.len();
@@ -417,8 +436,10 @@ pub fn load_tasks_of_split(cfg: &FpmConfig, source: &str, split: Split) -> Resul
     if split == Split::Train && cfg.max_goals > 0 {
         goals.truncate(cfg.max_goals);
     }
-    let plain: Vec<Goal> = goals.iter().map(|(g, _)| g.clone()).collect();
-    let objects = goal_objects(&plain, cfg.library_seed, cfg.instances_per_category, source)?;
+    let objects = match objects {
+        Some(o) => o,
+        None => objects_of(&goals)?,
+    };
     let mut tasks = Vec::with_capacity(goals.len());
     for (g, cluster) in goals {
         tasks.push(FpmTask {
@@ -492,10 +513,7 @@ pub fn run_fpm(
     let mut runner = FpmRunner::build(&cfg.env, &hand, &arm, cfg.ppo.num_envs, cfg.seed)?;
     // The validation and the final evaluation run on envs of their own (each episode is a fresh
     // reset, so the figures do not depend on which envs run them), placed by `eval_object_region`.
-    let eval_env = FpmEnvConfig {
-        object_region: cfg.eval_object_region.unwrap_or(cfg.env.object_region),
-        ..cfg.env.clone()
-    };
+    let eval_env = cfg.eval_env();
     let n_eval = (tasks.len() * cfg.eval_episodes).clamp(1, cfg.ppo.num_envs);
     let mut evaluator = FpmRunner::build(&eval_env, &hand, &arm, n_eval, cfg.seed)?;
     let mut init = ChaCha8Rng::seed_from_u64(cfg.seed);

@@ -504,3 +504,78 @@ fn the_tolerance_curriculum_tightens_and_resumes_bit_identically() {
         "{err}"
     );
 }
+
+/// The goal curriculum: with tolerances so wide that every episode succeeds, the tolerance
+/// curriculum comes down to 1 ε, then the goal level goes up and restarts the tolerances; the
+/// metrics log the level and the goals trained; a run resumed after the level went up ends with
+/// the same metrics and evaluation; a last level short of the goals is refused by name.
+#[test]
+fn the_goal_curriculum_takes_in_goals_at_1_eps_and_resumes_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let goals = smoke_goals(dir.path());
+    let text = config_with_goals(
+        "tiny-fpm.toml",
+        &goals.join("goals.json"),
+        "\ncheckpoint_every = 1\nkeep_checkpoints = 5",
+    ) + "\n[env.reward]\neps_position = 1000.0\neps_rotation = 1000.0\neps_joints = 1000.0\n\
+         \n[tolerance]\nstart = 2.0\nfactor = 0.5\nwindow = 1\n\
+         \n[goal_curriculum]\nlevels = [1, 1000]\nsuccess = 0.5\nwindow = 1\n";
+    let cfg = dir.path().join("goals.toml");
+    std::fs::write(&cfg, &text).unwrap();
+    let full = dir.path().join("full");
+    let out = run_ok(&mut fpm(&cfg, &full));
+    assert!(out.contains("goal curriculum: level 1"), "{out}");
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(full.join("eval.json")).unwrap()).unwrap();
+    let n = eval["goals"].as_u64().unwrap();
+    assert!(n > 1, "the smoke goals are several: {eval}");
+    let metrics = std::fs::read_to_string(full.join("metrics.jsonl")).unwrap();
+    let rows: Vec<(f64, u64, u64)> = metrics
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            assert_eq!(v["success_rate"], 1.0, "every episode succeeds: {l}");
+            (
+                v["tolerance"].as_f64().unwrap(),
+                v["goal_level"].as_u64().unwrap(),
+                v["active_goals"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    // Iteration 1 at 2 ε tightens to 1 ε; iteration 2 at 1 ε moves to level 1 (all goals) and
+    // restarts the tolerances at 2 ε for iteration 3.
+    assert_eq!(rows, [(2.0, 0, 1), (1.0, 0, 1), (2.0, 1, n)]);
+    // The evaluation covers every goal at every level.
+    assert_eq!(eval["per_goal"].as_array().unwrap().len() as u64, n);
+    // Resumed from iteration 2's checkpoint (after the level went up).
+    let cut = dir.path().join("cut");
+    std::fs::create_dir_all(cut.join("checkpoints")).unwrap();
+    for f in ["config.toml", "metrics.jsonl"] {
+        std::fs::copy(full.join(f), cut.join(f)).unwrap();
+    }
+    let src = full.join("checkpoints/iter-000002");
+    let dst = cut.join("checkpoints/iter-000002");
+    std::fs::create_dir_all(&dst).unwrap();
+    for f in ["model.safetensors", "state.json"] {
+        std::fs::copy(src.join(f), dst.join(f)).unwrap();
+    }
+    let out = run_ok(fpm(&cfg, &cut).arg("--resume"));
+    assert!(out.contains("resuming at iteration 3"), "{out}");
+    assert_eq!(
+        std::fs::read_to_string(cut.join("metrics.jsonl")).unwrap(),
+        metrics
+    );
+    assert_eq!(
+        eval_without_wall_time(&cut.join("eval.json")),
+        eval_without_wall_time(&full.join("eval.json"))
+    );
+    // A last level that leaves goals out is refused by name.
+    std::fs::write(&cfg, text.replace("levels = [1, 1000]", "levels = [1]")).unwrap();
+    let out = fpm(&cfg, dir.path().join("bad")).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("goal_curriculum.levels") && err.contains("goals.toml"),
+        "{err}"
+    );
+}

@@ -25,10 +25,11 @@ use unidex_sim::config::asset_path;
 use unidex_sim::hand::HandModel;
 use unidex_sim::objects::{default_cache_dir, LibraryConfig, ObjectLibrary, Split};
 use unidex_sim::tasks::fpm::{
-    goal_clearance_at_rest, FpmEnvConfig, FpmRewardConfig, Goal, FPM_ACTION_DIM, FPM_OBS_DIM,
+    goal_clearance_at_rest, FpmEnvConfig, Goal, FPM_ACTION_DIM, FPM_OBS_DIM,
 };
 use unidex_sim::TaskObject;
 
+use super::curriculum::{CurriculumState, CurriculumStep, GoalCurriculum, ToleranceCurriculum};
 use super::expert::{fpm_iteration, metrics_path, FpmEval, FpmRunner, FpmRunnerState, FpmTask};
 use crate::nn::{load_checkpoint, save_checkpoint, Adam};
 use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer, RunningNorm};
@@ -137,79 +138,9 @@ pub struct FpmConfig {
     /// The tolerance curriculum (off by default).
     #[serde(default, skip_serializing_if = "ToleranceCurriculum::is_off")]
     pub tolerance: ToleranceCurriculum,
-}
-
-/// A curriculum on the success tolerances (not in the paper or the release): training starts with
-/// ε_p, ε_θ, ε_j (`[env.reward]`) multiplied by `start`, which widens both eq. 5's scale and the
-/// success test, so the success bonus is found early; whenever the training success over the
-/// last `window` iterations at the current multiplier reaches `success`, the multiplier is
-/// multiplied by `factor`, down to 1 (the paper's tolerances). The validation and the final
-/// evaluation always use the paper's tolerances. `start = 1` (the default) is off.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ToleranceCurriculum {
-    /// The first multiplier (≥ 1). Default 1 (off).
-    pub start: f32,
-    /// The multiplier's step (in (0, 1)). Default 0.7.
-    pub factor: f32,
-    /// Training success (ended episodes, 0..1] that tightens the tolerances. Default 0.5.
-    pub success: f64,
-    /// Iterations the success is measured over, all at the current multiplier. Default 20.
-    pub window: usize,
-}
-
-impl Default for ToleranceCurriculum {
-    fn default() -> Self {
-        ToleranceCurriculum {
-            start: 1.0,
-            factor: 0.7,
-            success: 0.5,
-            window: 20,
-        }
-    }
-}
-
-impl ToleranceCurriculum {
-    /// Whether the curriculum is off (the multiplier is 1 throughout).
-    pub fn is_off(&self) -> bool {
-        self.start == 1.0
-    }
-
-    fn validate(&self, source: &str) -> Result<()> {
-        let field = |f: &str, what: String| Err(bad(source, &format!("tolerance.{f}"), what));
-        if !(self.start.is_finite() && self.start >= 1.0) {
-            return field(
-                "start",
-                format!("{}: expected a multiplier >= 1", self.start),
-            );
-        }
-        if !(self.factor > 0.0 && self.factor < 1.0) {
-            return field(
-                "factor",
-                format!("{}: expected a value in (0, 1)", self.factor),
-            );
-        }
-        if !(self.success > 0.0 && self.success <= 1.0) {
-            return field(
-                "success",
-                format!("{}: expected a rate in (0, 1]", self.success),
-            );
-        }
-        if self.window == 0 {
-            return field("window", "expected at least 1 iteration".into());
-        }
-        Ok(())
-    }
-
-    /// The reward settings of `base` with every tolerance multiplied by `multiplier`.
-    pub fn scaled(base: &FpmRewardConfig, multiplier: f32) -> FpmRewardConfig {
-        FpmRewardConfig {
-            eps_position: base.eps_position * multiplier,
-            eps_rotation: base.eps_rotation * multiplier,
-            eps_joints: base.eps_joints * multiplier,
-            ..*base
-        }
-    }
+    /// The goal curriculum (off by default).
+    #[serde(default, skip_serializing_if = "GoalCurriculum::is_off")]
+    pub goal_curriculum: GoalCurriculum,
 }
 
 fn one() -> u64 {
@@ -292,6 +223,7 @@ impl FpmConfig {
             .map_err(|e| bad(source, "eval_object_region", e.to_string()))?;
         }
         cfg.tolerance.validate(source)?;
+        cfg.goal_curriculum.validate(source)?;
         if cfg.min_clearance.is_some_and(|c| !c.is_finite()) {
             return Err(bad(
                 source,
@@ -462,15 +394,9 @@ struct FpmState {
     value_norm: Option<RunningNorm>,
     rng: RngState,
     runner: FpmRunnerState,
-    /// The tolerance multiplier and the (episodes, successes) of each iteration at it so far.
-    #[serde(default = "one_f32")]
-    tolerance: f32,
-    #[serde(default)]
-    tolerance_window: Vec<(f64, f64)>,
-}
-
-fn one_f32() -> f32 {
-    1.0
+    /// The curricula: tolerance multiplier, goal level and their success windows.
+    #[serde(flatten)]
+    curricula: CurriculumState,
 }
 
 fn io(path: &Path, e: std::io::Error) -> TrainError {
@@ -490,7 +416,11 @@ pub fn run_fpm(
     report_every: usize,
     resume: bool,
 ) -> Result<()> {
-    let tasks = load_tasks(cfg, source)?;
+    let hand_path = asset_path(&cfg.env.hand_urdf);
+    let hand = Arc::new(HandModel::from_urdf_file(&hand_path)?);
+    let tasks = cfg
+        .goal_curriculum
+        .ordered(load_tasks(cfg, source)?, &hand, &cfg.env, source)?;
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
     let text = toml::to_string(cfg).map_err(|e| bad(source, "(toml)", e.to_string()))?;
     let cfg_path = out.join("config.toml");
@@ -507,8 +437,6 @@ pub fn run_fpm(
     } else {
         write_atomic(&cfg_path, text.as_bytes())?;
     }
-    let hand_path = asset_path(&cfg.env.hand_urdf);
-    let hand = Arc::new(HandModel::from_urdf_file(&hand_path)?);
     let arm = Arc::new(ArmModel::from_urdf_file(&asset_path(&cfg.env.arm_urdf))?);
     let mut runner = FpmRunner::build(&cfg.env, &hand, &arm, cfg.ppo.num_envs, cfg.seed)?;
     // The validation and the final evaluation run on envs of their own (each episode is a fresh
@@ -531,8 +459,7 @@ pub fn run_fpm(
     rng.set_stream(2);
     let metrics = metrics_path(out);
     let (mut first, mut env_steps) = (1usize, 0u64);
-    let mut tolerance = cfg.tolerance.start;
-    let mut window: Vec<(f64, f64)> = Vec::new();
+    let mut curricula = CurriculumState::start(&cfg.tolerance);
     let mut lines: Vec<serde_json::Value> = Vec::new();
     match latest.filter(|_| resume) {
         Some(it) => {
@@ -549,9 +476,11 @@ pub fn run_fpm(
                 ac.value_norm = Some(v);
             }
             rng = st.rng.restore(&sp)?;
-            runner.restore(st.runner, &tasks)?;
-            tolerance = st.tolerance;
-            window = st.tolerance_window;
+            curricula = st.curricula;
+            let active = cfg
+                .goal_curriculum
+                .active(curricula.goal_level, tasks.len());
+            runner.restore(st.runner, &tasks[..active])?;
             first = st.iteration + 1;
             env_steps = st.env_steps;
             // The metrics up to the checkpoint; later lines came from the killed process.
@@ -595,13 +524,21 @@ pub fn run_fpm(
     );
     let result = with_threads(cfg.threads, |par| -> Result<FpmEval> {
         for it in first..=cfg.iterations {
-            runner.set_reward(ToleranceCurriculum::scaled(&cfg.env.reward, tolerance));
+            runner.set_reward(ToleranceCurriculum::scaled(
+                &cfg.env.reward,
+                curricula.tolerance,
+            ));
+            // The curriculum's goals are a prefix of `tasks`, so an env's goal index stays valid
+            // when the level goes up mid-episode.
+            let active = cfg
+                .goal_curriculum
+                .active(curricula.goal_level, tasks.len());
             let m = fpm_iteration(
                 &mut runner,
                 &mut ac,
                 &mut adam,
                 &mut buf,
-                &tasks,
+                &tasks[..active],
                 &mut rng,
                 &cfg.ppo,
                 it,
@@ -625,25 +562,28 @@ pub fn run_fpm(
                 );
             }
             if !cfg.tolerance.is_off() {
-                line["tolerance"] = f64::from(tolerance).into();
-                if tolerance > 1.0 {
-                    let ended = m.episodes as f64;
-                    window.push((ended, ended * m.success_rate.unwrap_or(0.0)));
-                    if window.len() > cfg.tolerance.window {
-                        window.remove(0);
-                    }
-                    let (e, s) = window
-                        .iter()
-                        .fold((0.0, 0.0), |(a, b), w| (a + w.0, b + w.1));
-                    if window.len() == cfg.tolerance.window
-                        && e > 0.0
-                        && s / e >= cfg.tolerance.success
-                    {
-                        tolerance = (tolerance * cfg.tolerance.factor).max(1.0);
-                        window.clear();
-                        println!("it {it:>5}  tolerances tightened: {tolerance:.3} × ε");
-                    }
+                line["tolerance"] = f64::from(curricula.tolerance).into();
+            }
+            if !cfg.goal_curriculum.is_off() {
+                line["goal_level"] = curricula.goal_level.into();
+                line["active_goals"] = active.into();
+            }
+            match curricula.after_iteration(
+                &cfg.tolerance,
+                &cfg.goal_curriculum,
+                m.episodes as f64,
+                m.success_rate.unwrap_or(0.0),
+            ) {
+                Some(CurriculumStep::Tightened(t)) => {
+                    println!("it {it:>5}  tolerances tightened: {t:.3} × ε")
                 }
+                Some(CurriculumStep::Level(l)) => println!(
+                    "it {it:>5}  goal curriculum: level {l}, {} of {} goals; tolerances back to {:.3} × ε",
+                    cfg.goal_curriculum.active(l, tasks.len()),
+                    tasks.len(),
+                    curricula.tolerance
+                ),
+                None => {}
             }
             writeln!(file, "{line}").map_err(|e| io(&metrics, e))?;
             file.flush().map_err(|e| io(&metrics, e))?;
@@ -657,8 +597,7 @@ pub fn run_fpm(
                     value_norm: ac.value_norm.clone(),
                     rng: RngState::of(&rng),
                     runner: runner.state(),
-                    tolerance,
-                    tolerance_window: window.clone(),
+                    curricula: curricula.clone(),
                 };
                 let threads = rayon::current_num_threads();
                 commit_folder(

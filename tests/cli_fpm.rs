@@ -517,7 +517,8 @@ fn the_goal_curriculum_takes_in_goals_at_1_eps_and_resumes_bit_identically() {
         "tiny-fpm.toml",
         &goals.join("goals.json"),
         "\ncheckpoint_every = 1\nkeep_checkpoints = 5",
-    ) + "\n[env.reward]\neps_position = 1000.0\neps_rotation = 1000.0\neps_joints = 1000.0\n\
+    )
+        + "\n[env.reward]\neps_position = 1000.0\neps_rotation = 1000.0\neps_joints = 1000.0\n\
          \n[tolerance]\nstart = 2.0\nfactor = 0.5\nwindow = 1\n\
          \n[goal_curriculum]\nlevels = [1, 1000]\nsuccess = 0.5\nwindow = 1\n";
     let cfg = dir.path().join("goals.toml");
@@ -578,4 +579,54 @@ fn the_goal_curriculum_takes_in_goals_at_1_eps_and_resumes_bit_identically() {
         err.contains("goal_curriculum.levels") && err.contains("goals.toml"),
         "{err}"
     );
+}
+
+/// MoEF's fine-tuning (`init_from`): an expert started from a finished run's final policy trains
+/// differently from the same config from scratch (the source run itself), and a source with other network widths, or no finished run, is refused naming `init_from`.
+#[test]
+fn an_expert_fine_tuned_from_a_finished_run_starts_from_its_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let goals = smoke_goals(dir.path());
+    let goals_json = goals.join("goals.json");
+    let write = |name: &str, extra: &str, text_of: &dyn Fn(String) -> String| {
+        let cfg = dir.path().join(format!("{name}.toml"));
+        let text = text_of(config_with_goals("tiny-fpm.toml", &goals_json, extra));
+        std::fs::write(&cfg, text).unwrap();
+        cfg
+    };
+    let same = |t: String| t;
+    let source = dir.path().join("source");
+    run_ok(&mut fpm(write("source", "", &same), &source));
+    let from = format!("\ninit_from = {:?}", source.display().to_string());
+    let tuned = dir.path().join("tuned");
+    let out = run_ok(&mut fpm(write("tuned", &from, &same), &tuned));
+    assert!(out.contains("starting from the final policy of"), "{out}");
+    let first = |r: &Path| -> serde_json::Value {
+        let text = std::fs::read_to_string(r.join("metrics.jsonl")).unwrap();
+        serde_json::from_str(text.lines().next().unwrap()).unwrap()
+    };
+    let (s, t) = (first(&source), first(&tuned));
+    assert_eq!(s["iteration"], 1);
+    assert_eq!(t["iteration"], 1);
+    assert_ne!(s["mean_std"], t["mean_std"], "{s}\n{t}");
+    assert_ne!(s["policy_loss"], t["policy_loss"], "{s}\n{t}");
+    // Other widths, and a folder without a finished run, are refused by name.
+    let wider = write("wider", &from, &|t: String| {
+        t.replace("hidden = [32, 32]", "hidden = [32, 16]")
+    });
+    let out = fpm(&wider, dir.path().join("w")).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("init_from") && err.contains("[32, 16]"),
+        "{err}"
+    );
+    let missing = format!(
+        "\ninit_from = {:?}",
+        dir.path().join("nothing").display().to_string()
+    );
+    let out = fpm(write("missing", &missing, &same), dir.path().join("m"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("init_from"), "{err}");
 }

@@ -146,8 +146,8 @@ impl FpmExpert {
         })
     }
 
-    /// The policy of checkpoint folder `dir` of a run of `cfg`: its networks and its observation
-    /// normaliser (from `state.json`).
+    /// The policy of checkpoint folder `dir` of a run of `cfg`: its networks, its observation
+    /// normaliser and, when the run normalised values, its value normaliser (from `state.json`).
     pub fn policy_at(cfg: &FpmConfig, dir: &Path) -> Result<ActorCritic> {
         let mut init = ChaCha8Rng::seed_from_u64(cfg.seed);
         let mut ac = ActorCritic::new(FPM_OBS_DIM, FPM_ACTION_DIM, &cfg.ppo, &mut init);
@@ -164,6 +164,16 @@ impl FpmExpert {
                 message: format!("field `norm`: {e}"),
             }
         })?;
+        if !state["value_norm"].is_null() {
+            ac.value_norm = Some(
+                serde_json::from_value::<RunningNorm>(state["value_norm"].clone()).map_err(
+                    |e| TrainError::RunDir {
+                        path: sp.clone(),
+                        message: format!("field `value_norm`: {e}"),
+                    },
+                )?,
+            );
+        }
         Ok(ac)
     }
 }

@@ -141,6 +141,13 @@ pub struct FpmConfig {
     /// The goal curriculum (off by default).
     #[serde(default, skip_serializing_if = "GoalCurriculum::is_off")]
     pub goal_curriculum: GoalCurriculum,
+    /// A finished `unidex fpm` run whose final policy this expert starts from instead of a fresh
+    /// initialisation: the actor, the critic and the observation (and value) normalisers, not the
+    /// optimiser's moments, the iteration count or the curricula. UniDexFPM's **MoEF** (sec. V-B,
+    /// Table II: the experts fine-tuned from the single expert, SE). Its `[ppo] hidden` must be
+    /// this config's. Default unset (from scratch).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<PathBuf>,
 }
 
 fn one() -> u64 {
@@ -406,6 +413,34 @@ fn io(path: &Path, e: std::io::Error) -> TrainError {
     }
 }
 
+/// Replaces `ac`'s networks and normalisers by the final policy of the finished expert run `from`
+/// (`init_from`); a run whose networks have other widths is refused naming `init_from`.
+fn start_from(ac: &mut ActorCritic, cfg: &FpmConfig, from: &Path, source: &str) -> Result<()> {
+    let src = super::FpmExpert::load(from)
+        .map_err(|e| bad(source, "init_from", format!("{}: {e}", from.display())))?;
+    if src.cfg.ppo.hidden != cfg.ppo.hidden {
+        return Err(bad(
+            source,
+            "init_from",
+            format!(
+                "{} has hidden widths {:?}, this config {:?}",
+                from.display(),
+                src.cfg.ppo.hidden,
+                cfg.ppo.hidden
+            ),
+        ));
+    }
+    // The source's value normaliser where both normalise values, a fresh one (this config's)
+    // where only this one does.
+    let fresh = ac.value_norm.take();
+    *ac = src.ac;
+    ac.value_norm = match (fresh, ac.value_norm.take()) {
+        (Some(_), Some(v)) => Some(v),
+        (fresh, _) => fresh,
+    };
+    Ok(())
+}
+
 /// Trains and evaluates one expert into `out`; prints progress every `report_every` iterations.
 /// With `resume`, continues from the newest checkpoint in `out` (whose `config.toml` must be
 /// `cfg`), and the run ends bit-identical to one never stopped.
@@ -502,6 +537,10 @@ pub fn run_fpm(
         None => {
             if ckpts.exists() {
                 std::fs::remove_dir_all(&ckpts).map_err(|e| io(&ckpts, e))?;
+            }
+            if let Some(from) = &cfg.init_from {
+                start_from(&mut ac, cfg, from, source)?;
+                println!("starting from the final policy of {}", from.display());
             }
         }
     }
@@ -720,6 +759,7 @@ mod tests {
             "fpm-expert-sum.toml",
             "fpm-one-goal.toml",
             "fpm-cluster.toml",
+            "fpm-cluster-curriculum.toml",
         ] {
             let path = Path::new(env!("CARGO_MANIFEST_DIR"))
                 .join("../assets/configs")
@@ -727,6 +767,9 @@ mod tests {
             let text = std::fs::read_to_string(&path).unwrap();
             let cfg = FpmConfig::from_toml_str(&text, name).unwrap();
             assert!(cfg.iterations > 0, "{name}");
+            if name == "fpm-cluster-curriculum.toml" {
+                assert_eq!(cfg.goal_curriculum.levels, [1, 2, 4, 8, 17]);
+            }
         }
     }
 

@@ -267,3 +267,26 @@ fn a_goal_from_above_clears_the_table_and_one_from_below_does_not() {
     assert!(above > 0.1, "from above: {above}");
     assert!(below < -0.1, "from below: {below}");
 }
+
+#[test]
+fn the_home_palm_is_within_reach_and_a_pose_beyond_the_arm_is_not() {
+    use unidex_sim::tasks::fpm::goal_reach_at_rest;
+    let e = env(FpmEnvConfig::default());
+    let home = e.palm_pose_at(&e.home(), &[0.0; 2]);
+    let (p, r) = e.palm_reach(&home);
+    assert!(p < 1e-4 && r < 1e-3, "home: {p} m {r} rad");
+    // A palm-down pose 3 m from the arm's base, beyond the UR10e's 1.3 m reach.
+    let far = palm_down_pose(rapier3d::math::Vector::new(3.0, 0.0, 0.3));
+    let (p, _) = e.palm_reach(&far);
+    assert!(p > 1.0, "far: {p} m");
+    // A goal whose palm is 20 cm above a cube at rest, palm down: reachable like home.
+    let palm_down = palm_down_pose(rapier3d::math::Vector::ZERO).rotation;
+    let r = palm_down.inverse();
+    let above = FpmPose {
+        position: (r * rapier3d::math::Vector::new(0.0, 0.0, -0.2)).to_array(),
+        rotation: [r.x, r.y, r.z, r.w],
+        joints: [0.0; 18],
+    };
+    let (p, r) = goal_reach_at_rest(&e, &common::cube(0.03), &above);
+    assert!(p < 1e-3 && r < 1e-2, "above: {p} m {r} rad");
+}

@@ -9,7 +9,8 @@
 //!
 //! With `FPM_CLEARANCE=1` it instead prints, for every goal of the run, how far above the table
 //! the goal's hand is with the object at rest (`goal_clearance_at_rest`; negative: the object
-//! must be moved before the goal can be reached).
+//! must be moved before the goal can be reached) and how close the arm's IK brings the palm to
+//! the goal's palm pose there (`goal_reach_at_rest`; not 0: the arm cannot reach it).
 //!
 //! With `FPM_EVAL=N,R` in the environment it instead evaluates the mean action on N placements of
 //! every goal of the run (seeds 10^6, 10^6 + 1, …, as the run's final evaluation), the object
@@ -40,8 +41,11 @@ fn main() -> Result<()> {
     let cfg = FpmConfig::from_toml_str(&text, &cfg_path.display().to_string())?;
     let tasks = load_tasks(&cfg, &cfg_path.display().to_string())?;
     if std::env::var("FPM_CLEARANCE").is_ok() {
-        let hand_model = HandModel::from_urdf_file(&asset_path(&cfg.env.hand_urdf))?;
-        // Every goal of the run: does its hand clear the table with the object at rest?
+        let hand_model = Arc::new(HandModel::from_urdf_file(&asset_path(&cfg.env.hand_urdf))?);
+        let arm = Arc::new(ArmModel::from_urdf_file(&asset_path(&cfg.env.arm_urdf))?);
+        let env = FpmEnv::new(cfg.env.clone(), hand_model.clone(), arm)?;
+        // Every goal of the run: does its hand clear the table with the object at rest, and can
+        // the arm bring the palm there?
         let (mut clear, mut all) = (0, Vec::new());
         for (i, t) in tasks.iter().enumerate() {
             let c = unidex_sim::tasks::fpm::goal_clearance_at_rest(
@@ -50,9 +54,13 @@ fn main() -> Result<()> {
                 &t.object,
                 &t.goal,
             );
+            let (rp, rr) = unidex_sim::tasks::fpm::goal_reach_at_rest(&env, &t.object, &t.goal);
             clear += usize::from(c >= 0.0);
             all.push(c);
-            println!("goal {i:>3}  {:<40} at-rest clearance {c:+.3} m", t.name);
+            println!(
+                "goal {i:>3}  {:<40} at-rest clearance {c:+.3} m  arm reach left {rp:.4} m {rr:.3} rad",
+                t.name
+            );
         }
         all.sort_by(f32::total_cmp);
         let q = |f: f32| all[((all.len() - 1) as f32 * f).round() as usize];

@@ -7,7 +7,7 @@
 
 use rapier3d::math::{Pose, Rotation, Vector};
 
-use super::env::FpmEnvConfig;
+use super::env::{FpmEnv, FpmEnvConfig};
 use super::reward::FpmPose;
 use crate::env::object_collider;
 use crate::hand::HandModel;
@@ -24,20 +24,7 @@ pub fn goal_clearance_at_rest(
     object: &TaskObject,
     goal: &FpmPose,
 ) -> f32 {
-    let at = drop_onto_table(
-        object,
-        Rotation::IDENTITY,
-        [0.0, 0.0],
-        cfg.drop_height,
-        &cfg.physics,
-        cfg.settle_steps,
-    );
-    let [qx, qy, qz, qw] = goal.rotation;
-    let rel = Pose::from_parts(
-        Vector::from_array(goal.position),
-        Rotation::from_xyzw(qx, qy, qz, qw).normalize(),
-    );
-    let palm = at * rel.inverse();
+    let (at, palm) = goal_palm_at_rest(cfg, object, goal);
     let q: Vec<f32> = (0..model.joints.len())
         .map(|j| goal.joints.get(j).copied().unwrap_or(0.0))
         .collect();
@@ -56,4 +43,32 @@ pub fn goal_clearance_at_rest(
         .flatten()
         .map(|&c| world.physics.colliders[c].compute_aabb().mins.z)
         .fold(f32::INFINITY, f32::min)
+}
+
+/// The object's pose at rest (dropped at the table centre in its library pose, as
+/// [`goal_clearance_at_rest`]) and the palm pose `goal` puts the hand at around it, both in the
+/// world.
+pub fn goal_palm_at_rest(cfg: &FpmEnvConfig, object: &TaskObject, goal: &FpmPose) -> (Pose, Pose) {
+    let at = drop_onto_table(
+        object,
+        Rotation::IDENTITY,
+        [0.0, 0.0],
+        cfg.drop_height,
+        &cfg.physics,
+        cfg.settle_steps,
+    );
+    let [qx, qy, qz, qw] = goal.rotation;
+    let rel = Pose::from_parts(
+        Vector::from_array(goal.position),
+        Rotation::from_xyzw(qx, qy, qz, qw).normalize(),
+    );
+    (at, at * rel.inverse())
+}
+
+/// How close the rig of `env` can bring its palm to where `goal` puts it with `object` at rest
+/// ([`goal_palm_at_rest`], [`FpmEnv::palm_reach`]): the remaining (position m, rotation rad).
+/// A goal with a large residual cannot be reached at the centre placement by any policy.
+pub fn goal_reach_at_rest(env: &FpmEnv, object: &TaskObject, goal: &FpmPose) -> (f64, f64) {
+    let (_, palm) = goal_palm_at_rest(env.config(), object, goal);
+    env.palm_reach(&palm)
 }

@@ -373,6 +373,45 @@ impl FpmEnv {
         Ok(q)
     }
 
+    /// How close the rig can bring its palm to `palm` (a world pose): damped least-squares IK of
+    /// the arm (400 steps from the home angles, λ = 0.05, clamped to the joint limits, as for the
+    /// home pose) for each wrist setting on a 5 × 5 grid of [`WRIST_LIMITS`], the smallest
+    /// remaining flange error as (position m, rotation rad). A diagnostic of a goal set (a goal
+    /// whose palm pose the arm cannot reach cannot be learned), not used by the task.
+    pub fn palm_reach(&self, palm: &Pose) -> (f64, f64) {
+        let palm = iso(palm);
+        let mut best = (f64::INFINITY, f64::INFINITY);
+        let grid = |k: usize, i: usize| {
+            let [lo, hi] = WRIST_LIMITS[k];
+            lo + (hi - lo) * i as f32 / 4.0
+        };
+        for i in 0..5 {
+            for j in 0..5 {
+                let w = [grid(0, i), grid(1, j)];
+                let flange = self.base.inverse() * palm * self.wrist(&w).inverse();
+                let mut q = self.home;
+                for _ in 0..400 {
+                    let e = crate::arm::pose_error(&self.arm.forward(&q), &flange);
+                    if e.norm() < 1e-9 {
+                        break;
+                    }
+                    let dq = self.arm.dls_step(&q, &e, 0.05);
+                    for (qi, d) in q.iter_mut().zip(dq.iter()) {
+                        *qi += d;
+                    }
+                    self.clamp_arm(&mut q);
+                }
+                let e = crate::arm::pose_error(&self.arm.forward(&q), &flange);
+                let r = (e.fixed_rows::<3>(0).norm(), e.fixed_rows::<3>(3).norm());
+                // Position first: rotation decides between settings that reach alike.
+                if r.0 + 0.1 * r.1 < best.0 + 0.1 * best.1 {
+                    best = r;
+                }
+            }
+        }
+        best
+    }
+
     fn clamp_arm(&self, q: &mut [f64; ARM_JOINTS]) {
         for (qi, j) in q.iter_mut().zip(&self.arm.joints) {
             *qi = if qi.is_finite() {

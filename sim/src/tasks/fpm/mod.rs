@@ -20,7 +20,7 @@ pub mod observation;
 pub mod parts;
 pub mod reward;
 
-pub use at_rest::goal_clearance_at_rest;
+pub use at_rest::{goal_clearance_at_rest, goal_palm_at_rest, goal_reach_at_rest};
 pub use env::{FingerTargets, FpmEnv, FpmEnvConfig, FpmStep};
 pub use goal_cloud::{goal_cloud, GOAL_RENDER_WRIST};
 pub use goals::{Goal, GoalConfig, GoalSynthesis, ObjectGoals, SynthesisStats};

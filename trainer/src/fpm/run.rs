@@ -760,6 +760,7 @@ mod tests {
             "fpm-one-goal.toml",
             "fpm-cluster.toml",
             "fpm-cluster-curriculum.toml",
+            "fpm-cluster-from-one-goal.toml",
         ] {
             let path = Path::new(env!("CARGO_MANIFEST_DIR"))
                 .join("../assets/configs")
@@ -769,6 +770,9 @@ mod tests {
             assert!(cfg.iterations > 0, "{name}");
             if name == "fpm-cluster-curriculum.toml" {
                 assert_eq!(cfg.goal_curriculum.levels, [1, 2, 4, 8, 17]);
+            }
+            if name == "fpm-cluster-from-one-goal.toml" {
+                assert_eq!(cfg.goal_curriculum.levels, [1, 2, 4, 8, 18]);
             }
         }
     }

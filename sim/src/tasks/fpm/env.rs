@@ -346,18 +346,7 @@ impl FpmEnv {
         let flange = self.base.inverse() * palm * self.wrist(&[0.0; WRIST_JOINTS]).inverse();
         // A UR "elbow up, tool down" seed.
         let mut q = [0.0, -1.2, 1.6, -1.97, -std::f64::consts::FRAC_PI_2, 0.0];
-        for _ in 0..400 {
-            let e = crate::arm::pose_error(&self.arm.forward(&q), &flange);
-            if e.norm() < 1e-9 {
-                break;
-            }
-            let dq = self.arm.dls_step(&q, &e, 0.05);
-            for (qi, d) in q.iter_mut().zip(dq.iter()) {
-                *qi += d;
-            }
-            self.clamp_arm(&mut q);
-        }
-        let e = crate::arm::pose_error(&self.arm.forward(&q), &flange);
+        let e = self.ik_toward(&mut q, &flange);
         if e.fixed_rows::<3>(0).norm() > 1e-4 || e.fixed_rows::<3>(3).norm() > 1e-3 {
             return Err(bad(
                 "home_palm",
@@ -390,18 +379,7 @@ impl FpmEnv {
                 let w = [grid(0, i), grid(1, j)];
                 let flange = self.base.inverse() * palm * self.wrist(&w).inverse();
                 let mut q = self.home;
-                for _ in 0..400 {
-                    let e = crate::arm::pose_error(&self.arm.forward(&q), &flange);
-                    if e.norm() < 1e-9 {
-                        break;
-                    }
-                    let dq = self.arm.dls_step(&q, &e, 0.05);
-                    for (qi, d) in q.iter_mut().zip(dq.iter()) {
-                        *qi += d;
-                    }
-                    self.clamp_arm(&mut q);
-                }
-                let e = crate::arm::pose_error(&self.arm.forward(&q), &flange);
+                let e = self.ik_toward(&mut q, &flange);
                 let r = (e.fixed_rows::<3>(0).norm(), e.fixed_rows::<3>(3).norm());
                 // Position first: rotation decides between settings that reach alike.
                 if r.0 + 0.1 * r.1 < best.0 + 0.1 * best.1 {
@@ -410,6 +388,24 @@ impl FpmEnv {
             }
         }
         best
+    }
+
+    /// Damped least-squares IK of the arm toward `flange` (a flange pose in the arm's base
+    /// frame): at most 400 steps of λ = 0.05 from `q`, clamped to the joint limits after each,
+    /// stopping once the pose error is under 1e-9; returns the error left (m, rad).
+    fn ik_toward(&self, q: &mut [f64; ARM_JOINTS], flange: &Isometry3<f64>) -> Vector6<f64> {
+        for _ in 0..400 {
+            let e = crate::arm::pose_error(&self.arm.forward(q), flange);
+            if e.norm() < 1e-9 {
+                break;
+            }
+            let dq = self.arm.dls_step(q, &e, 0.05);
+            for (qi, d) in q.iter_mut().zip(dq.iter()) {
+                *qi += d;
+            }
+            self.clamp_arm(q);
+        }
+        crate::arm::pose_error(&self.arm.forward(q), flange)
     }
 
     fn clamp_arm(&self, q: &mut [f64; ARM_JOINTS]) {

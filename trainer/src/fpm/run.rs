@@ -434,10 +434,8 @@ fn start_from(ac: &mut ActorCritic, cfg: &FpmConfig, from: &Path, source: &str) 
     // where only this one does.
     let fresh = ac.value_norm.take();
     *ac = src.ac;
-    ac.value_norm = match (fresh, ac.value_norm.take()) {
-        (Some(_), Some(v)) => Some(v),
-        (fresh, _) => fresh,
-    };
+    let carried = ac.value_norm.take();
+    ac.value_norm = fresh.map(|f| carried.unwrap_or(f));
     Ok(())
 }
 

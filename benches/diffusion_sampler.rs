@@ -5,6 +5,8 @@
 //! for a policy at 60 Hz (17 ticks) and 30 Hz (33 ticks). Two sizes: the trainer's CPU default
 //! (width 256, 4 blocks) and the size of the measured students (width 128, 2 blocks); T_o 2,
 //! T_p 4, 273 observations, 24 actions, K 10. Random weights (the cost does not depend on them).
+//! Beside each host figure, the same machine's tail for a busy loop of the tick's median (the floor
+//! of OS and hypervisor noise); `DIFFUSION_UNIT_FIT=1` prints the work model's fit instead.
 //! `cargo bench --bench diffusion_sampler`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -24,6 +26,8 @@ use unidex_trainer::nn::{Par, Tensor};
 
 const OBS: usize = 273;
 const ACT: usize = 24;
+/// Host ticks timed per case (20 s of robot time: p99.9 is the 20th-longest tick).
+const TICKS: u64 = 20_000;
 
 fn student(width: usize, layers: usize) -> (DiffusionPolicy, Vec<u8>) {
     let cfg = DenoiserConfig {
@@ -97,7 +101,129 @@ fn host_ticks(blob: DiffusionBlob<'_>, period: u32, ticks: u64) -> (Vec<f64>, u6
     (times, host.samples(), share)
 }
 
+/// `DIFFUSION_UNIT_FIT=1`: each unit's time (median of `reps` samples) against its modelled work
+/// (`DiffusionSampler::next_unit_work`), the units furthest from the model, and the per-tick
+/// times the work schedule gives at 60 Hz and 30 Hz from those medians (no OS noise in them):
+/// how well the model's fixed weights fit this CPU.
+fn unit_fit(name: &str, blob: DiffusionBlob<'_>, reps: usize) {
+    let mut scratch = Box::new(DiffusionScratch::new());
+    let kernel = VerifiedKernel::best();
+    let mut s = DiffusionSampler::new(blob, kernel, &mut scratch, 3, DEFAULT_UNIT_MACS);
+    let n = s.units_per_sample();
+    let mut t = vec![Vec::with_capacity(reps); n];
+    let mut w = vec![0u64; n];
+    for r in 0..reps {
+        s.push_observation(&frame(r), true).unwrap();
+        s.begin().unwrap();
+        for u in 0..n {
+            w[u] = s.next_unit_work();
+            let start = std::time::Instant::now();
+            s.advance(1);
+            t[u].push(start.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    let med: Vec<f64> = t
+        .iter_mut()
+        .map(|v| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        })
+        .collect();
+    let total_t: f64 = med.iter().sum();
+    let total_w: u64 = w.iter().sum();
+    let per_work = total_t / total_w as f64;
+    let mut ratio: Vec<(f64, usize)> = (0..n)
+        .map(|u| (med[u] / (w[u] as f64 * per_work), u))
+        .collect();
+    ratio.sort_by(|a, b| a.0.total_cmp(&b.0));
+    println!(
+        "unit fit {name} ({:?}): {n} units, {total_t:.0} µs per sample; time / modelled time min {:.2}, p50 {:.2}, max {:.2}",
+        kernel.kernel(),
+        ratio[0].0,
+        ratio[n / 2].0,
+        ratio[n - 1].0
+    );
+    for &(r, u) in ratio.iter().rev().take(5) {
+        println!("  unit {u}: {r:.2}x, {:.2} µs, work {}", med[u], w[u]);
+    }
+    for ticks in [16u64, 32] {
+        let budget = total_w.div_ceil(ticks);
+        let (mut done, mut time, mut per) = (0u64, 0.0f64, Vec::new());
+        for u in 0..n {
+            done += w[u];
+            time += med[u];
+            if done >= budget {
+                per.push(time);
+                (done, time) = (0, 0.0);
+            }
+        }
+        if time > 0.0 {
+            per.push(time);
+        }
+        let max = per.iter().copied().fold(0.0f64, f64::max);
+        println!(
+            "  {ticks} ticks: scheduled tick max {max:.1} µs, mean {:.1} µs",
+            total_t / ticks as f64
+        );
+    }
+}
+
+/// The machine's own tail at a given tick length: a fixed busy loop calibrated to take about
+/// `target_us`, timed `n` times back to back (sorted µs). Timer interrupts, the hypervisor and
+/// the other core's work show up here as they do in the host ticks: the floor a tick of that
+/// median cannot beat on this machine.
+fn busy_floor(target_us: f64, n: usize) -> Vec<f64> {
+    let spin = |iters: u64| {
+        let mut x = 1.0f64;
+        for i in 0..iters {
+            x = std::hint::black_box(x * 1.000_000_1 + i as f64 * 1e-12);
+        }
+        x
+    };
+    // Calibrated on the fastest of 9 timings (the least disturbed) of a loop twice as long.
+    let fastest = |iters: u64| {
+        (0..9)
+            .map(|_| {
+                let start = std::time::Instant::now();
+                std::hint::black_box(spin(iters));
+                start.elapsed().as_secs_f64() * 1e6
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut iters = 1_000u64;
+    while fastest(iters) < 2.0 * target_us.max(1.0) {
+        iters *= 2;
+    }
+    let iters = (iters as f64 * target_us / fastest(iters)).max(1.0) as u64;
+    let mut times: Vec<f64> = (0..n)
+        .map(|_| {
+            let start = std::time::Instant::now();
+            std::hint::black_box(spin(iters));
+            start.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times
+}
+
+/// p50 / p99 / p99.9 / max of sorted times.
+fn quantiles(t: &[f64]) -> [f64; 4] {
+    let q = |p: f64| t[((t.len() - 1) as f64 * p) as usize];
+    [q(0.5), q(0.99), q(0.999), t[t.len() - 1]]
+}
+
 fn bench(c: &mut Criterion) {
+    if std::env::var_os("DIFFUSION_UNIT_FIT").is_some() {
+        for (width, layers) in [(128usize, 2usize), (256, 4)] {
+            let (_, bytes) = student(width, layers);
+            unit_fit(
+                &format!("w{width}_l{layers}"),
+                DiffusionBlob::parse(&bytes).unwrap(),
+                31,
+            );
+        }
+        return;
+    }
     let kernel = VerifiedKernel::best();
     for (width, layers) in [(128usize, 2usize), (256, 4)] {
         let (mut policy, bytes) = student(width, layers);
@@ -127,15 +253,12 @@ fn bench(c: &mut Criterion) {
         g.finish();
         let units = s.units_per_sample();
         for period in [17u32, 33] {
-            let (t, samples, share) = host_ticks(blob, period, 4000);
-            let q = |p: f64| t[((t.len() - 1) as f64 * p) as usize];
+            let (t, samples, share) = host_ticks(blob, period, TICKS);
+            let [p50, p99, p999, max] = quantiles(&t);
+            let [f50, f99, f999, fmax] = quantiles(&busy_floor(p50, TICKS as usize));
             println!(
-                "host tick {name} ({:?}), {units} units per sample, work {share} per tick, a sample every {period} ticks: p50 {:.1} µs, p99 {:.1}, p99.9 {:.1}, max {:.1} ({} ticks, {samples} samples)",
+                "host tick {name} ({:?}), {units} units per sample, work {share} per tick, a sample every {period} ticks: p50 {p50:.1} µs, p99 {p99:.1}, p99.9 {p999:.1}, max {max:.1} ({} ticks, {samples} samples); busy loop of the same median: p50 {f50:.1}, p99 {f99:.1}, p99.9 {f999:.1}, max {fmax:.1}",
                 kernel.kernel(),
-                q(0.5),
-                q(0.99),
-                q(0.999),
-                t[t.len() - 1],
                 t.len()
             );
         }

@@ -58,7 +58,7 @@ pub fn expm1_f32(x: f32) -> f32 {
 
 /// ELU with α = 1: `x` for `x > 0`, `e^x − 1` otherwise (the activation of the denoiser's
 /// feed-forward layers).
-#[inline]
+#[inline(always)]
 #[must_use]
 pub fn elu(x: f32) -> f32 {
     if x > 0.0 {
@@ -69,18 +69,13 @@ pub fn elu(x: f32) -> f32 {
 }
 
 /// LayerNorm of one token: `y_i = γ_i·(x_i − μ)·r + β_i` with `μ = Σx/n`, `σ² = Σ(x − μ)²/n`,
-/// `r = 1/√(σ² + eps)`; `gamma_beta` holds the `2n` little-endian f32 `γ` then `β`.
+/// `r = 1/√(σ² + eps)`; `gamma_beta` holds the `2n` little-endian f32 `γ` then `β`. Both sums are
+/// [`lane_sum`]s (a fixed order, the same on every platform).
+#[inline(always)]
 pub(crate) fn layer_norm(x: &[f32], gamma_beta: &[u8], eps: f32, out: &mut [f32]) {
     let n = x.len();
-    let mut sum = 0.0f32;
-    for &v in x {
-        sum += v;
-    }
-    let mean = sum / n as f32;
-    let mut sq = 0.0f32;
-    for &v in x {
-        sq += (v - mean) * (v - mean);
-    }
+    let mean = lane_sum(x, |v| v) / n as f32;
+    let sq = lane_sum(x, |v| (v - mean) * (v - mean));
     let rstd = 1.0 / sqrt_f32(sq / n as f32 + eps);
     let (gamma, beta) = gamma_beta[..8 * n].split_at(4 * n);
     for (((o, &v), g), b) in out[..n]
@@ -95,12 +90,63 @@ pub(crate) fn layer_norm(x: &[f32], gamma_beta: &[u8], eps: f32, out: &mut [f32]
     }
 }
 
+/// `Σ f(x_i)` in a fixed order: value `i` goes to lane `i mod 8` (lanes summed in index order),
+/// then the lanes as `((l0 + l1) + (l2 + l3)) + ((l4 + l5) + (l6 + l7))`. Eight independent sums
+/// instead of one chain, which the compiler vectorises; only adds, so the bits are the same on
+/// every platform.
+#[inline(always)]
+pub(crate) fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    let mut l = [0.0f32; 8];
+    let mut chunks = x.chunks_exact(8);
+    for c in &mut chunks {
+        for (a, &v) in l.iter_mut().zip(c) {
+            *a += f(v);
+        }
+    }
+    for (a, &v) in l.iter_mut().zip(chunks.remainder()) {
+        *a += f(v);
+    }
+    ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]))
+}
+
+/// `Σ a_i · b_i` over the shorter length in [`lane_sum`]'s order.
+#[inline(always)]
+pub(crate) fn lane_dot(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut l = [0.0f32; 8];
+    let (ac, bc) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ar, br) = (ac.remainder(), bc.remainder());
+    for (x, y) in ac.zip(bc) {
+        for i in 0..8 {
+            l[i] += x[i] * y[i];
+        }
+    }
+    for i in 0..ar.len() {
+        l[i] += ar[i] * br[i];
+    }
+    ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]))
+}
+
 /// Symmetric int8 quantisation of one token: `q_i = round(x_i · 127 / m)` (to nearest, ties to even)
 /// with `m = max|x_i|`,
 /// zero-padding `q` after `x.len()`; returns the scale `s = m / 127` (0 for an all-zero token,
 /// whose `q` is all zero).
+#[inline(always)]
 pub(crate) fn quantise_token(x: &[f32], q: &mut [i8]) -> f32 {
-    let m = x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    // The max over 8 lanes, then over the lanes: `max` is exact and ignores NaN in any order, so
+    // this is the sequential fold's value, in a form the compiler vectorises.
+    let mut lanes = [0.0f32; 8];
+    let mut chunks = x.chunks_exact(8);
+    for c in &mut chunks {
+        for (m, v) in lanes.iter_mut().zip(c) {
+            *m = m.max(v.abs());
+        }
+    }
+    for (m, v) in lanes.iter_mut().zip(chunks.remainder()) {
+        *m = m.max(v.abs());
+    }
+    let m = lanes.iter().fold(0.0f32, |m, &v| m.max(v));
     if !(m > 0.0 && m < f32::INFINITY) {
         // NaN and infinity cannot arise from a validated blob and observation (every value is
         // finite and bounded); an all-zero token quantises to zero.
@@ -110,8 +156,11 @@ pub(crate) fn quantise_token(x: &[f32], q: &mut [i8]) -> f32 {
     let inv = 127.0 / m;
     for (qi, &v) in q.iter_mut().zip(x) {
         // |v·inv| ≤ 127 (m is the largest |v|, and the product rounds to at most 127), so adding
-        // and removing 1.5·2^23 rounds it to the nearest integer, ties to even, exactly.
-        *qi = ((v * inv + ROUNDER) - ROUNDER) as i32 as i8;
+        // 1.5·2^23 rounds it to the nearest integer, ties to even, exactly, and leaves that
+        // integer in the low mantissa bits; a NaN value (ignored by the max) quantises to 0.
+        let t = v * inv + ROUNDER;
+        let n = (t.to_bits() as i32).wrapping_sub(ROUNDER_BITS) as i8;
+        *qi = if t.is_nan() { 0 } else { n };
     }
     q[x.len()..].fill(0);
     m / 127.0
@@ -124,6 +173,7 @@ pub(crate) fn dequantise(acc: i32, token_scale: f32, weight_scale: f32, bias: f3
 }
 
 /// Softmax of `s` in place over its first `n` entries: `e_j = exp(s_j − max)`, `p_j = e_j / Σe`.
+#[inline(always)]
 pub(crate) fn softmax(s: &mut [f32]) {
     let mut max = f32::NEG_INFINITY;
     for &v in s.iter() {
@@ -167,6 +217,60 @@ mod tests {
         assert_eq!(elu(2.5), 2.5);
         assert!((elu(-1.0) - (-0.632_120_56)).abs() < 1e-7);
         assert!(exp_f32(f32::NAN).is_nan());
+    }
+
+    /// The plain form: a sequential max, then `(v · inv + 1.5·2^23) − 1.5·2^23` as an integer.
+    fn quantise_plain(x: &[f32], q: &mut [i8]) -> f32 {
+        let m = x.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        if !(m > 0.0 && m < f32::INFINITY) {
+            q.fill(0);
+            return 0.0;
+        }
+        let inv = 127.0 / m;
+        for (qi, &v) in q.iter_mut().zip(x) {
+            *qi = ((v * inv + ROUNDER) - ROUNDER) as i32 as i8;
+        }
+        q[x.len()..].fill(0);
+        m / 127.0
+    }
+
+    #[test]
+    fn token_quantisation_matches_the_plain_form_bit_for_bit() {
+        // Every length around the 8-lane chunks, values over many magnitudes, ties, zeros, and a
+        // NaN among finite values (ignored by the max, quantised to 0 by both).
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+            (seed >> 33) as u32
+        };
+        for len in 1..=70usize {
+            for case in 0..40 {
+                let x: Vec<f32> = (0..len)
+                    .map(|i| {
+                        let r = next();
+                        match (case + i) % 9 {
+                            0 => 0.0,
+                            1 => -0.0,
+                            2 => (r % 255) as f32 - 127.0,
+                            3 => ((r % 255) as f32 - 127.0) + 0.5,
+                            _ => {
+                                f32::from_bits(0x3000_0000 + (r % 0x1800_0000))
+                                    * if r & 1 == 0 { 1.0 } else { -1.0 }
+                            }
+                        }
+                    })
+                    .collect();
+                let mut x = x;
+                if case == 39 {
+                    x[len / 2] = f32::NAN;
+                }
+                let (mut a, mut b) = (vec![7i8; len + 9], vec![7i8; len + 9]);
+                let sa = quantise_token(&x, &mut a);
+                let sb = quantise_plain(&x, &mut b);
+                assert_eq!(sa.to_bits(), sb.to_bits(), "scale, len {len} case {case}");
+                assert_eq!(a, b, "values, len {len} case {case}");
+            }
+        }
     }
 
     #[test]

@@ -40,7 +40,7 @@ pub use writer::{write_diffusion_blob, BlockSpec, DenseSpec, DiffusionSpec};
 pub const DIFFUSION_MAGIC: [u8; 8] = *b"UDXDIFFN";
 /// The format version written by [`write_diffusion_blob`] and the only one
 /// [`DiffusionBlob::parse`] reads.
-pub const DIFFUSION_VERSION: u16 = 1;
+pub const DIFFUSION_VERSION: u16 = 2;
 /// Size of the fixed header (bytes).
 pub const DIFFUSION_HEADER_LEN: usize = 64;
 /// Largest token width `D`.

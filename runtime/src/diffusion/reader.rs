@@ -160,6 +160,19 @@ impl DenseView<'_> {
         rd_f32(self.bias, 4 * o)
     }
 
+    /// The weight scales and biases of outputs `o0 .. o0 + scale.len()` into `scale` and `bias`
+    /// (the same length; panics past `n_out`).
+    pub(crate) fn scales_and_biases(&self, o0: usize, scale: &mut [f32], bias: &mut [f32]) {
+        let r = scale.len();
+        let rows = |b: &[u8], dst: &mut [f32]| {
+            for (d, c) in dst.iter_mut().zip(b[4 * o0..4 * (o0 + r)].chunks_exact(4)) {
+                *d = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            }
+        };
+        rows(self.scale, scale);
+        rows(self.bias, &mut bias[..r]);
+    }
+
     /// Weight `q[o][i]` (`i < n_in`).
     #[must_use]
     pub fn weight(&self, o: usize, i: usize) -> i8 {

@@ -13,12 +13,12 @@
 //! period and its bits do not depend on the cut.
 
 use super::layout::{DenseLayout, DiffusionDims};
-use super::math::{dequantise, elu, layer_norm, quantise_token, softmax};
+use super::math::{dequantise, elu, lane_dot, layer_norm, quantise_token, softmax};
 use super::noise::NoiseStream;
 use super::reader::DiffusionBlob;
 use super::{MAX_FRAMES_LEN, MAX_HIDDEN, MAX_SEQUENCE, MAX_TOKENS, MAX_WIDTH};
 use crate::blob::{row_len, row_stride};
-use crate::kernel::VerifiedKernel;
+use crate::kernel::{CpuFeatures, Kernel, VerifiedKernel};
 use crate::softmath::sqrt_f32;
 
 /// Multiply-adds per unit of [`DiffusionSampler::new`]'s default (`65,536`: a few µs on one core).
@@ -142,6 +142,7 @@ pub(crate) fn op_shape(blob: &DiffusionBlob<'_>, op: Op) -> (DenseLayout, usize,
 }
 
 /// Quantises `rows` tokens of `width` values (`src` rows `stride_src` apart) into `xq`.
+#[inline(always)]
 fn quantise_rows(s: &mut DiffusionScratch, src: Source, rows: usize, width: usize) {
     let stride = row_stride(width);
     for t in 0..rows {
@@ -166,6 +167,7 @@ enum Source {
 /// Multi-head attention of block input `q, k, v` (`T × D` each) into `tmp`, with the denoiser's
 /// mask: the step and observation tokens attend to each other, action token `j` to them and to the
 /// action tokens `≤ j`. Scores `q·k / √d_h` in f32, softmax over the allowed tokens.
+#[inline(always)]
 fn attention(s: &mut DiffusionScratch, d: DiffusionDims) {
     let (t, w, heads) = (d.tokens(), d.width, d.heads);
     let dh = w / heads;
@@ -179,8 +181,7 @@ fn attention(s: &mut DiffusionScratch, d: DiffusionDims) {
             let qi = &q[i * w + c0..i * w + c0 + dh];
             for j in 0..n {
                 let kj = &k[j * w + c0..j * w + c0 + dh];
-                let dot = qi.iter().zip(kj).fold(0.0f32, |a, (x, y)| a + x * y);
-                s.scores[j] = dot * scale;
+                s.scores[j] = lane_dot(qi, kj) * scale;
             }
             softmax(&mut s.scores[..n]);
             // out[c] = Σ_j p_j v_j[c], summed in j order for every c.
@@ -198,6 +199,7 @@ fn attention(s: &mut DiffusionScratch, d: DiffusionDims) {
 
 /// LayerNorm (γ, β at byte `at` of the blob) of the residual tokens `first .. first + count` into
 /// rows `0 .. count` of `tmp`.
+#[inline(always)]
 fn norm_tokens(
     blob: &DiffusionBlob<'_>,
     s: &mut DiffusionScratch,
@@ -219,6 +221,7 @@ fn norm_tokens(
 }
 
 /// The work before an op's first unit: build and quantise its input tokens.
+#[inline(always)]
 pub(crate) fn prepare(blob: &DiffusionBlob<'_>, s: &mut DiffusionScratch, op: Op, k: usize) {
     let l = blob.layout();
     let d = l.dims;
@@ -281,6 +284,7 @@ pub(crate) fn store(
 
 /// [`store`] for outputs `o0 .. o0 + r` of token `t` at once, from the sums in `acc` and the
 /// weight scales and biases copied to `w_scale`, `w_bias` (the same arithmetic per output).
+#[inline(always)]
 fn store_rows(
     blob: &DiffusionBlob<'_>,
     s: &mut DiffusionScratch,
@@ -348,6 +352,7 @@ fn store_rows(
 /// The reverse step after a pass's head: `x̂₀ = clip((x − √(1−ᾱ_k)·ε̂)/√ᾱ_k)`,
 /// `x ← c0·x̂₀ + c1·x (+ σ·z for k > 0)`, `z` drawn from `noise` in order; a non-finite result
 /// (only from a corrupted blob) becomes 0.
+#[inline(always)]
 pub(crate) fn reverse_step(
     blob: &DiffusionBlob<'_>,
     s: &mut DiffusionScratch,
@@ -475,6 +480,10 @@ fn plan(blob: &DiffusionBlob<'_>, unit_macs: usize) -> Plan {
 pub struct DiffusionSampler<'b, 's> {
     blob: DiffusionBlob<'b>,
     kernel: VerifiedKernel,
+    /// The f32 work between the products compiled for AVX2 (8 lanes), with any SIMD kernel: the
+    /// same bits as the baseline build (only IEEE adds, multiplies, divides and square roots,
+    /// never fused), which the tests check against the plain reference on every kernel.
+    wide: bool,
     s: &'s mut DiffusionScratch,
     seed: u64,
     next_index: u64,
@@ -504,6 +513,9 @@ impl<'b, 's> DiffusionSampler<'b, 's> {
         DiffusionSampler {
             blob,
             kernel,
+            wide: cfg!(target_arch = "x86_64")
+                && kernel.kernel() != Kernel::Portable
+                && CpuFeatures::detect().avx2,
             s: scratch,
             seed,
             next_index: 0,
@@ -564,8 +576,11 @@ impl<'b, 's> DiffusionSampler<'b, 's> {
         self.state
     }
 
-    /// Modelled work of the unit [`Self::run_unit`] runs next.
-    fn next_unit_work(&self) -> u64 {
+    /// Modelled work of the unit the next [`Self::advance`] or [`Self::advance_work`] runs
+    /// (multiply-add equivalents; what [`Self::advance_work`] counts against its budget). A host
+    /// or benchmark can time units against it to check the model on its CPU.
+    #[must_use]
+    pub fn next_unit_work(&self) -> u64 {
         let d = self.blob.dims();
         let op = op_at(self.op, d.blocks);
         let (dense, _, tokens) = op_shape(&self.blob, op);
@@ -674,6 +689,27 @@ impl<'b, 's> DiffusionSampler<'b, 's> {
     }
 
     fn run_unit(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        if self.wide {
+            // SAFETY: `wide` is set only when CPUID reported AVX2 with OS support.
+            unsafe { self.run_unit_avx2() };
+            return;
+        }
+        self.run_unit_body();
+    }
+
+    /// [`Self::run_unit_body`] with everything it inlines compiled for AVX2.
+    ///
+    /// # Safety
+    /// The CPU and OS must support AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_unit_avx2(&mut self) {
+        self.run_unit_body();
+    }
+
+    #[inline(always)]
+    fn run_unit_body(&mut self) {
         let d = self.blob.dims();
         let k = d.steps - 1 - self.pass;
         let op = op_at(self.op, d.blocks);
@@ -689,10 +725,7 @@ impl<'b, 's> DiffusionSampler<'b, 's> {
         let stride = row_stride(dense.n_in);
         let w = &view.weights[o0 * len..];
         let r = o1 - o0;
-        for i in 0..r {
-            self.s.w_scale[i] = view.scale(o0 + i);
-            self.s.w_bias[i] = view.bias(o0 + i);
-        }
+        view.scales_and_biases(o0, &mut self.s.w_scale[..r], &mut self.s.w_bias[..r]);
         for t in first..first + tokens {
             let acc = &mut self.s.acc[..r];
             self.kernel

@@ -165,13 +165,49 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
         std::fs::read(full.join("checkpoints/iter-000012/model.safetensors")).unwrap(),
         std::fs::read(killed.join("checkpoints/iter-000012/model.safetensors")).unwrap()
     );
-    // Another config in the same folder is refused.
+    // The finished run extended by a larger `iterations` ends as a run made with it from the
+    // start: the same metrics, evaluation and weights.
+    let longer = dir.path().join("longer.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&longer, text.replace("iterations = 12", "iterations = 14")).unwrap();
+    let long = dir.path().join("long");
+    run_ok(&mut fpm(&longer, &long));
+    let out = run_ok(fpm(&longer, &killed).arg("--resume"));
+    assert!(
+        out.contains("extending the run from 12 to 14 iterations")
+            && out.contains("resuming at iteration 13"),
+        "{out}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(long.join("metrics.jsonl")).unwrap(),
+        std::fs::read_to_string(killed.join("metrics.jsonl")).unwrap()
+    );
+    assert_eq!(
+        eval_without_wall_time(&long.join("eval.json")),
+        eval_without_wall_time(&killed.join("eval.json"))
+    );
+    assert_eq!(
+        std::fs::read(long.join("checkpoints/iter-000014/model.safetensors")).unwrap(),
+        std::fs::read(killed.join("checkpoints/iter-000014/model.safetensors")).unwrap()
+    );
+    assert_eq!(
+        std::fs::read_to_string(long.join("config.toml")).unwrap(),
+        std::fs::read_to_string(killed.join("config.toml")).unwrap()
+    );
+    // Shortening it is refused by name; so is any other change.
+    let out = fpm(&cfg, &killed).arg("--resume").output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("iterations") && err.contains("newest checkpoint (iteration 14"),
+        "{err}"
+    );
     let other = dir.path().join("other.toml");
     std::fs::write(
         &other,
-        std::fs::read_to_string(&cfg)
+        std::fs::read_to_string(&longer)
             .unwrap()
-            .replace("iterations = 12", "iterations = 14"),
+            .replace("checkpoint_every = 2", "checkpoint_every = 3"),
     )
     .unwrap();
     let out = fpm(&other, &killed).arg("--resume").output().unwrap();

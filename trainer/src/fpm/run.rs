@@ -439,9 +439,52 @@ fn start_from(ac: &mut ActorCritic, cfg: &FpmConfig, from: &Path, source: &str) 
     Ok(())
 }
 
+/// Whether a resume may go on under `cfg` although the run's `config.toml` (`was`) differs: only
+/// if `iterations` is the one field that differs and is not below the newest checkpoint
+/// (`newest`). Nothing in training depends on the cap but where the loop stops (the learning
+/// rate adapts to the KL, the checkpoints and validations fall on fixed multiples), so an
+/// extended run ends bit-identical to one made with the larger cap from the start.
+fn extend_iterations(
+    was: &str,
+    cfg: &FpmConfig,
+    source: &str,
+    cfg_path: &Path,
+    newest: usize,
+) -> Result<()> {
+    let other = || TrainError::RunDir {
+        path: cfg_path.to_path_buf(),
+        message: format!("the run was made by another config than {source}"),
+    };
+    let mut before: FpmConfig = toml::from_str(was).map_err(|_| other())?;
+    let old = before.iterations;
+    before.iterations = cfg.iterations;
+    if before != *cfg {
+        return Err(other());
+    }
+    if cfg.iterations < newest {
+        return Err(bad(
+            source,
+            "iterations",
+            format!(
+                "{} is below the run's newest checkpoint (iteration {newest} of {}); a run can \
+                 be extended, not shortened",
+                cfg.iterations,
+                cfg_path.display()
+            ),
+        ));
+    }
+    println!(
+        "extending the run from {old} to {} iterations (only `iterations` differs from {})",
+        cfg.iterations,
+        cfg_path.display()
+    );
+    Ok(())
+}
+
 /// Trains and evaluates one expert into `out`; prints progress every `report_every` iterations.
 /// With `resume`, continues from the newest checkpoint in `out` (whose `config.toml` must be
-/// `cfg`), and the run ends bit-identical to one never stopped.
+/// `cfg`, or differ only by a larger `iterations`: the run is then extended and `config.toml`
+/// rewritten), and the run ends bit-identical to one never stopped.
 pub fn run_fpm(
     cfg: &FpmConfig,
     source: &str,
@@ -459,13 +502,11 @@ pub fn run_fpm(
     let cfg_path = out.join("config.toml");
     let ckpts = out.join("checkpoints");
     let latest = numbered_folders(&ckpts, "iter-")?.last().copied();
-    if resume && latest.is_some() {
+    if let Some(newest) = latest.filter(|_| resume) {
         let was = std::fs::read_to_string(&cfg_path).map_err(|e| io(&cfg_path, e))?;
         if was != text {
-            return Err(TrainError::RunDir {
-                path: cfg_path,
-                message: format!("the run was made by another config than {source}"),
-            });
+            extend_iterations(&was, cfg, source, &cfg_path, newest)?;
+            write_atomic(&cfg_path, text.as_bytes())?;
         }
     } else {
         write_atomic(&cfg_path, text.as_bytes())?;

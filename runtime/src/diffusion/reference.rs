@@ -59,7 +59,10 @@ pub fn reference_sample(
                 }
             }
             if op == Op::Head {
-                reverse_step(blob, s, k, &mut noise);
+                if k > 0 {
+                    noise.fill(&mut s.z_mut()[..n]);
+                }
+                reverse_step(blob, s, k);
             }
         }
     }

@@ -63,6 +63,8 @@ pub struct DiffusionScratch {
     frames: [f32; MAX_FRAMES_LEN],
     x: [f32; MAX_SEQUENCE],
     eps: [f32; MAX_SEQUENCE],
+    /// The reverse step's noise `z` of the current pass, drawn ahead unit by unit.
+    z: [f32; MAX_SEQUENCE],
     xq: [i8; MAX_TOKENS * MAX_HIDDEN],
     xs: [f32; MAX_TOKENS],
     acc: [i32; MAX_HIDDEN],
@@ -91,6 +93,7 @@ impl DiffusionScratch {
             frames: [0.0; MAX_FRAMES_LEN],
             x: [0.0; MAX_SEQUENCE],
             eps: [0.0; MAX_SEQUENCE],
+            z: [0.0; MAX_SEQUENCE],
             xq: [0; MAX_TOKENS * MAX_HIDDEN],
             xs: [0.0; MAX_TOKENS],
             acc: [0; MAX_HIDDEN],
@@ -350,15 +353,11 @@ fn store_rows(
 }
 
 /// The reverse step after a pass's head: `x̂₀ = clip((x − √(1−ᾱ_k)·ε̂)/√ᾱ_k)`,
-/// `x ← c0·x̂₀ + c1·x (+ σ·z for k > 0)`, `z` drawn from `noise` in order; a non-finite result
-/// (only from a corrupted blob) becomes 0.
+/// `x ← c0·x̂₀ + c1·x (+ σ·z_i for k > 0)`, with `z` the `T_p · A` values in the scratch (the
+/// next ones of the sample's noise stream, drawn ahead); a non-finite result (only from a
+/// corrupted blob) becomes 0.
 #[inline(always)]
-pub(crate) fn reverse_step(
-    blob: &DiffusionBlob<'_>,
-    s: &mut DiffusionScratch,
-    k: usize,
-    noise: &mut NoiseStream,
-) {
+pub(crate) fn reverse_step(blob: &DiffusionBlob<'_>, s: &mut DiffusionScratch, k: usize) {
     let d = blob.dims();
     let [sa, sb, c0, c1, sigma] = blob.schedule(k);
     let clip = blob.sample_clip();
@@ -367,7 +366,7 @@ pub(crate) fn reverse_step(
         let x0 = ((x - sb * s.eps[i]) / sa).clamp(-clip, clip);
         let mut next = c0 * x0 + c1 * x;
         if k > 0 {
-            next += sigma * noise.normal();
+            next += sigma * s.z[i];
         }
         // Finite for every blob the exporter writes; a corrupted one that passes validation (a
         // weight scale near the f32 maximum) can still overflow: a non-finite value restarts from
@@ -398,6 +397,9 @@ struct Plan {
     units: usize,
     /// Work of each op's preparation (and, for the head, the reverse step), in [`work`] units.
     prepare: [u64; 3 + 6 * super::MAX_BLOCKS],
+    /// Noise values each unit of a pass with `k > 0` draws ahead for its reverse step
+    /// (`⌈T_p·A / units per pass⌉`; the head's last unit draws what is left).
+    noise_per_unit: usize,
     /// Work of a whole sample.
     total_work: u64,
 }
@@ -405,7 +407,7 @@ struct Plan {
 /// The work model of a unit, in multiply-add equivalents: one int8 multiply-add of the products
 /// is 1; one dequantised, stored output 76; one quantised input value 56; one LayerNorm value 75;
 /// one attention score-and-sum term (a token pair times a head's width) 100; one reverse-step value
-/// 200. The weights are this project's AVX2 measurements (perf on the width-128 student,
+/// 200; one noise draw 3,500. The weights are this project's AVX2 measurements (perf on the width-128 student,
 /// `docs/benchmarks.md`); they only shape the fixed schedule, never the arithmetic.
 mod work {
     pub const OUT: u64 = 76;
@@ -413,6 +415,9 @@ mod work {
     pub const LN: u64 = 75;
     pub const ATTN: u64 = 100;
     pub const REVERSE: u64 = 200;
+    /// A draw of the polar method (SplitMix64 pairs, `ln` and `√` in f64 by series): about 35 ns
+    /// on the AVX-512 machine of 2026-12-24's second measurement.
+    pub const NOISE: u64 = 3_500;
 }
 
 /// Work of the preparation of op `j` (what [`prepare`] does before its first unit).
@@ -443,6 +448,7 @@ fn plan(blob: &DiffusionBlob<'_>, unit_macs: usize) -> Plan {
         chunks: [0; 3 + 6 * super::MAX_BLOCKS],
         units: 0,
         prepare: [0; 3 + 6 * super::MAX_BLOCKS],
+        noise_per_unit: 0,
         total_work: 0,
     };
     let mut per_pass = 0;
@@ -459,6 +465,8 @@ fn plan(blob: &DiffusionBlob<'_>, unit_macs: usize) -> Plan {
         }
     }
     p.units = p.chunks[0] + d.steps * per_pass;
+    let n = d.horizon * d.n_act;
+    p.noise_per_unit = n.div_ceil(per_pass.max(1));
     let mut pass_work = 0;
     for j in 0..ops_per_pass(d.blocks) {
         let op = op_at(j, d.blocks);
@@ -473,6 +481,8 @@ fn plan(blob: &DiffusionBlob<'_>, unit_macs: usize) -> Plan {
         }
     }
     p.total_work += d.steps as u64 * pass_work;
+    // Every pass but the last (k = 0) draws its step's noise.
+    p.total_work += work::NOISE * (d.steps.saturating_sub(1) * n) as u64;
     p
 }
 
@@ -496,6 +506,8 @@ pub struct DiffusionSampler<'b, 's> {
     op: usize,
     chunk: usize,
     done_units: usize,
+    /// Noise values of the current pass drawn into the scratch's `z` so far.
+    z_drawn: usize,
 }
 
 impl<'b, 's> DiffusionSampler<'b, 's> {
@@ -527,6 +539,7 @@ impl<'b, 's> DiffusionSampler<'b, 's> {
             op: 0,
             chunk: 0,
             done_units: 0,
+            z_drawn: 0,
         }
     }
 
@@ -591,7 +604,26 @@ impl<'b, 's> DiffusionSampler<'b, 's> {
         if self.chunk == 0 {
             w += self.plan.prepare[self.op];
         }
-        w
+        w + work::NOISE * self.unit_draws() as u64
+    }
+
+    /// Noise values the next unit draws ahead: `noise_per_unit` in a pass with `k > 0` until the
+    /// pass has its `T_p · A`, and at the pass's last unit (the head's last chunk) all that is
+    /// left. The draws come from the sample's stream in its order, so the values are those of
+    /// drawing them all at the reverse step.
+    fn unit_draws(&self) -> usize {
+        let d = self.blob.dims();
+        if self.pass + 1 >= d.steps {
+            return 0;
+        }
+        let left = d.horizon * d.n_act - self.z_drawn;
+        let last =
+            op_at(self.op, d.blocks) == Op::Head && self.chunk + 1 == self.plan.chunks[self.op];
+        if last {
+            left
+        } else {
+            left.min(self.plan.noise_per_unit)
+        }
     }
 
     /// Where the sampler stands.
@@ -670,6 +702,7 @@ impl<'b, 's> DiffusionSampler<'b, 's> {
         self.op = 0;
         self.chunk = 0;
         self.done_units = 0;
+        self.z_drawn = 0;
         Ok(())
     }
 
@@ -716,6 +749,10 @@ impl<'b, 's> DiffusionSampler<'b, 's> {
         if self.chunk == 0 {
             prepare(&self.blob, self.s, op, k);
         }
+        let draws = self.unit_draws();
+        self.noise
+            .fill(&mut self.s.z[self.z_drawn..self.z_drawn + draws]);
+        self.z_drawn += draws;
         let (dense, first, tokens) = op_shape(&self.blob, op);
         let rows = self.plan.rows[self.op];
         let o0 = self.chunk * rows;
@@ -739,7 +776,8 @@ impl<'b, 's> DiffusionSampler<'b, 's> {
         }
         self.chunk = 0;
         if op == Op::Head {
-            reverse_step(&self.blob, self.s, k, &mut self.noise);
+            reverse_step(&self.blob, self.s, k);
+            self.z_drawn = 0;
             if k == 0 {
                 self.state = SamplerState::Done;
                 return;
@@ -788,6 +826,10 @@ impl DiffusionScratch {
 
     pub(crate) fn x_mut(&mut self) -> &mut [f32] {
         &mut self.x
+    }
+
+    pub(crate) fn z_mut(&mut self) -> &mut [f32] {
+        &mut self.z
     }
 
     pub(crate) fn xq_row(&self, t: usize, stride: usize) -> &[i8] {

@@ -407,8 +407,9 @@ struct Plan {
 /// The work model of a unit, in multiply-add equivalents: one int8 multiply-add of the products
 /// is 1; one dequantised, stored output 76; one quantised input value 56; one LayerNorm value 75;
 /// one attention score-and-sum term (a token pair times a head's width) 100; one reverse-step value
-/// 200; one noise draw 3,500. The weights are this project's AVX2 measurements (perf on the width-128 student,
-/// `docs/benchmarks.md`); they only shape the fixed schedule, never the arithmetic.
+/// 200; one noise draw 3,500. The weights are this project's measurements (perf and per-unit
+/// timings on the width-128 student, AVX2 and AVX-512 machines, `docs/benchmarks.md`); they only
+/// shape the fixed schedule, never the arithmetic.
 mod work {
     pub const OUT: u64 = 76;
     pub const QUANT: u64 = 56;

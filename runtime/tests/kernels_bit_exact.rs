@@ -181,6 +181,29 @@ proptest! {
         }
     }
 
+    /// `dot_rows2` (two inputs through one pass over the rows) equals the scalar sums of each
+    /// input, for the same shapes (partial last groups and short last pieces included).
+    #[test]
+    fn dot_rows2_matches_scalar_for_both_inputs(n_out in 1usize..42, n_in in 1usize..520, seed in any::<u64>(), extreme in any::<bool>()) {
+        let mut rng = Rng(seed);
+        let w = random_rows(n_in, n_out, || if extreme { [127i8, -127][rng.below(2)] as u8 } else { (rng.below(255) as i32 - 127) as i8 as u8 });
+        let mut input = || -> Vec<i8> {
+            (0..row_stride(n_in))
+                .map(|_| if extreme { [127i8, -128][rng.below(2)] } else { rng.below(256) as i32 as u8 as i8 })
+                .collect()
+        };
+        let (x0, x1) = (input(), input());
+        let (mut want0, mut want1) = (vec![0i32; n_out], vec![0i32; n_out]);
+        scalar_dot(&w, n_in, &x0, &mut want0);
+        scalar_dot(&w, n_in, &x1, &mut want1);
+        for k in available() {
+            let (mut got0, mut got1) = (vec![0i32; n_out], vec![0i32; n_out]);
+            k.dot_rows2(&w, n_in, &x0, &x1, &mut got0, &mut got1);
+            prop_assert_eq!(&got0, &want0, "kernel {:?} n_in {} (first input)", k.kernel(), n_in);
+            prop_assert_eq!(&got1, &want1, "kernel {:?} n_in {} (second input)", k.kernel(), n_in);
+        }
+    }
+
     /// The vectorised epilogue equals `Requant::apply_clamped` after a wrapping bias add, for
     /// extreme accumulators, biases, multipliers and shifts, both clamp ranges, and lengths
     /// that leave a scalar tail.

@@ -67,7 +67,8 @@ pub struct DiffusionScratch {
     z: [f32; MAX_SEQUENCE],
     xq: [i8; MAX_TOKENS * MAX_HIDDEN],
     xs: [f32; MAX_TOKENS],
-    acc: [i32; MAX_HIDDEN],
+    /// Two tokens' integer sums (token pairs share a weight pass), `MAX_HIDDEN` apart.
+    acc: [i32; 2 * MAX_HIDDEN],
     w_scale: [f32; MAX_HIDDEN],
     w_bias: [f32; MAX_HIDDEN],
     scores: [f32; MAX_TOKENS],
@@ -96,7 +97,7 @@ impl DiffusionScratch {
             z: [0.0; MAX_SEQUENCE],
             xq: [0; MAX_TOKENS * MAX_HIDDEN],
             xs: [0.0; MAX_TOKENS],
-            acc: [0; MAX_HIDDEN],
+            acc: [0; 2 * MAX_HIDDEN],
             w_scale: [0.0; MAX_HIDDEN],
             w_bias: [0.0; MAX_HIDDEN],
             scores: [0.0; MAX_TOKENS],
@@ -285,7 +286,8 @@ pub(crate) fn store(
     }
 }
 
-/// [`store`] for outputs `o0 .. o0 + r` of token `t` at once, from the sums in `acc` and the
+/// [`store`] for outputs `o0 .. o0 + r` of token `t` at once, from the sums in slot `slot` of
+/// `acc` and the
 /// weight scales and biases copied to `w_scale`, `w_bias` (the same arithmetic per output).
 #[inline(always)]
 fn store_rows(
@@ -295,6 +297,7 @@ fn store_rows(
     t: usize,
     o0: usize,
     r: usize,
+    slot: usize,
 ) {
     let d = blob.dims();
     let w = d.width;
@@ -311,7 +314,8 @@ fn store_rows(
         ..
     } = s;
     let xs = xs[t];
-    let (acc, w_scale, w_bias) = (&acc[..r], &w_scale[..r], &w_bias[..r]);
+    let acc = &acc[slot * MAX_HIDDEN..slot * MAX_HIDDEN + r];
+    let (w_scale, w_bias) = (&w_scale[..r], &w_bias[..r]);
     let y = |i: usize| dequantise(acc[i], xs, w_scale[i], w_bias[i]);
     match op {
         Op::ObsEmbed => {
@@ -764,11 +768,26 @@ impl<'b, 's> DiffusionSampler<'b, 's> {
         let w = &view.weights[o0 * len..];
         let r = o1 - o0;
         view.scales_and_biases(o0, &mut self.s.w_scale[..r], &mut self.s.w_bias[..r]);
-        for t in first..first + tokens {
-            let acc = &mut self.s.acc[..r];
-            self.kernel
-                .dot_rows(w, dense.n_in, &self.s.xq[t * stride..(t + 1) * stride], acc);
-            store_rows(&self.blob, self.s, op, t, o0, r);
+        // Tokens in pairs: one pass over the unit's weights for two inputs.
+        let mut t = first;
+        while t < first + tokens {
+            let (a0, a1) = self.s.acc.split_at_mut(MAX_HIDDEN);
+            if t + 1 < first + tokens {
+                let (x0, x1) = (
+                    &self.s.xq[t * stride..(t + 1) * stride],
+                    &self.s.xq[(t + 1) * stride..(t + 2) * stride],
+                );
+                self.kernel
+                    .dot_rows2(w, dense.n_in, x0, x1, &mut a0[..r], &mut a1[..r]);
+                store_rows(&self.blob, self.s, op, t, o0, r, 0);
+                store_rows(&self.blob, self.s, op, t + 1, o0, r, 1);
+                t += 2;
+            } else {
+                let x = &self.s.xq[t * stride..(t + 1) * stride];
+                self.kernel.dot_rows(w, dense.n_in, x, &mut a0[..r]);
+                store_rows(&self.blob, self.s, op, t, o0, r, 0);
+                t += 1;
+            }
         }
         self.done_units += 1;
         self.chunk += 1;

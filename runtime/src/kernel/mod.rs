@@ -174,6 +174,43 @@ impl VerifiedKernel {
         }
     }
 
+    /// [`Self::dot_rows`] for two inputs at once: `out0 = W · x0` and `out1 = W · x1`, bit for bit
+    /// the two calls (exact integer sums); the AVX-512 VNNI kernel loads each weight piece once
+    /// for both. Same requirements (and panics), with `out1.len() == out0.len()`.
+    #[inline]
+    pub fn dot_rows2(
+        self,
+        w: &[u8],
+        n_in: usize,
+        x0: &[i8],
+        x1: &[i8],
+        out0: &mut [i32],
+        out1: &mut [i32],
+    ) {
+        let len = crate::blob::row_len(n_in);
+        assert!(
+            (1..=crate::blob::MAX_DIM).contains(&n_in)
+                && w.len() >= out0.len() * len
+                && out1.len() == out0.len()
+                && x0.len() >= crate::blob::row_stride(n_in)
+                && x1.len() >= crate::blob::row_stride(n_in),
+            "dot_rows2: bad shapes"
+        );
+        match self.0 {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: a VerifiedKernel(Avx512Vnni) exists only if CPUID reported AVX-512F/BW/VNNI
+            // with ZMM state enabled by the OS, and the shape assert above is the kernel's bounds
+            // precondition (with `w` cut to exactly the rows).
+            Kernel::Avx512Vnni => unsafe {
+                x86_avx512::dot_rows2(&w[..out0.len() * len], n_in, x0, x1, out0, out1)
+            },
+            _ => {
+                self.dot_rows(w, n_in, x0, out0);
+                self.dot_rows(w, n_in, x1, out1);
+            }
+        }
+    }
+
     /// A whole dense layer before its LUT: [`Self::dot_rows`] followed by [`Self::requantise`]
     /// with `epilogue`, the requantisation of each row group done by the SIMD kernels right after
     /// its dot products, so the bias and requantisation entries are read while the weights

@@ -232,6 +232,107 @@ pub(super) fn dense(
     }
 }
 
+/// [`dense`] without an epilogue for two input vectors at once: `out0 = W · x0`,
+/// `out1 = W · x1`. Each weight piece is loaded once for both (16 accumulators per row group),
+/// which saves a load and a prefetch per piece and input; the sums are exact, so the result is
+/// that of two [`dense`] calls bit for bit. A last, partial row group goes through [`dense`].
+///
+/// # Panics
+/// Unless `1 ≤ n_in`, `w.len() == out0.len() · row_len(n_in)`, `out1.len() == out0.len()` and
+/// `x0.len(), x1.len() ≥ row_stride(n_in)` (these make every load below in bounds).
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+pub(super) fn dot_rows2(
+    w: &[u8],
+    n_in: usize,
+    x0: &[i8],
+    x1: &[i8],
+    out0: &mut [i32],
+    out1: &mut [i32],
+) {
+    let len = row_len(n_in);
+    let n = out0.len();
+    assert!(
+        n_in >= 1
+            && w.len() == n * len
+            && out1.len() == n
+            && x0.len() >= row_stride(n_in)
+            && x1.len() >= row_stride(n_in)
+    );
+    let (xp0, xp1) = (x0.as_ptr().cast::<u8>(), x1.as_ptr().cast::<u8>());
+    let columns = n_in / ROW_ALIGN;
+    let full = columns * ROW_ALIGN;
+    let tail = len - full;
+    let tail_mask: __mmask64 = if tail == 0 {
+        0
+    } else {
+        u64::MAX >> (64 - tail)
+    };
+    let z = _mm512_setzero_si512();
+    // The inputs' last pieces (when `tail > 0`, `row_stride(n_in) = full + 64 ≤ x.len()`).
+    let last = |xp: *const u8| -> (__m512i, __mmask64) {
+        if tail > 0 {
+            // SAFETY: see above.
+            let xv = unsafe { load(xp.add(full)) };
+            (_mm512_abs_epi8(xv), _mm512_movepi8_mask(xv))
+        } else {
+            (z, 0)
+        }
+    };
+    let ((xt0, nt0), (xt1, nt1)) = (last(xp0), last(xp1));
+    let groups = n / ROW_GROUP;
+    for g in 0..groups {
+        // SAFETY (all loads in this group): as in `dense`, group `g` occupies bytes
+        // `8g · len .. 8(g + 1) · len ≤ w.len()`; the `x` loads end within `full`.
+        let mut p = unsafe { w.as_ptr().add(g * ROW_GROUP * len) };
+        let (mut a0, mut a1) = ([z; ROW_GROUP], [z; ROW_GROUP]);
+        for c in 0..columns {
+            // SAFETY: see above.
+            let (xv0, xv1) =
+                unsafe { (load(xp0.add(c * ROW_ALIGN)), load(xp1.add(c * ROW_ALIGN))) };
+            let (xa0, xa1) = (_mm512_abs_epi8(xv0), _mm512_abs_epi8(xv1));
+            let (n0, n1) = (_mm512_movepi8_mask(xv0), _mm512_movepi8_mask(xv1));
+            for r in 0..ROW_GROUP {
+                prefetch(p.wrapping_add(r * ROW_ALIGN + PREFETCH_AHEAD));
+                // SAFETY: see above.
+                let wv = unsafe { load(p.add(r * ROW_ALIGN)) };
+                let w0 = _mm512_mask_sub_epi8(wv, n0, z, wv);
+                let w1 = _mm512_mask_sub_epi8(wv, n1, z, wv);
+                a0[r] = _mm512_dpbusd_epi32(a0[r], xa0, w0);
+                a1[r] = _mm512_dpbusd_epi32(a1[r], xa1, w1);
+            }
+            // SAFETY: at most at the group's end, which is within or one past `w`.
+            p = unsafe { p.add(ROW_GROUP * ROW_ALIGN) };
+        }
+        if tail > 0 {
+            let at = g * ROW_GROUP * len + ROW_GROUP * full;
+            for r in 0..ROW_GROUP {
+                let o = at + r * tail;
+                // SAFETY: row `r`'s last piece is the `tail` bytes from `o`, within `w`;
+                // `tail_mask` selects exactly those.
+                let wv = unsafe { _mm512_maskz_loadu_epi8(tail_mask, w.as_ptr().add(o).cast()) };
+                let w0 = _mm512_mask_sub_epi8(wv, nt0, z, wv);
+                let w1 = _mm512_mask_sub_epi8(wv, nt1, z, wv);
+                a0[r] = _mm512_dpbusd_epi32(a0[r], xt0, w0);
+                a1[r] = _mm512_dpbusd_epi32(a1[r], xt1, w1);
+            }
+        }
+        let mut group = [0i32; ROW_GROUP];
+        // SAFETY: `group` is 32 writable bytes.
+        unsafe { _mm256_storeu_si256(group.as_mut_ptr().cast(), reduce8(a0)) };
+        out0[g * ROW_GROUP..(g + 1) * ROW_GROUP].copy_from_slice(&group);
+        // SAFETY: as above.
+        unsafe { _mm256_storeu_si256(group.as_mut_ptr().cast(), reduce8(a1)) };
+        out1[g * ROW_GROUP..(g + 1) * ROW_GROUP].copy_from_slice(&group);
+    }
+    let first = groups * ROW_GROUP;
+    if first < n {
+        // The partial group's rows are laid out as a group of their own: `dense` on them.
+        let rest = &w[first * len..];
+        dense(rest, n_in, x0, None, &mut out0[first..]);
+        dense(rest, n_in, x1, None, &mut out1[first..]);
+    }
+}
+
 /// `clamp((s · m + 2^(sh-1)) >> sh, lo, hi)` for 8 int64 lanes: `s`, `m` and `sh` in the low
 /// dword of each lane of `s64`, `m64` and `sh64`. Exactly
 /// [`crate::fixed_point::Requant::apply_clamped`]: the product of two int32 values is exact in

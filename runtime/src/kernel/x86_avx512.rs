@@ -101,6 +101,22 @@ fn reduce8(v: [__m512i; 8]) -> __m256i {
     _mm512_castsi512_si256(_mm512_permutexvar_epi32(idx, d))
 }
 
+/// A row of `n_in` inputs stored as `len = row_len(n_in)` bytes: its whole 64-byte pieces
+/// (`columns`, `full = 64 · columns` bytes), the bytes of its last piece (`tail`: 0, or a
+/// multiple of 4 up to 64) and the byte mask that selects them.
+#[inline]
+fn pieces(n_in: usize, len: usize) -> (usize, usize, usize, __mmask64) {
+    let columns = n_in / ROW_ALIGN;
+    let full = columns * ROW_ALIGN;
+    let tail = len - full;
+    let mask = if tail == 0 {
+        0
+    } else {
+        u64::MAX >> (64 - tail)
+    };
+    (columns, full, tail, mask)
+}
+
 /// See [`super::VerifiedKernel::dot_rows`] (`epilogue` `None`) and
 /// [`super::VerifiedKernel::dense`] (here `w` holds exactly `out.len()` rows).
 ///
@@ -121,15 +137,7 @@ pub(super) fn dense(
         assert!(e.covers(out.len()));
     }
     let xp = x.as_ptr().cast::<u8>();
-    let columns = n_in / ROW_ALIGN;
-    let full = columns * ROW_ALIGN;
-    // Bytes of each row's last piece: 0, or a multiple of 4 up to 64.
-    let tail = len - full;
-    let tail_mask: __mmask64 = if tail == 0 {
-        0
-    } else {
-        u64::MAX >> (64 - tail)
-    };
+    let (columns, full, tail, tail_mask) = pieces(n_in, len);
     // The input's last piece, used by every row that has a tail: when `tail > 0`,
     // `row_stride(n_in) = full + 64 ≤ x.len()`, so the load is in bounds. The rows' last
     // pieces are loaded masked to their `tail` bytes (a masked load costs what a plain one
@@ -259,14 +267,7 @@ pub(super) fn dot_rows2(
             && x1.len() >= row_stride(n_in)
     );
     let (xp0, xp1) = (x0.as_ptr().cast::<u8>(), x1.as_ptr().cast::<u8>());
-    let columns = n_in / ROW_ALIGN;
-    let full = columns * ROW_ALIGN;
-    let tail = len - full;
-    let tail_mask: __mmask64 = if tail == 0 {
-        0
-    } else {
-        u64::MAX >> (64 - tail)
-    };
+    let (columns, full, tail, tail_mask) = pieces(n_in, len);
     let z = _mm512_setzero_si512();
     // The inputs' last pieces (when `tail > 0`, `row_stride(n_in) = full + 64 ≤ x.len()`).
     let last = |xp: *const u8| -> (__m512i, __mmask64) {

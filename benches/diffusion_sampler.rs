@@ -4,7 +4,8 @@
 //! period, then the controller and its safety layer), timed tick by tick (p50 / p99 / p99.9 / max)
 //! for a policy at 60 Hz (17 ticks) and 30 Hz (33 ticks). Two sizes: the trainer's CPU default
 //! (width 256, 4 blocks) and the size of the measured students (width 128, 2 blocks); T_o 2,
-//! T_p 4, 273 observations, 24 actions, K 10. Random weights (the cost does not depend on them).
+//! T_p 4, 273 observations, 24 actions, K 10; the default size also sampling with 5 of its 10
+//! steps (`sampling_steps = 5`). Random weights (the cost does not depend on them).
 //! Beside each host figure, the same machine's tail for a busy loop of the tick's median (the floor
 //! of OS and hypervisor noise); `DIFFUSION_UNIT_FIT=1` prints the work model's fit instead.
 //! `cargo bench --bench diffusion_sampler`.
@@ -29,7 +30,9 @@ const ACT: usize = 24;
 /// Host ticks timed per case (20 s of robot time: p99.9 is the 20th-longest tick).
 const TICKS: u64 = 20_000;
 
-fn student(width: usize, layers: usize) -> (DiffusionPolicy, Vec<u8>) {
+/// A random student of `width` × `layers`, trained on 10 diffusion steps and sampling with
+/// `steps` of them (`sampling_steps`; 10: all), and its exported blob.
+fn student(width: usize, layers: usize, steps: usize) -> (DiffusionPolicy, Vec<u8>) {
     let cfg = DenoiserConfig {
         width,
         layers,
@@ -40,7 +43,10 @@ fn student(width: usize, layers: usize) -> (DiffusionPolicy, Vec<u8>) {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let policy = DiffusionPolicy {
         denoiser: Denoiser::new(&cfg, OBS, ACT, &mut rng).unwrap(),
-        schedule: NoiseSchedule::squared_cosine(10).unwrap(),
+        schedule: NoiseSchedule::squared_cosine(10)
+            .unwrap()
+            .respaced(steps)
+            .unwrap(),
     };
     let norm = ObsNormalizer {
         mean: vec![0.0; OBS],
@@ -215,7 +221,7 @@ fn quantiles(t: &[f64]) -> [f64; 4] {
 fn bench(c: &mut Criterion) {
     if std::env::var_os("DIFFUSION_UNIT_FIT").is_some() {
         for (width, layers) in [(128usize, 2usize), (256, 4)] {
-            let (_, bytes) = student(width, layers);
+            let (_, bytes) = student(width, layers, 10);
             unit_fit(
                 &format!("w{width}_l{layers}"),
                 DiffusionBlob::parse(&bytes).unwrap(),
@@ -225,12 +231,17 @@ fn bench(c: &mut Criterion) {
         return;
     }
     let kernel = VerifiedKernel::best();
-    for (width, layers) in [(128usize, 2usize), (256, 4)] {
-        let (mut policy, bytes) = student(width, layers);
+    // The two sizes with all 10 steps, then the CPU default sampling with 5 of them.
+    for (width, layers, steps) in [(128usize, 2usize, 10usize), (256, 4, 10), (256, 4, 5)] {
+        let (mut policy, bytes) = student(width, layers, steps);
         let blob = DiffusionBlob::parse(&bytes).unwrap();
         let mut scratch = Box::new(DiffusionScratch::new());
         let mut s = DiffusionSampler::new(blob, kernel, &mut scratch, 3, DEFAULT_UNIT_MACS);
-        let name = format!("w{width}_l{layers}");
+        let name = if steps == 10 {
+            format!("w{width}_l{layers}")
+        } else {
+            format!("w{width}_l{layers}_s{steps}")
+        };
         let mut g = c.benchmark_group("diffusion_sample");
         g.measurement_time(Duration::from_secs(6)).sample_size(20);
         let mut i = 0;

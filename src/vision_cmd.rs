@@ -64,12 +64,12 @@ fn top_level(path: &Path) -> Option<toml::Table> {
 }
 
 /// Whether the TOML file at `path` is a diffusion config of `unidex diffusion` (a `teacher` with a
-/// `[denoiser]`, `[demos]` or `diffusion_steps`, which neither a vision nor a `unidex train`
-/// config has).
+/// `[denoiser]`, `[demos]`, `diffusion_steps` or `sampling_steps`, which neither a vision nor a
+/// `unidex train` config has).
 pub fn is_diffusion_config(path: &Path) -> bool {
     top_level(path).is_some_and(|t| {
         t.contains_key("teacher")
-            && ["denoiser", "demos", "diffusion_steps"]
+            && ["denoiser", "demos", "diffusion_steps", "sampling_steps"]
                 .iter()
                 .any(|k| t.contains_key(*k))
     })

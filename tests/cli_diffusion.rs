@@ -215,6 +215,16 @@ fn unidex_train_on_a_diffusion_config_runs_the_diffusion_student() {
     let dir = tempfile::tempdir().unwrap();
     let teacher = tiny_teacher(dir.path());
     let cfg = diffusion_config(dir.path(), &teacher, 20);
+    // Sampled with 2 of its 4 steps (`sampling_steps`): the evaluated and exported student.
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(
+        &cfg,
+        text.replace(
+            "diffusion_steps = 4\n",
+            "diffusion_steps = 4\nsampling_steps = 2\n",
+        ),
+    )
+    .unwrap();
     let out = dir.path().join("d");
     run_ok(
         unidex()
@@ -226,7 +236,11 @@ fn unidex_train_on_a_diffusion_config_runs_the_diffusion_student() {
     let eval: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
     assert_eq!(eval["diffusion"].as_array().unwrap().len(), 3, "{eval}");
-    assert!(out.join("student.udxd").exists());
+    let bytes = std::fs::read(out.join("student.udxd")).unwrap();
+    let blob = unidex_runtime::diffusion::DiffusionBlob::parse(&bytes).unwrap();
+    assert_eq!(blob.dims().steps, 2, "two denoiser passes per sample");
+    let md = std::fs::read_to_string(out.join("eval.md")).unwrap();
+    assert!(md.contains("4 DDPM steps, sampled with 2"), "{md}");
 }
 
 #[test]
@@ -331,4 +345,18 @@ fn the_committed_diffusion_configs_parse() {
             .unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(cfg.dagger.enabled, "{name}");
     }
+    // More sampling steps than diffusion steps is refused by name.
+    let text = std::fs::read_to_string(config("tiny-diffusion.toml"))
+        .unwrap()
+        .replace(
+            "diffusion_steps = 4\n",
+            "diffusion_steps = 4\nsampling_steps = 5\n",
+        );
+    let err = unidex_trainer::diffusion::DiffusionRunConfig::from_toml_str(&text, "bad.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("sampling_steps") && err.contains("bad.toml"),
+        "{err}"
+    );
 }

@@ -85,7 +85,8 @@ pub fn diffusion_blob(
     let k = dims.steps;
     let mut emb = Tensor::zeros(k, d);
     for s in 0..k {
-        step_embedding(s, d, emb.row_mut(s));
+        // A respaced schedule's step `s` is the denoiser's step `τ_s`.
+        step_embedding(policy.schedule.denoiser_steps[s], d, emb.row_mut(s));
     }
     let mut steps = Tensor::zeros(0, 0);
     dn.step_in.apply(&emb, &mut steps, Par::Seq);
@@ -289,12 +290,34 @@ mod tests {
     /// noise (the runtime's stream): over 20 observations × 96 sequence values of a random
     /// untrained student (full-gain head), mean |Δa| < 0.02 and the 99th percentile < 0.15 (the
     /// figures are printed and in `docs/policy-format.md`).
+    ///
+    /// The same for the student respaced to 5 of its 10 steps (`sampling_steps`; p99 < 0.25): its
+    /// blob has 5 passes whose step tokens are those of the denoiser's steps 0, 2, 5, 7, 9.
     #[test]
     fn the_int8_student_follows_the_f32_student_on_the_same_noise() {
+        for steps in [10usize, 5] {
+            int8_follows_f32(steps);
+        }
+    }
+
+    fn int8_follows_f32(steps: usize) {
         let (obs_dim, act) = (40, 24);
-        let (mut policy, norm) = student(3, obs_dim, act);
+        let (policy, norm) = student(3, obs_dim, act);
+        let mut policy = policy.respaced(steps).unwrap();
         let bytes = diffusion_blob(&policy, &norm, &scaling(act)).unwrap();
         let blob = DiffusionBlob::parse(&bytes).unwrap();
+        assert_eq!(blob.dims().steps, steps);
+        // Pass j's step token is the full schedule's token of the denoiser's step τ_j.
+        let full_bytes = diffusion_blob(&student(3, obs_dim, act).0, &norm, &scaling(act)).unwrap();
+        let full = DiffusionBlob::parse(&full_bytes).unwrap();
+        for (j, &t) in policy.schedule.denoiser_steps.iter().enumerate() {
+            for c in 0..blob.dims().width {
+                assert_eq!(
+                    blob.step_token(j, c).to_bits(),
+                    full.step_token(t, c).to_bits()
+                );
+            }
+        }
         let mut scratch = Box::new(DiffusionScratch::new());
         let mut s = DiffusionSampler::new(
             blob,
@@ -336,12 +359,17 @@ mod tests {
             q(0.99),
             q(0.999)
         );
-        println!("int8 vs f32 student, same noise: max |Δa| {worst:.4}, mean {mean:.5}");
-        // Measured: mean 0.0099, p99 0.095, max 0.285 (half the values equal: both at the ±1
+        println!(
+            "int8 vs f32 student, same noise, {steps} sampling steps: max |Δa| {worst:.4}, mean {mean:.5}"
+        );
+        // Measured: mean 0.0100, p99 0.100, max 0.285 (half the values equal: both at the ±1
         // clip); with the attention mask removed from the int8 side, mean 0.19 and p99 1.4.
+        // Respaced to 5 steps, each reverse step's larger jump amplifies the int8 error: mean
+        // 0.0140, p99 0.160, max 1.20.
+        let p99_bound = if steps == 10 { 0.15 } else { 0.25 };
         assert!(
-            mean < 0.02 && q(0.99) < 0.15,
-            "mean {mean}, p99 {}",
+            mean < 0.02 && q(0.99) < p99_bound,
+            "{steps} steps: mean {mean}, p99 {}",
             q(0.99)
         );
     }

@@ -67,6 +67,18 @@ impl DiffusionPolicy {
         loss / n
     }
 
+    /// The same student sampling with `steps` of its `K` steps ([`NoiseSchedule::respaced`]; the
+    /// denoiser unchanged).
+    ///
+    /// # Errors
+    /// Unless `1 ≤ steps ≤ K`.
+    pub fn respaced(&self, steps: usize) -> crate::Result<Self> {
+        Ok(Self {
+            denoiser: self.denoiser.clone(),
+            schedule: self.schedule.respaced(steps)?,
+        })
+    }
+
     /// Samples action sequences `[B, T_p·A]` for the (normalised) observation frames `obs: [B, T_o·O]`
     /// by the `K`-step DDPM reverse process from `x_{K−1} ~ N(0, I)`: `K` denoiser passes, each followed
     /// by [`NoiseSchedule::reverse_step`] with `x̂₀` clipped to `[−1, 1]`. All noise comes from `rng`
@@ -91,7 +103,8 @@ impl DiffusionPolicy {
         noise(x.as_mut_slice());
         let mut z = Tensor::zeros(b, w);
         for k in (0..self.schedule.steps()).rev() {
-            let eps = self.denoiser.forward(&x, obs, &vec![k; b], par).clone();
+            let t = self.schedule.denoiser_steps[k];
+            let eps = self.denoiser.forward(&x, obs, &vec![t; b], par).clone();
             if k > 0 {
                 noise(z.as_mut_slice());
             }

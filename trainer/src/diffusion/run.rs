@@ -139,6 +139,12 @@ pub struct DiffusionRunConfig {
     /// Diffusion steps K, for training and sampling (the release: 10 / 10). Default 10.
     #[serde(default = "ten")]
     pub diffusion_steps: usize,
+    /// Sampling steps S ≤ K of the evaluated and exported student, when fewer than K: the
+    /// schedule respaced over S evenly spaced of its steps (`NoiseSchedule::respaced`; Nichol &
+    /// Dhariwal 2021, sec. 4), so a sample is S denoiser passes; training is unchanged. Not in
+    /// the papers (the release samples with all 10). Default: K.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sampling_steps: Option<usize>,
     /// Demonstrations.
     #[serde(default)]
     pub demos: DemoConfig,
@@ -265,6 +271,15 @@ impl DiffusionRunConfig {
         }
         if cfg.diffusion_steps == 0 || cfg.diffusion_steps > 1000 {
             return bad("diffusion_steps", "expected 1 to 1000 diffusion steps");
+        }
+        if cfg
+            .sampling_steps
+            .is_some_and(|s| s == 0 || s > cfg.diffusion_steps)
+        {
+            return bad(
+                "sampling_steps",
+                "expected 1 to diffusion_steps sampling steps",
+            );
         }
         if cfg.demos.per_task == 0 || cfg.demos.attempts == 0 {
             return bad("demos.per_task", "expected per_task and attempts >= 1");
@@ -794,6 +809,10 @@ fn train_inner(
         &serde_json::to_vec(&norm).expect("normaliser serialises"),
     )?;
     let mut student = train_student(cfg, out, &demos, &norm, progress, par)?;
+    // The student as it samples: all K steps, or S of them (`sampling_steps`).
+    if let Some(s) = cfg.sampling_steps {
+        student = student.respaced(s)?;
+    }
     let mut bc = if cfg.bc.enabled {
         Some(train_bc(cfg, out, &demos, &norm, progress, par)?)
     } else {
@@ -914,9 +933,12 @@ fn train_inner(
     let json = serde_json::to_vec_pretty(&eval).expect("eval serialises");
     write_atomic(&out.join("eval.json"), &json)?;
     let mut md = format!(
-        "Demonstrations: {} successful teacher episodes.\n\n## Diffusion student (EMA, {} DDPM steps)\n\n{}",
+        "Demonstrations: {} successful teacher episodes.\n\n## Diffusion student (EMA, {} DDPM steps{})\n\n{}",
         eval.demos,
         cfg.diffusion_steps,
+        cfg.sampling_steps
+            .map(|s| format!(", sampled with {s}"))
+            .unwrap_or_default(),
         eval_markdown(&eval.diffusion)
     );
     if !eval.bc.is_empty() {

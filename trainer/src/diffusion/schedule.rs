@@ -23,6 +23,9 @@ pub struct NoiseSchedule {
     pub betas: Vec<f64>,
     /// `ᾱ_k`.
     pub alpha_bars: Vec<f64>,
+    /// The denoiser's step `τ_k` of each step `k`: `k` itself for a training schedule, the kept
+    /// steps for one made by [`NoiseSchedule::respaced`].
+    pub denoiser_steps: Vec<usize>,
 }
 
 impl NoiseSchedule {
@@ -48,7 +51,50 @@ impl NoiseSchedule {
                 acc
             })
             .collect();
-        Ok(Self { betas, alpha_bars })
+        Ok(Self {
+            betas,
+            alpha_bars,
+            denoiser_steps: (0..steps).collect(),
+        })
+    }
+
+    /// The schedule of sampling with `steps` of the `K` steps (Nichol & Dhariwal 2021, sec. 4,
+    /// "respacing"): the kept steps `τ_0 < … < τ_{S−1}` evenly spaced from 0 to `K − 1`
+    /// (`τ_j = round(j·(K−1)/(S−1))`; `τ_0 = K − 1` alone for `S = 1`), `ᾱ'_j = ᾱ_{τ_j}` and
+    /// `β'_j = 1 − ᾱ'_j/ᾱ'_{j−1}` (`ᾱ'_{−1} = 1`), so the DDPM reverse step of the new schedule
+    /// jumps from `x_{τ_j}` to `x_{τ_{j−1}}`; the denoiser is asked for step `τ_j`. `steps = K` gives
+    /// this schedule itself (the same bits).
+    ///
+    /// # Errors
+    /// Unless `1 ≤ steps ≤ K`.
+    pub fn respaced(&self, steps: usize) -> Result<Self> {
+        let k = self.steps();
+        if steps == 0 || steps > k {
+            return Err(TrainError::InvalidNetwork(format!(
+                "sampling with {steps} of the schedule's {k} steps: expected 1 to {k}"
+            )));
+        }
+        if steps == k {
+            return Ok(self.clone());
+        }
+        let taus: Vec<usize> = if steps == 1 {
+            vec![k - 1]
+        } else {
+            (0..steps)
+                .map(|j| ((j * (k - 1)) as f64 / (steps - 1) as f64).round() as usize)
+                .collect()
+        };
+        let alpha_bars: Vec<f64> = taus.iter().map(|&t| self.alpha_bars[t]).collect();
+        let betas = alpha_bars
+            .iter()
+            .enumerate()
+            .map(|(j, &a)| 1.0 - a / if j == 0 { 1.0 } else { alpha_bars[j - 1] })
+            .collect();
+        Ok(Self {
+            betas,
+            alpha_bars,
+            denoiser_steps: taus,
+        })
     }
 
     /// Number of diffusion steps `K`.
@@ -130,6 +176,28 @@ mod tests {
             "{}",
             s.alpha_bars[0]
         );
+    }
+
+    /// Respacing keeps evenly spaced steps with their ᾱ, whose β telescope back to them; all
+    /// steps give the schedule itself; 0 steps or more than `K` are refused.
+    #[test]
+    fn a_respaced_schedule_keeps_evenly_spaced_steps_and_their_alpha_bars() {
+        let s = NoiseSchedule::squared_cosine(10).unwrap();
+        assert_eq!(s.denoiser_steps, (0..10).collect::<Vec<_>>());
+        assert_eq!(s.respaced(10).unwrap(), s);
+        let r = s.respaced(5).unwrap();
+        assert_eq!(r.denoiser_steps, [0, 2, 5, 7, 9]);
+        assert_eq!(r.steps(), 5);
+        let mut acc = 1.0;
+        for (j, &t) in r.denoiser_steps.iter().enumerate() {
+            assert_eq!(r.alpha_bars[j], s.alpha_bars[t]);
+            acc *= 1.0 - r.betas[j];
+            assert!((acc - r.alpha_bars[j]).abs() < 1e-12, "step {j}");
+            assert!(r.betas[j] > 0.0 && r.betas[j] <= 1.0);
+        }
+        assert_eq!(s.respaced(1).unwrap().denoiser_steps, [9]);
+        assert_eq!(s.respaced(2).unwrap().denoiser_steps, [0, 9]);
+        assert!(s.respaced(0).is_err() && s.respaced(11).is_err());
     }
 
     /// With the true noise, one reverse step from `x_k` recovers `x₀`'s posterior mean; at `k = 0` it

@@ -39,6 +39,23 @@ fn eval_without_wall_time(p: &Path) -> serde_json::Value {
     v
 }
 
+/// Two expert runs `a` and `b` that ended at iteration `last` with the same metrics, evaluation
+/// (but its wall time) and final weights.
+fn assert_same_run(a: &Path, b: &Path, last: usize) {
+    assert_eq!(
+        std::fs::read_to_string(a.join("metrics.jsonl")).unwrap(),
+        std::fs::read_to_string(b.join("metrics.jsonl")).unwrap()
+    );
+    assert_eq!(
+        eval_without_wall_time(&a.join("eval.json")),
+        eval_without_wall_time(&b.join("eval.json"))
+    );
+    let weights = |r: &Path| {
+        std::fs::read(r.join(format!("checkpoints/iter-{last:06}/model.safetensors"))).unwrap()
+    };
+    assert_eq!(weights(a), weights(b));
+}
+
 /// Synthesises the smoke goals (`tiny-fpm-goals.toml`) into `dir/goals`; returns that folder.
 fn smoke_goals(dir: &Path) -> PathBuf {
     let goals = dir.join("goals");
@@ -99,14 +116,7 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
         eval["episodes"], 4,
         "one episode of each of the 4 training goals"
     );
-    assert_eq!(
-        std::fs::read(a.join("metrics.jsonl")).unwrap(),
-        std::fs::read(b.join("metrics.jsonl")).unwrap()
-    );
-    assert_eq!(
-        eval_without_wall_time(&a.join("eval.json")),
-        eval_without_wall_time(&b.join("eval.json"))
-    );
+    assert_same_run(&a, &b, 3);
 
     // The finished expert's rollout, recorded with its goal, replays bit-exactly.
     let log = dir.path().join("fpm.mcap");
@@ -153,18 +163,7 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
     );
     let out = run_ok(fpm(&cfg, &killed).arg("--resume"));
     assert!(out.contains("resuming at iteration"), "{out}");
-    assert_eq!(
-        std::fs::read_to_string(full.join("metrics.jsonl")).unwrap(),
-        std::fs::read_to_string(killed.join("metrics.jsonl")).unwrap()
-    );
-    assert_eq!(
-        eval_without_wall_time(&full.join("eval.json")),
-        eval_without_wall_time(&killed.join("eval.json"))
-    );
-    assert_eq!(
-        std::fs::read(full.join("checkpoints/iter-000012/model.safetensors")).unwrap(),
-        std::fs::read(killed.join("checkpoints/iter-000012/model.safetensors")).unwrap()
-    );
+    assert_same_run(&full, &killed, 12);
     // The finished run extended by a larger `iterations` ends as a run made with it from the
     // start: the same metrics, evaluation and weights.
     let longer = dir.path().join("longer.toml");
@@ -178,18 +177,7 @@ fn goals_then_an_expert_run_end_to_end_and_repeat_bit_for_bit() {
             && out.contains("resuming at iteration 13"),
         "{out}"
     );
-    assert_eq!(
-        std::fs::read_to_string(long.join("metrics.jsonl")).unwrap(),
-        std::fs::read_to_string(killed.join("metrics.jsonl")).unwrap()
-    );
-    assert_eq!(
-        eval_without_wall_time(&long.join("eval.json")),
-        eval_without_wall_time(&killed.join("eval.json"))
-    );
-    assert_eq!(
-        std::fs::read(long.join("checkpoints/iter-000014/model.safetensors")).unwrap(),
-        std::fs::read(killed.join("checkpoints/iter-000014/model.safetensors")).unwrap()
-    );
+    assert_same_run(&long, &killed, 14);
     assert_eq!(
         std::fs::read_to_string(long.join("config.toml")).unwrap(),
         std::fs::read_to_string(killed.join("config.toml")).unwrap()

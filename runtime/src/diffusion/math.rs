@@ -95,17 +95,29 @@ pub(crate) fn layer_norm(x: &[f32], gamma_beta: &[u8], eps: f32, out: &mut [f32]
 /// instead of one chain, which the compiler vectorises; only adds, so the bits are the same on
 /// every platform.
 #[inline(always)]
-pub(crate) fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    combine(fold_lanes(x, |a, v| a + f(v)))
+}
+
+/// Folds `x` into 8 lanes from 0: value `i` into lane `i mod 8`, in index order, by `op`.
+#[inline(always)]
+fn fold_lanes(x: &[f32], op: impl Fn(f32, f32) -> f32) -> [f32; 8] {
     let mut l = [0.0f32; 8];
     let mut chunks = x.chunks_exact(8);
     for c in &mut chunks {
         for (a, &v) in l.iter_mut().zip(c) {
-            *a += f(v);
+            *a = op(*a, v);
         }
     }
     for (a, &v) in l.iter_mut().zip(chunks.remainder()) {
-        *a += f(v);
+        *a = op(*a, v);
     }
+    l
+}
+
+/// The 8 lanes summed as `((l0 + l1) + (l2 + l3)) + ((l4 + l5) + (l6 + l7))`.
+#[inline(always)]
+fn combine(l: [f32; 8]) -> f32 {
     ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]))
 }
 
@@ -125,7 +137,7 @@ pub(crate) fn lane_dot(a: &[f32], b: &[f32]) -> f32 {
     for i in 0..ar.len() {
         l[i] += ar[i] * br[i];
     }
-    ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]))
+    combine(l)
 }
 
 /// Symmetric int8 quantisation of one token: `q_i = round(x_i · 127 / m)` (to nearest, ties to even)
@@ -136,17 +148,9 @@ pub(crate) fn lane_dot(a: &[f32], b: &[f32]) -> f32 {
 pub(crate) fn quantise_token(x: &[f32], q: &mut [i8]) -> f32 {
     // The max over 8 lanes, then over the lanes: `max` is exact and ignores NaN in any order, so
     // this is the sequential fold's value, in a form the compiler vectorises.
-    let mut lanes = [0.0f32; 8];
-    let mut chunks = x.chunks_exact(8);
-    for c in &mut chunks {
-        for (m, v) in lanes.iter_mut().zip(c) {
-            *m = m.max(v.abs());
-        }
-    }
-    for (m, v) in lanes.iter_mut().zip(chunks.remainder()) {
-        *m = m.max(v.abs());
-    }
-    let m = lanes.iter().fold(0.0f32, |m, &v| m.max(v));
+    let m = fold_lanes(x, |m, v| m.max(v.abs()))
+        .iter()
+        .fold(0.0f32, |m, &v| m.max(v));
     if !(m > 0.0 && m < f32::INFINITY) {
         // NaN and infinity cannot arise from a validated blob and observation (every value is
         // finite and bounded); an all-zero token quantises to zero.

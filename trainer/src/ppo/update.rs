@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::actor_critic::{gaussian_kl, gaussian_log_prob, ActorCritic};
 use super::{PpoConfig, RolloutBuffer};
-use crate::nn::{Adam, Layer, Parameters, Tensor};
+use crate::nn::{Adam, Layer, Mlp, Parameters, Tensor};
 use crate::Result;
 
 /// What one update did (means over its minibatches).
@@ -179,6 +179,24 @@ pub struct MinibatchLoss {
     pub clipped: usize,
 }
 
+/// `(fa(actor), fc(critic))`: on a rayon `par` the two side by side (`rayon::join`), each with
+/// sequential products, since at PPO's minibatch sizes (256 samples through 256-wide layers) faer's
+/// threaded products gain nothing while actor and critic are two equal, independent halves of the
+/// work; on `Par::Seq` one after the other. faer computes each output element from its whole inner
+/// range in one thread, so both schedules give the same bits.
+fn both<A: Send, C: Send>(
+    par: Par,
+    actor: &mut Mlp,
+    critic: &mut Mlp,
+    fa: impl FnOnce(&mut Mlp, Par) -> A + Send,
+    fc: impl FnOnce(&mut Mlp, Par) -> C + Send,
+) -> (A, C) {
+    match par {
+        Par::Seq => (fa(actor, par), fc(critic, par)),
+        _ => rayon::join(|| fa(actor, Par::Seq), || fc(critic, Par::Seq)),
+    }
+}
+
 fn gather(buf: &RolloutBuffer, batch: &[usize]) -> Tensor {
     let od = buf.obs_dim;
     let mut x = Tensor::zeros(batch.len(), od);
@@ -224,8 +242,13 @@ pub fn minibatch_loss_and_grad(
     let (ad, b) = (buf.act_dim, batch.len());
     let eps = cfg.clip_range;
     let x = gather(buf, batch);
-    let mu = ac.actor.forward(&x, par).clone();
-    let v = ac.critic.forward(&x, par).as_slice().to_vec();
+    let (mu, v) = both(
+        par,
+        &mut ac.actor,
+        &mut ac.critic,
+        |actor, p| actor.forward(&x, p).clone(),
+        |critic, p| critic.forward(&x, p).as_slice().to_vec(),
+    );
     let log_std = ac.log_std.value.as_slice().to_vec();
     // With value normalisation the critic's output, its old values and targets are all compared in
     // the normalised units of the returns.
@@ -300,8 +323,13 @@ pub fn minibatch_loss_and_grad(
     for (g, d) in ac.log_std.grad.as_mut_slice().iter_mut().zip(&dlog_std) {
         *g += d - cfg.entropy_coef;
     }
-    ac.actor.backward_params(&dmu, par);
-    ac.critic.backward_params(&dv, par);
+    both(
+        par,
+        &mut ac.actor,
+        &mut ac.critic,
+        |actor, p| actor.backward_params(&dmu, p),
+        |critic, p| critic.backward_params(&dv, p),
+    );
     out.policy /= b as f64;
     out.value /= b as f64;
     out.bounds /= b as f64;

@@ -5,7 +5,8 @@
 //! for a policy at 60 Hz (17 ticks) and 30 Hz (33 ticks). Two sizes: the trainer's CPU default
 //! (width 256, 4 blocks) and the size of the measured students (width 128, 2 blocks); T_o 2,
 //! T_p 4, 273 observations, 24 actions, K 10; the default size also sampling with 5 of its 10
-//! steps (`sampling_steps = 5`). Random weights (the cost does not depend on them).
+//! steps (`sampling_steps = 5`), and both sizes with 3. Random weights (the cost does not depend
+//! on them).
 //! Beside each host figure, the same machine's tail for a busy loop of the tick's median (the floor
 //! of OS and hypervisor noise); `DIFFUSION_UNIT_FIT=1` prints the work model's fit instead.
 //! `cargo bench --bench diffusion_sampler`.
@@ -231,8 +232,15 @@ fn bench(c: &mut Criterion) {
         return;
     }
     let kernel = VerifiedKernel::best();
-    // The two sizes with all 10 steps, then the CPU default sampling with 5 of them.
-    for (width, layers, steps) in [(128usize, 2usize, 10usize), (256, 4, 10), (256, 4, 5)] {
+    // The two sizes with all 10 steps, then sampling with 5 or 3 of them (the fewest measured to
+    // keep the one-task student's success, docs/results/diffusion.md).
+    for (width, layers, steps) in [
+        (128usize, 2usize, 10usize),
+        (256, 4, 10),
+        (256, 4, 5),
+        (128, 2, 3),
+        (256, 4, 3),
+    ] {
         let (mut policy, bytes) = student(width, layers, steps);
         let blob = DiffusionBlob::parse(&bytes).unwrap();
         let mut scratch = Box::new(DiffusionScratch::new());

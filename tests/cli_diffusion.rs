@@ -337,7 +337,7 @@ fn a_geometry_aware_teacher_gives_demos_and_is_evaluated_with_its_own_z() {
 }
 
 /// The committed diffusion configs parse (the must-show run's `diffusion-ppo-box.toml`, with its
-/// DAgger baseline on, and the smoke one).
+/// DAgger baseline on, the smoke one, and the sampling-steps study's).
 #[test]
 fn the_committed_diffusion_configs_parse() {
     for name in ["tiny-diffusion.toml", "diffusion-ppo-box.toml"] {
@@ -345,6 +345,12 @@ fn the_committed_diffusion_configs_parse() {
             .unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(cfg.dagger.enabled, "{name}");
     }
+    // The sampling-steps study's config (scripts/diffusion-respacing.sh): no BC, no DAgger, and
+    // no `sampling_steps` of its own (the script adds it per S).
+    let name = "diffusion-one-task.toml";
+    let cfg = unidex_trainer::diffusion::DiffusionRunConfig::from_toml_file(&config(name))
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    assert!(!cfg.bc.enabled && !cfg.dagger.enabled && cfg.sampling_steps.is_none());
     // More sampling steps than diffusion steps is refused by name.
     let text = std::fs::read_to_string(config("tiny-diffusion.toml"))
         .unwrap()

@@ -24,6 +24,7 @@
 //! `export` and `rollout` treat the run like any other, and `RUN_DIR/eval.md` shows every
 //! generalist in the layout of Table 1.
 
+mod ablation_table;
 mod clustering_stage;
 mod config;
 mod control;
@@ -44,6 +45,9 @@ mod stage_env;
 mod stage_lock;
 mod stage_seed;
 
+pub use ablation_table::{
+    ablation_table_markdown, parse_ablation_run, run_progress, AblationRun, EvalAt, RunProgress,
+};
 pub use config::{ClusterChoice, CurriculumChoice, Learner, PipelineConfig};
 pub use control::StopAt;
 pub use curves::{pipeline_curve, plot_pipeline_curves, PipelineCurve};

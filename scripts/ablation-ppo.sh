@@ -12,6 +12,10 @@
 #   THREADS=1 scripts/ablation-ppo.sh runs/ablation-ppo 5 geo &
 #   THREADS=1 scripts/ablation-ppo.sh runs/ablation-ppo 5 none ocl
 #   scripts/ablation-ppo.sh runs/ablation-ppo 5      (once both are done: the table of all three)
+# A resumed arm may run on another number of threads than it started with (the same bits), e.g.
+# without THREADS once its neighbour has ended.
+# Table 6 of several seeds (each arm's rows per seed, the seeds pooled) from finished arms:
+#   target/release/examples/ablation_table OUT.md geo@5=runs/ablation-ppo/geo geo@6=... none@5=...
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-runs/ablation-ppo}"
@@ -41,12 +45,16 @@ for variant in "${variants[@]}"; do
   [ -d "$out/$variant/stages" ] && resume=(--resume)
   "$bin" train --config "$cfg" --out "$out/$variant" "${resume[@]}"
 done
-# One table of every generalist's rows (each run's eval.md), then the curves.
+# One table of every generalist's rows (each run's eval.md), Table 6 of this seed's arms, then the
+# curves.
 for variant in "${variants[@]}"; do
   echo "## $variant (seed $seed)"
   cat "$out/$variant/eval.md"
   echo
 done | tee "$out/table6.md"
+rows=()
+for variant in "${variants[@]}"; do rows+=("$variant@$seed=$out/$variant"); done
+target/release/examples/ablation_table "$out/table6-rows.md" "${rows[@]}"
 args=()
 for variant in "${variants[@]}"; do args+=("$variant=$out/$variant"); done
 target/release/examples/ablation_plot "$out/ablation.png" "${args[@]}"

@@ -141,7 +141,8 @@ pub struct StageRecord {
     pub name: String,
     /// The seed of its random streams.
     pub seed: u64,
-    /// Seconds it ran (summed over resumed pieces; informational).
+    /// Seconds of the process that finished it (a resumed stage counts only its last piece; a PPO
+    /// stage's `metrics.jsonl` has `wall_s` summed over every piece); informational.
     pub wall_s: f64,
     /// What it produced.
     pub result: StageResult,

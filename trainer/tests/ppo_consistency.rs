@@ -111,7 +111,7 @@ fn task_geometry_features_fill_the_observation_slot() {
 /// visited states.
 #[test]
 fn dagger_in_the_envs_moves_the_student_toward_the_teacher() {
-    use unidex_trainer::distill::{dagger_iteration, DaggerBuffer};
+    use unidex_trainer::distill::{dagger_iteration, DaggerBuffer, DistillLabels};
     use unidex_trainer::nn::Adam;
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
     let mut cfg = TrainConfig::from_toml_file(&path).unwrap();
@@ -144,6 +144,7 @@ fn dagger_in_the_envs_moves_the_student_toward_the_teacher() {
             &mut adam,
             &cfg.ppo,
             4,
+            DistillLabels::Clamped,
             &mut rng,
             faer::Par::Seq,
         )
@@ -155,6 +156,76 @@ fn dagger_in_the_envs_moves_the_student_toward_the_teacher() {
     let end = losses[losses.len() - 1];
     println!("action loss peak {peak:.4} → {end:.4}");
     assert!(end < 0.4 * peak, "{losses:?}");
+}
+
+/// `pipeline.distill_labels`: one DAgger iteration from a teacher whose mean saturates stores its
+/// mean clipped to the action box ("clamped", the default) or exactly as its actor outputs it
+/// ("raw", past ±1), on the same visited states.
+#[test]
+fn dagger_labels_are_the_teachers_mean_clipped_or_raw() {
+    use unidex_trainer::distill::{dagger_iteration, DaggerBuffer, DistillLabels};
+    use unidex_trainer::nn::Adam;
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
+    let mut cfg = TrainConfig::from_toml_file(&path).unwrap();
+    cfg.ppo.rollout_steps = 2;
+    let model = load_hand(&cfg).unwrap();
+    let set = cfg.tasks.build(Split::Train, "tiny").unwrap();
+    let (mut teacher, _) = fresh_model(&cfg);
+    let last = teacher.actor.layers.len() - 1;
+    for w in teacher.actor.layers[last].weight.value.as_mut_slice() {
+        *w *= 80.0; // a teacher whose mean is past ±1 on many channels
+    }
+    let label = |labels: DistillLabels| {
+        let (mut student, _) = fresh_model(&cfg);
+        let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, model.clone());
+        let mut buf = RolloutBuffer::new(2, cfg.ppo.num_envs, OBS_DIM, ACTION_DIM);
+        let mut data = DaggerBuffer::new(64, OBS_DIM, ACTION_DIM);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut teachers = [teacher.clone()];
+        dagger_iteration(
+            &mut runner,
+            &mut student,
+            &mut teachers,
+            &|_| 0,
+            &set,
+            &mut buf,
+            &mut data,
+            &mut Adam::new(0.0),
+            &cfg.ppo,
+            1,
+            labels,
+            &mut rng,
+            faer::Par::Seq,
+        )
+        .unwrap();
+        let idx: Vec<usize> = (0..data.len()).collect();
+        let (obs, actions) = data.gather(&idx);
+        (obs.as_slice().to_vec(), actions.as_slice().to_vec())
+    };
+    let (obs_c, clamped) = label(DistillLabels::Clamped);
+    let (obs_r, raw) = label(DistillLabels::Raw);
+    assert_eq!(
+        obs_c, obs_r,
+        "the same states (the student's rollout does not read the labels)"
+    );
+    // Row by row, as the labels are made.
+    let mean: Vec<f32> = obs_r
+        .chunks(OBS_DIM)
+        .flat_map(|o| {
+            let m = teacher.mean(&teacher.normalized(o), faer::Par::Seq);
+            m.as_slice()[..ACTION_DIM].to_vec()
+        })
+        .collect();
+    assert_eq!(raw, mean);
+    let past = raw.iter().filter(|a| a.abs() > 1.0).count();
+    assert!(
+        past > raw.len() / 10,
+        "{past} of {} labels past ±1",
+        raw.len()
+    );
+    for (c, r) in clamped.iter().zip(&raw) {
+        assert_eq!(*c, r.clamp(-1.0, 1.0));
+    }
 }
 
 /// Lag-1 autocorrelation of the standardised exploration noise `ε = (a − μ)/σ` of the channels

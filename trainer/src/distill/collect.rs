@@ -5,7 +5,7 @@
 use faer::Par;
 use rand_chacha::ChaCha8Rng;
 
-use super::{distill_epochs, DaggerBuffer, DistillLoss};
+use super::{distill_epochs, DaggerBuffer, DistillLabels, DistillLoss};
 use crate::nn::Adam;
 use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer};
 use crate::runner::{EnvRunner, EpisodeStats};
@@ -13,7 +13,7 @@ use crate::tasks::TaskSet;
 use crate::Result;
 
 /// Rolls `student` for `buf.steps` steps in `runner` (its Gaussian, as in PPO's collection), labels
-/// every sample with `teachers[teacher_of(task)]`'s mean action, adds `(raw observation, teacher
+/// every sample with `teachers[teacher_of(task)]`'s mean action (as `labels` says), adds `(raw observation, teacher
 /// action, GAE return)` to `data`, and runs `epochs` passes of minibatch distillation steps over
 /// `data`. Returns the rollout's episode counts and the mean losses of the last pass.
 #[allow(clippy::too_many_arguments)]
@@ -28,6 +28,7 @@ pub fn dagger_iteration(
     adam: &mut Adam,
     cfg: &PpoConfig,
     epochs: usize,
+    labels: DistillLabels,
     rng: &mut ChaCha8Rng,
     par: Par,
 ) -> Result<(EpisodeStats, DistillLoss)> {
@@ -35,14 +36,12 @@ pub fn dagger_iteration(
     let n = buf.len();
     buf.compute_returns(cfg.gamma, cfg.gae_lambda)?;
     let (od, ad) = (buf.obs_dim, buf.act_dim);
+    let mut label = vec![0.0; ad];
     for i in 0..n {
         let raw = &buf.raw_obs[i * od..(i + 1) * od];
         let teacher = &mut teachers[teacher_of(buf.task_ids[i])];
         let a = teacher.mean(&teacher.normalized(raw), par);
-        let label: Vec<f32> = a.as_slice()[..ad]
-            .iter()
-            .map(|v| v.clamp(-1.0, 1.0))
-            .collect();
+        labels.label_into(&a.as_slice()[..ad], &mut label);
         data.push(raw, &label, buf.returns[i]);
     }
     let mb = (data.len() / cfg.minibatches.max(1)).max(1);

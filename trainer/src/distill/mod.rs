@@ -4,9 +4,11 @@
 mod buffer_file;
 mod collect;
 mod dagger;
+mod labels;
 mod scripted;
 
 pub use buffer_file::{DAGGER_BUFFER_FORMAT, DAGGER_BUFFER_VERSION};
 pub use collect::dagger_iteration;
 pub use dagger::{distill_epochs, distill_step, DaggerBuffer, DistillLoss};
+pub use labels::DistillLabels;
 pub use scripted::ScriptedGuide;

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::distill::DistillLabels;
 use crate::train::{TrainConfig, WarmTeacher};
 use crate::{Result, TrainError};
 
@@ -123,6 +124,12 @@ pub struct PipelineConfig {
     /// minibatches (Table 5: 4 per 1,024-sample rollout) would make a 100,000-sample buffer's
     /// minibatches 25,000 samples wide, a handful of Adam steps per DAgger iteration.
     pub distill_minibatches: usize,
+    /// The distillations' action labels: `"clamped"`, the specialist's mean clipped to the action
+    /// box as the env executes it, or `"raw"`, its actor's mean as it is (past ±1 where it
+    /// saturates; see [`DistillLabels`]). Default `"clamped"`, which a written config leaves out,
+    /// so the identity of runs started before this field existed is unchanged.
+    #[serde(skip_serializing_if = "DistillLabels::is_clamped")]
+    pub distill_labels: DistillLabels,
     /// DAgger iterations between distillation checkpoints (a multiple of `env.episode_length /
     /// dagger_rollout_steps`, since checkpoints are taken between episodes). Default 200.
     pub distill_checkpoint_every: usize,
@@ -157,6 +164,7 @@ impl Default for PipelineConfig {
             dagger_buffer: 2000,
             distill_epochs: 5,
             distill_minibatches: 0,
+            distill_labels: DistillLabels::Clamped,
             distill_checkpoint_every: 200,
             workers: 0,
         }
@@ -408,5 +416,24 @@ mod tests {
         // No [pipeline]: none is written back either.
         let plain = TrainConfig::from_toml_str("", "plain").unwrap();
         assert!(plain.pipeline.is_none() && !plain.to_toml().contains("[pipeline]"));
+    }
+
+    #[test]
+    fn distill_labels_are_written_only_when_raw() {
+        let clamped = parse(SIZES).unwrap();
+        let p = clamped.pipeline.as_ref().unwrap();
+        assert_eq!(p.distill_labels, DistillLabels::Clamped);
+        // A run started before the field existed keeps its config identity.
+        assert!(!clamped.to_toml().contains("distill_labels"));
+        let raw = parse(&format!("{SIZES}distill_labels = \"raw\"\n")).unwrap();
+        assert_eq!(
+            raw.pipeline.as_ref().unwrap().distill_labels,
+            DistillLabels::Raw
+        );
+        let text = raw.to_toml();
+        assert!(text.contains("distill_labels = \"raw\""), "{text}");
+        assert_eq!(TrainConfig::from_toml_str(&text, "again").unwrap(), raw);
+        let e = err(&format!("{SIZES}distill_labels = \"clipped\"\n"));
+        assert!(e.contains("p.toml") && e.contains("clipped"), "{e}");
     }
 }

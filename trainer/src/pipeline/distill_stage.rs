@@ -120,6 +120,7 @@ pub(crate) fn run(env: &mut StageEnv, spec: &DistillStage, par: Par) -> Result<R
             &mut adam,
             &cfg.ppo,
             p.distill_epochs,
+            p.distill_labels,
             &mut rng,
             par,
         )?;

@@ -165,6 +165,15 @@ enum Command {
         /// (default: this binary's absolute path).
         #[arg(long)]
         slurm_bin: Option<PathBuf>,
+        /// Start a new pipeline run (--out) from the finished stages of the pipeline run folder
+        /// FORK before --fork-at, copied, and run that stage and the rest with --config, e.g. a
+        /// GiGSL variant from one `SG_1` and its specialists (docs/training.md, "Forking a run").
+        #[arg(long, requires_all = ["fork_at", "config"], conflicts_with = "resume")]
+        fork: Option<PathBuf>,
+        /// With --fork: the first stage the new run computes itself (a label such as
+        /// `gigsl1-distill`, or a folder name `NNN-label`).
+        #[arg(long, requires = "fork")]
+        fork_at: Option<String>,
     },
     /// Distil a trained state policy (a `unidex train` run folder, or one trained first from the
     /// config's `teacher_config` into OUT/teacher) into the vision student, which
@@ -525,6 +534,8 @@ fn main() -> Result<()> {
             sbatch_arg,
             poll_s,
             slurm_bin,
+            fork,
+            fork_at,
         } => {
             let executor = match executor {
                 ExecutorArg::Local => {
@@ -547,6 +558,10 @@ fn main() -> Result<()> {
                     Executor::Slurm(o)
                 }
             };
+            if let (Some(from), Some(at), Some(config)) = (&fork, &fork_at, &config) {
+                train_cmd::fork(config, &out, from, at)?;
+                return train_cmd::train(Some(config), &out, true, executor);
+            }
             train_cmd::train(config.as_deref(), &out, resume, executor)
         }
         Command::Sil {

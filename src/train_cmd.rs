@@ -119,6 +119,22 @@ pub fn stage(run: &Path, config: Option<&Path>, stage: Option<&str>) -> Result<(
     Ok(())
 }
 
+/// `unidex train --fork FROM --fork-at AT --config CONFIG --out OUT`: creates the pipeline run at
+/// `out` from `from`'s finished stages before `at` (then [`train`] resumes it).
+pub fn fork(config: &Path, out: &Path, from: &Path, at: &str) -> Result<()> {
+    let cfg = TrainConfig::from_toml_file(config)?;
+    let rec = unidex_trainer::pipeline::fork_pipeline(&cfg, out, from, at)
+        .with_context(|| format!("--fork {} --fork-at {at}", from.display()))?;
+    println!(
+        "forked {} stages of {} into {} (config's first difference from the source: {})",
+        rec.stages.len(),
+        from.display(),
+        out.display(),
+        rec.first_difference.as_deref().unwrap_or("none")
+    );
+    Ok(())
+}
+
 /// Runs `unidex train`.
 pub fn train(config: Option<&Path>, out: &Path, resume: bool, executor: Executor) -> Result<()> {
     // A vision config (`teacher` / `teacher_config`): the vision student's run, which resumes on

@@ -117,6 +117,36 @@ fn a_killed_pipeline_with_stages_run_apart_resumes_to_the_same_policy() {
     assert_eq!(a.1, b.1, "metadata");
     assert_eq!(a.2, b.2, "state.json");
 
+    // A run forked from it at its second distillation, with the same config, computes only the
+    // stages from there on and publishes the same policy; --fork needs --fork-at.
+    let fork = dir.path().join("fork");
+    let out = run_ok(
+        unidex()
+            .args(["train", "--fork-at", "gigsl2-distill", "--config"])
+            .arg(&cfg_path)
+            .arg("--out")
+            .arg(&fork)
+            .arg("--fork")
+            .arg(&run),
+    );
+    assert!(
+        out.contains("forked 12 stages") && out.contains("difference from the source: none"),
+        "{out}"
+    );
+    assert!(out.contains("14 stages (2 run by this call)"), "{out}");
+    assert_eq!(published(&run).0, published(&fork).0);
+    let o = unidex()
+        .args(["train", "--config"])
+        .arg(&cfg_path)
+        .arg("--out")
+        .arg(dir.path().join("fork2"))
+        .arg("--fork")
+        .arg(&run)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("--fork-at"), "{err}");
+
     // A done stage reports its record.
     let out = run_ok(
         unidex()

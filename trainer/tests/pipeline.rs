@@ -13,9 +13,10 @@ use sha2::{Digest, Sha256};
 use unidex_sim::objects::{LibraryConfig, ObjectLibrary, Split};
 use unidex_sim::observation::GEOMETRY_DIM;
 use unidex_trainer::cluster::Clustering;
+use unidex_trainer::distill::DistillLabels;
 use unidex_trainer::pipeline::{
-    pipeline_curve, plot_pipeline_curves, run_pipeline, Learner, LevelRule, Manifest,
-    PipelineOptions, StageResult, StopAt,
+    fork_pipeline, pipeline_curve, plot_pipeline_curves, run_pipeline, Learner, LevelRule,
+    Manifest, PipelineOptions, StageResult, StopAt,
 };
 use unidex_trainer::train::{Quiet, RunDir, TrainConfig, WarmTeacher};
 
@@ -437,6 +438,78 @@ fn a_pipeline_stopped_inside_gigsl_resumes_to_the_same_tensors() {
     let s = run_pipeline(&cfg, &root, &opts(true, None), &mut Quiet).unwrap();
     assert!(s.finished);
     assert_same_tensors(reference(), &root);
+}
+
+/// `unidex train --fork`: a run forked from the reference at its first distillation copies the
+/// eight stages before it; with the same config it ends with every tensor equal to the
+/// reference's, with raw distillation labels it keeps the copied stages' tensors and records
+/// which field differs. Forks into a used folder, at a stage the source has not finished, or with
+/// a config whose stages differ are refused, and leave nothing behind.
+#[test]
+fn a_forked_pipeline_copies_the_stages_before_its_fork_and_runs_the_rest() {
+    let src = reference();
+    let cfg = tiny();
+    let same = scratch("fork-same");
+    let rec = fork_pipeline(&cfg, &same, src, "gigsl1-distill").unwrap();
+    assert_eq!(rec.first_difference, None);
+    assert_eq!(rec.stages.len(), 8);
+    assert_eq!(rec.stages[7], "008-gigsl1-specialist-01");
+    let s = run_pipeline(&cfg, &same, &opts(true, None), &mut Quiet).unwrap();
+    assert!(s.finished);
+    assert_eq!(s.ran[0], "009-gigsl1-distill", "{:?}", s.ran);
+    assert!(!s.ran.iter().any(|r| rec.stages.contains(r)), "{:?}", s.ran);
+    assert_same_tensors(src, &same);
+    assert_eq!(
+        Manifest::load(&same).unwrap().unwrap().forked_from,
+        Some(rec)
+    );
+
+    let mut raw = cfg.clone();
+    raw.pipeline.as_mut().unwrap().distill_labels = DistillLabels::Raw;
+    let dir = scratch("fork-raw");
+    let rec = fork_pipeline(&raw, &dir, src, "009-gigsl1-distill").unwrap();
+    assert_eq!(
+        rec.first_difference.as_deref(),
+        Some("pipeline.distill_labels")
+    );
+    assert!(
+        run_pipeline(&raw, &dir, &opts(true, None), &mut Quiet)
+            .unwrap()
+            .finished
+    );
+    let (a, b) = (fingerprint(src), fingerprint(&dir));
+    for (k, v) in &a {
+        if rec.stages.iter().any(|s| k.starts_with(s.as_str())) {
+            assert_eq!(v, &b[k], "{k} differs from the source");
+        }
+    }
+    assert_eq!(RunDir::new(&dir).load_config().unwrap(), raw);
+
+    // Refusals.
+    let e = fork_pipeline(&cfg, &same, src, "gigsl1-distill").unwrap_err();
+    assert!(e.to_string().contains("already exists"), "{e}");
+    let e = fork_pipeline(&cfg, &scratch("fork-bad"), src, "gigsl9-distill").unwrap_err();
+    assert!(
+        e.to_string().contains("gigsl9-distill") && e.to_string().contains("001-geometry"),
+        "{e}"
+    );
+    let mut short = cfg.clone();
+    short.pipeline.as_mut().unwrap().gigsl_iterations = 1;
+    let bad = scratch("fork-short");
+    let e = fork_pipeline(&short, &bad, src, "gigsl2-specialist-00").unwrap_err();
+    let text = e.to_string();
+    assert!(
+        text.contains("011-gigsl2-specialist-00") && text.contains("pipeline.gigsl_iterations"),
+        "{text}"
+    );
+    assert!(!bad.exists());
+    let parent = bad.parent().unwrap();
+    let left: Vec<_> = std::fs::read_dir(parent)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().contains("fork-tmp"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
 }
 
 #[test]

@@ -272,6 +272,7 @@ mod tests {
             config_sha256: String::new(),
             stages,
             finished: false,
+            forked_from: None,
         }
         .save(root)
         .unwrap();

@@ -162,6 +162,25 @@ pub struct Manifest {
     pub stages: Vec<StageRecord>,
     /// True once the final generalist is in `RUN_DIR/checkpoints/` and `eval.md` is written.
     pub finished: bool,
+    /// Where the run's first stages came from, when it was forked from another run
+    /// (`unidex train --fork`); absent for a run that computed every stage itself.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub forked_from: Option<ForkRecord>,
+}
+
+/// The provenance of a forked run's copied stages.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForkRecord {
+    /// The source run folder, as given.
+    pub run: String,
+    /// [`config_sha256`] of the source run's config (the copied stages were made by it).
+    pub config_sha256: String,
+    /// The first field where the source's config and this run's differ ([`first_difference`];
+    /// absent when they are the same config up to threads and workers).
+    pub first_difference: Option<String>,
+    /// The copied stages, in stage order; every later stage ran in this run.
+    pub stages: Vec<String>,
 }
 
 /// A stage's `result.json`: its record and the config it was made by.
@@ -220,6 +239,7 @@ impl Manifest {
             config_sha256: config_sha256(cfg),
             stages: Vec::new(),
             finished: false,
+            forked_from: None,
         }
     }
 

@@ -33,6 +33,7 @@ mod curves;
 mod distill_stage;
 mod driver;
 mod eval_stage;
+mod fork;
 mod geometry_stage;
 mod gigsl;
 mod level_rule;
@@ -51,11 +52,12 @@ pub use ablation_table::{
 pub use config::{ClusterChoice, CurriculumChoice, Learner, PipelineConfig};
 pub use control::StopAt;
 pub use curves::{pipeline_curve, plot_pipeline_curves, PipelineCurve};
+pub use fork::fork_pipeline;
 pub use geometry_stage::encoder_path;
 pub use level_rule::LevelRule;
 pub use manifest::{
-    config_sha256, first_difference, DistillResult, Manifest, PpoResult, SelectedSnapshot,
-    StageRecord, StageResult, MANIFEST_FORMAT, MANIFEST_VERSION, STAGE_FORMAT,
+    config_sha256, first_difference, DistillResult, ForkRecord, Manifest, PpoResult,
+    SelectedSnapshot, StageRecord, StageResult, MANIFEST_FORMAT, MANIFEST_VERSION, STAGE_FORMAT,
 };
 pub use publish::{table1_markdown, GeneralistEval};
 pub use run::{

@@ -113,7 +113,7 @@ fn shared(cfg: &TrainConfig, root: &Path) -> Result<Shared> {
 
 /// The config and manifest of an existing pipeline run, read only (other processes may be
 /// running its stages).
-fn existing(root: &Path) -> Result<(TrainConfig, Manifest)> {
+pub(super) fn existing(root: &Path) -> Result<(TrainConfig, Manifest)> {
     let run = RunDir::new(root);
     let cfg = run.load_config()?;
     if cfg.pipeline.is_none() {

@@ -1,0 +1,154 @@
+//! `unidex train --fork RUN --fork-at STAGE`: a new pipeline run that starts from another run's
+//! finished stages before `STAGE` (copied, with their records) and computes `STAGE` and everything
+//! after it with its own config — e.g. one `SG_1` and its specialists distilled two ways, without
+//! training the curriculum twice.
+//!
+//! The copied stages were made by the source's config; the fork records that config's identity,
+//! the first field where the two differ and the stages it copied (`pipeline.json`, `forked_from`),
+//! and refuses a config whose stages up to `STAGE` are not the source's (another stage list). A
+//! changed field that the copied stages read (the seed, the tasks, the curriculum) is not caught:
+//! the recorded first difference says which field to check. With the source's own config, a fork
+//! ends bit-identical to the source.
+
+use std::path::{Path, PathBuf};
+
+use super::manifest::{
+    config_sha256, first_difference, write_stage_result, ForkRecord, Manifest, StageRecord,
+};
+use super::run::{existing, ready_stages};
+use super::stage_env::stages_dir;
+use super::stage_lock::LOCK_FILE;
+use crate::train::{RunDir, TrainConfig};
+use crate::{Result, TrainError};
+
+fn fork_error(path: &Path, message: String) -> TrainError {
+    TrainError::RunDir {
+        path: path.to_path_buf(),
+        message,
+    }
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Copies the folder `from` to `to` (which must not exist), file by file, leaving out stage locks.
+fn copy_tree(from: &Path, to: &Path) -> Result<()> {
+    std::fs::create_dir_all(to).map_err(io(to))?;
+    for entry in std::fs::read_dir(from).map_err(io(from))? {
+        let entry = entry.map_err(io(from))?;
+        let (src, dst) = (entry.path(), to.join(entry.file_name()));
+        let kind = entry.file_type().map_err(io(&src))?;
+        if kind.is_dir() {
+            copy_tree(&src, &dst)?;
+        } else if entry.file_name() != LOCK_FILE {
+            std::fs::copy(&src, &dst).map_err(io(&src))?;
+        }
+    }
+    Ok(())
+}
+
+/// The stage records of `m` before the one named `at` (its folder name `NNN-label` or its label).
+fn records_before<'m>(m: &'m Manifest, from: &Path, at: &str) -> Result<&'m [StageRecord]> {
+    let hit = m
+        .stages
+        .iter()
+        .position(|s| s.name == at || s.name.split_once('-').is_some_and(|(_, label)| label == at));
+    match hit {
+        Some(k) => Ok(&m.stages[..k]),
+        None => Err(fork_error(
+            &Manifest::path(from),
+            format!(
+                "has no finished stage `{at}` to fork at; its finished stages are {}",
+                m.stages
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        )),
+    }
+}
+
+/// Creates the pipeline run of `cfg` at `root` (which must not exist, or be an empty folder) from
+/// the finished stages of the run at `from` before its stage `at`: copies their folders, rewrites
+/// their `result.json` for `cfg`, and writes `config.toml` and a manifest holding their records and
+/// a [`ForkRecord`]. Runs no stage: `run_pipeline` with `resume` continues from `at`. Built in a
+/// temporary sibling folder renamed into place, so a killed fork leaves no half run.
+pub fn fork_pipeline(cfg: &TrainConfig, root: &Path, from: &Path, at: &str) -> Result<ForkRecord> {
+    if cfg.pipeline.is_none() {
+        return Err(fork_error(
+            root,
+            "the config has no [pipeline] section: only a pipeline run forks".into(),
+        ));
+    }
+    if root.exists() {
+        let empty = root.is_dir() && std::fs::read_dir(root).map_err(io(root))?.next().is_none();
+        if !empty {
+            return Err(fork_error(
+                root,
+                "already exists: a fork starts a new run folder (choose another --out)".into(),
+            ));
+        }
+    }
+    let (source_cfg, source) = existing(from)?;
+    let copied = records_before(&source, from, at)?;
+    let name = root
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "run".into());
+    let tmp: PathBuf = root.with_file_name(format!(".{name}.fork-tmp"));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    let record = ForkRecord {
+        run: from.display().to_string(),
+        config_sha256: config_sha256(&source_cfg),
+        first_difference: first_difference(&source_cfg, cfg),
+        stages: copied.iter().map(|s| s.name.clone()).collect(),
+    };
+    let built = (|| -> Result<()> {
+        RunDir::new(&tmp).init(cfg)?;
+        for rec in copied {
+            let dst = stages_dir(&tmp).join(&rec.name);
+            copy_tree(&stages_dir(from).join(&rec.name), &dst)?;
+            write_stage_result(&dst, cfg, rec)?;
+        }
+        let mut m = Manifest::new(cfg);
+        m.stages = copied.to_vec();
+        m.forked_from = Some(record.clone());
+        m.save(&tmp)?;
+        // The stage after the copied ones must be `at` under this config too.
+        let next = ready_stages(&tmp)?;
+        let at_name = source.stages[copied.len()].name.clone();
+        if !next.contains(&at_name) {
+            return Err(fork_error(
+                root,
+                format!(
+                    "with this config the stages after the copied ones are {}, not `{at_name}`: \
+                     its stages differ from {}'s (first difference: `{}`)",
+                    if next.is_empty() {
+                        "none".to_string()
+                    } else {
+                        next.join(", ")
+                    },
+                    from.display(),
+                    record.first_difference.as_deref().unwrap_or("none")
+                ),
+            ));
+        }
+        Ok(())
+    })();
+    if let Err(e) = built {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e);
+    }
+    if root.exists() {
+        std::fs::remove_dir(root).map_err(io(root))?;
+    }
+    std::fs::rename(&tmp, root).map_err(io(root))?;
+    Ok(record)
+}

@@ -7,7 +7,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use unidex_sim::objects::Split;
 use unidex_sim::observation::{ACTION_DIM, OBS_DIM};
-use unidex_trainer::ppo::{ppo_update, RolloutBuffer};
+use unidex_trainer::ppo::{ppo_update, ActorCritic, RolloutBuffer};
 use unidex_trainer::runner::EnvRunner;
 use unidex_trainer::train::{fresh_model, load_hand, TrainConfig};
 
@@ -106,6 +106,20 @@ fn task_geometry_features_fill_the_observation_slot() {
     }
 }
 
+/// `tiny.toml` with `rollout_steps` per rollout, and a fresh policy of it whose last actor layer is
+/// scaled 80×: clearly non-zero mean actions, past ±1 on many channels.
+fn tiny_with_loud_teacher(rollout_steps: usize) -> (TrainConfig, ActorCritic) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
+    let mut cfg = TrainConfig::from_toml_file(&path).unwrap();
+    cfg.ppo.rollout_steps = rollout_steps;
+    let (mut teacher, _) = fresh_model(&cfg);
+    let last = teacher.actor.layers.len() - 1;
+    for w in teacher.actor.layers[last].weight.value.as_mut_slice() {
+        *w *= 80.0;
+    }
+    (cfg, teacher)
+}
+
 /// DAgger in the envs: a student distilled from a fixed teacher (1 rollout step per iteration, as in
 /// Table 5, 4 passes over the aggregated data each) ends much closer to the teacher's actions on the
 /// visited states.
@@ -113,16 +127,9 @@ fn task_geometry_features_fill_the_observation_slot() {
 fn dagger_in_the_envs_moves_the_student_toward_the_teacher() {
     use unidex_trainer::distill::{dagger_iteration, DaggerBuffer, DistillLabels};
     use unidex_trainer::nn::Adam;
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
-    let mut cfg = TrainConfig::from_toml_file(&path).unwrap();
-    cfg.ppo.rollout_steps = 1;
+    let (mut cfg, teacher) = tiny_with_loud_teacher(1);
     let model = load_hand(&cfg).unwrap();
     let set = cfg.tasks.build(Split::Train, "tiny").unwrap();
-    let (mut teacher, _) = fresh_model(&cfg);
-    let last = teacher.actor.layers.len() - 1;
-    for w in teacher.actor.layers[last].weight.value.as_mut_slice() {
-        *w *= 80.0; // a teacher with clearly non-zero actions
-    }
     cfg.seed += 1;
     let (mut student, _) = fresh_model(&cfg);
     let mut adam = Adam::new(1e-3);
@@ -165,16 +172,9 @@ fn dagger_in_the_envs_moves_the_student_toward_the_teacher() {
 fn dagger_labels_are_the_teachers_mean_clipped_or_raw() {
     use unidex_trainer::distill::{dagger_iteration, DaggerBuffer, DistillLabels};
     use unidex_trainer::nn::Adam;
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/configs/tiny.toml");
-    let mut cfg = TrainConfig::from_toml_file(&path).unwrap();
-    cfg.ppo.rollout_steps = 2;
+    let (cfg, mut teacher) = tiny_with_loud_teacher(2);
     let model = load_hand(&cfg).unwrap();
     let set = cfg.tasks.build(Split::Train, "tiny").unwrap();
-    let (mut teacher, _) = fresh_model(&cfg);
-    let last = teacher.actor.layers.len() - 1;
-    for w in teacher.actor.layers[last].weight.value.as_mut_slice() {
-        *w *= 80.0; // a teacher whose mean is past ±1 on many channels
-    }
     let label = |labels: DistillLabels| {
         let (mut student, _) = fresh_model(&cfg);
         let mut runner = EnvRunner::new(cfg.ppo.num_envs, &cfg.env, model.clone());

@@ -15,25 +15,12 @@ use std::path::{Path, PathBuf};
 use super::manifest::{
     config_sha256, first_difference, write_stage_result, ForkRecord, Manifest, StageRecord,
 };
-use super::run::{existing, ready_stages};
+use super::run::{existing, ready_stages, run_dir_error};
 use super::stage_env::stages_dir;
 use super::stage_lock::LOCK_FILE;
+use crate::train::run_dir::io;
 use crate::train::{RunDir, TrainConfig};
-use crate::{Result, TrainError};
-
-fn fork_error(path: &Path, message: String) -> TrainError {
-    TrainError::RunDir {
-        path: path.to_path_buf(),
-        message,
-    }
-}
-
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
-    move |source| TrainError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
+use crate::Result;
 
 /// Copies the folder `from` to `to` (which must not exist), file by file, leaving out stage locks.
 fn copy_tree(from: &Path, to: &Path) -> Result<()> {
@@ -59,7 +46,7 @@ fn records_before<'m>(m: &'m Manifest, from: &Path, at: &str) -> Result<&'m [Sta
         .position(|s| s.name == at || s.name.split_once('-').is_some_and(|(_, label)| label == at));
     match hit {
         Some(k) => Ok(&m.stages[..k]),
-        None => Err(fork_error(
+        None => Err(run_dir_error(
             &Manifest::path(from),
             format!(
                 "has no finished stage `{at}` to fork at; its finished stages are {}",
@@ -80,7 +67,7 @@ fn records_before<'m>(m: &'m Manifest, from: &Path, at: &str) -> Result<&'m [Sta
 /// temporary sibling folder renamed into place, so a killed fork leaves no half run.
 pub fn fork_pipeline(cfg: &TrainConfig, root: &Path, from: &Path, at: &str) -> Result<ForkRecord> {
     if cfg.pipeline.is_none() {
-        return Err(fork_error(
+        return Err(run_dir_error(
             root,
             "the config has no [pipeline] section: only a pipeline run forks".into(),
         ));
@@ -88,7 +75,7 @@ pub fn fork_pipeline(cfg: &TrainConfig, root: &Path, from: &Path, at: &str) -> R
     if root.exists() {
         let empty = root.is_dir() && std::fs::read_dir(root).map_err(io(root))?.next().is_none();
         if !empty {
-            return Err(fork_error(
+            return Err(run_dir_error(
                 root,
                 "already exists: a fork starts a new run folder (choose another --out)".into(),
             ));
@@ -125,7 +112,7 @@ pub fn fork_pipeline(cfg: &TrainConfig, root: &Path, from: &Path, at: &str) -> R
         let next = ready_stages(&tmp)?;
         let at_name = source.stages[copied.len()].name.clone();
         if !next.contains(&at_name) {
-            return Err(fork_error(
+            return Err(run_dir_error(
                 root,
                 format!(
                     "with this config the stages after the copied ones are {}, not `{at_name}`: \

@@ -42,7 +42,7 @@ pub struct PipelineSummary {
     pub eval_markdown: Option<String>,
 }
 
-fn run_dir_error(path: &Path, message: String) -> TrainError {
+pub(super) fn run_dir_error(path: &Path, message: String) -> TrainError {
     TrainError::RunDir {
         path: path.to_path_buf(),
         message,

@@ -443,8 +443,9 @@ fn a_pipeline_stopped_inside_gigsl_resumes_to_the_same_tensors() {
 /// `unidex train --fork`: a run forked from the reference at its first distillation copies the
 /// eight stages before it; with the same config it ends with every tensor equal to the
 /// reference's, with raw distillation labels it keeps the copied stages' tensors and records
-/// which field differs. Forks into a used folder, at a stage the source has not finished, or with
-/// a config whose stages differ are refused, and leave nothing behind.
+/// which field differs; a fork with one more GiGSL cycle copies every stage and runs the cycle.
+/// Forks into a used folder, at a stage that neither the source finished nor follows its stages,
+/// or with a config whose stages differ are refused, and leave nothing behind.
 #[test]
 fn a_forked_pipeline_copies_the_stages_before_its_fork_and_runs_the_rest() {
     let src = reference();
@@ -484,6 +485,28 @@ fn a_forked_pipeline_copies_the_stages_before_its_fork_and_runs_the_rest() {
         }
     }
     assert_eq!(RunDir::new(&dir).load_config().unwrap(), raw);
+
+    // A finished run continued by one more GiGSL cycle: every stage copied, four run.
+    let mut longer = cfg.clone();
+    longer.pipeline.as_mut().unwrap().gigsl_iterations = 3;
+    let more = scratch("fork-more");
+    let rec = fork_pipeline(&longer, &more, src, "gigsl3-specialist-00").unwrap();
+    assert_eq!(rec.stages.len(), 14);
+    assert_eq!(
+        rec.first_difference.as_deref(),
+        Some("pipeline.gigsl_iterations")
+    );
+    let s = run_pipeline(&longer, &more, &opts(true, None), &mut Quiet).unwrap();
+    assert!(s.finished);
+    assert_eq!(
+        s.ran,
+        [
+            "015-gigsl3-specialist-00",
+            "016-gigsl3-specialist-01",
+            "017-gigsl3-distill",
+            "018-eval-sg4"
+        ]
+    );
 
     // Refusals.
     let e = fork_pipeline(&cfg, &same, src, "gigsl1-distill").unwrap_err();

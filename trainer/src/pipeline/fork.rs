@@ -5,7 +5,9 @@
 //!
 //! The copied stages were made by the source's config; the fork records that config's identity,
 //! the first field where the two differ and the stages it copied (`pipeline.json`, `forked_from`),
-//! and refuses a config whose stages up to `STAGE` are not the source's (another stage list). A
+//! and refuses a config whose stages up to `STAGE` are not the source's (another stage list).
+//! `STAGE` may also be a stage the source has not run, such as a further GiGSL cycle of a finished
+//! run: every finished stage is then copied, and `STAGE` must be the one that follows them. A
 //! changed field that the copied stages read (the seed, the tasks, the curriculum) is not caught:
 //! the recorded first difference says which field to check. With the source's own config, a fork
 //! ends bit-identical to the source.
@@ -38,30 +40,35 @@ fn copy_tree(from: &Path, to: &Path) -> Result<()> {
     Ok(())
 }
 
-/// The stage records of `m` before the one named `at` (its folder name `NNN-label` or its label).
-fn records_before<'m>(m: &'m Manifest, from: &Path, at: &str) -> Result<&'m [StageRecord]> {
-    let hit = m
-        .stages
-        .iter()
-        .position(|s| s.name == at || s.name.split_once('-').is_some_and(|(_, label)| label == at));
-    match hit {
-        Some(k) => Ok(&m.stages[..k]),
-        None => Err(run_dir_error(
-            &Manifest::path(from),
-            format!(
-                "has no finished stage `{at}` to fork at; its finished stages are {}",
-                m.stages
-                    .iter()
-                    .map(|s| s.name.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ),
-        )),
+/// True when the stage folder name `name` (`NNN-label`) is `at`, given as the name or the label.
+fn is_stage(name: &str, at: &str) -> bool {
+    name == at || name.split_once('-').is_some_and(|(_, label)| label == at)
+}
+
+/// The stage records of `m` before the one named `at`, or all of them when `at` is not among them
+/// (a stage the source has not run, e.g. a further GiGSL cycle).
+fn records_before<'m>(m: &'m Manifest, at: &str) -> &'m [StageRecord] {
+    match m.stages.iter().position(|s| is_stage(&s.name, at)) {
+        Some(k) => &m.stages[..k],
+        None => &m.stages,
     }
 }
 
+fn names(records: &[StageRecord]) -> String {
+    if records.is_empty() {
+        return "none".into();
+    }
+    records
+        .iter()
+        .map(|s| s.name.as_str())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// Creates the pipeline run of `cfg` at `root` (which must not exist, or be an empty folder) from
-/// the finished stages of the run at `from` before its stage `at`: copies their folders, rewrites
+/// the finished stages of the run at `from` before its stage `at` (all of them when `at` is a stage
+/// the source has not run, which must then be one that follows them under `cfg`, e.g. a GiGSL
+/// cycle more than the source ran): copies their folders, rewrites
 /// their `result.json` for `cfg`, and writes `config.toml` and a manifest holding their records and
 /// a [`ForkRecord`]. Runs no stage: `run_pipeline` with `resume` continues from `at`. Built in a
 /// temporary sibling folder renamed into place, so a killed fork leaves no half run.
@@ -82,7 +89,7 @@ pub fn fork_pipeline(cfg: &TrainConfig, root: &Path, from: &Path, at: &str) -> R
         }
     }
     let (source_cfg, source) = existing(from)?;
-    let copied = records_before(&source, from, at)?;
+    let copied = records_before(&source, at);
     let name = root
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -110,19 +117,20 @@ pub fn fork_pipeline(cfg: &TrainConfig, root: &Path, from: &Path, at: &str) -> R
         m.save(&tmp)?;
         // The stage after the copied ones must be `at` under this config too.
         let next = ready_stages(&tmp)?;
-        let at_name = source.stages[copied.len()].name.clone();
-        if !next.contains(&at_name) {
+        if !next.iter().any(|n| is_stage(n, at)) {
+            let next = if next.is_empty() {
+                "none".to_string()
+            } else {
+                next.join(", ")
+            };
             return Err(run_dir_error(
                 root,
                 format!(
-                    "with this config the stages after the copied ones are {}, not `{at_name}`: \
-                     its stages differ from {}'s (first difference: `{}`)",
-                    if next.is_empty() {
-                        "none".to_string()
-                    } else {
-                        next.join(", ")
-                    },
+                    "`{at}` is neither a finished stage of {} ({}) nor, under this config, a stage \
+                     that follows the copied ones (those are: {next}; first difference of the \
+                     configs: `{}`)",
                     from.display(),
+                    names(&source.stages),
                     record.first_difference.as_deref().unwrap_or("none")
                 ),
             ));

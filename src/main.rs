@@ -166,8 +166,9 @@ enum Command {
         #[arg(long)]
         slurm_bin: Option<PathBuf>,
         /// Start a new pipeline run (--out) from the finished stages of the pipeline run folder
-        /// FORK before --fork-at, copied, and run that stage and the rest with --config, e.g. a
-        /// GiGSL variant from one `SG_1` and its specialists (docs/training.md, "Forking a run").
+        /// FORK before --fork-at (all of them when FORK has not run that stage, e.g. a further
+        /// GiGSL cycle), copied, and run that stage and the rest with --config, e.g. a GiGSL
+        /// variant from one `SG_1` and its specialists (docs/training.md, "Forking a run").
         #[arg(long, requires_all = ["fork_at", "config"], conflicts_with = "resume")]
         fork: Option<PathBuf>,
         /// With --fork: the first stage the new run computes itself (a label such as

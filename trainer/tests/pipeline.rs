@@ -496,8 +496,9 @@ fn a_forked_pipeline_copies_the_stages_before_its_fork_and_runs_the_rest() {
         rec.first_difference.as_deref(),
         Some("pipeline.gigsl_iterations")
     );
-    let s = run_pipeline(&longer, &more, &opts(true, None), &mut Quiet).unwrap();
+    let mut s = run_pipeline(&longer, &more, &opts(true, None), &mut Quiet).unwrap();
     assert!(s.finished);
+    s.ran.sort(); // the two specialists finish in either order
     assert_eq!(
         s.ran,
         [

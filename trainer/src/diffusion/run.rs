@@ -44,6 +44,7 @@ use crate::nn::{load_checkpoint, save_checkpoint, Adam, Init, Mlp, Parameters, T
 use crate::runner::{EnvRunner, MeanAction};
 use crate::runtime_policy::{CheckpointPolicy, WithGeometry};
 use crate::tasks::EVAL_SPLITS;
+use crate::train::run_dir::io;
 use crate::train::run_dir::write_atomic;
 use crate::train::{eval_markdown, load_hand, with_threads, Progress, RunDir, SplitResult};
 use crate::vision::run::split_row;
@@ -369,13 +370,6 @@ pub fn cosine_lr(step: usize, total: usize, warmup: usize, lr: f32) -> f32 {
     let span = total.saturating_sub(warmup).max(1) as f64;
     let u = ((step - warmup) as f64 / span).min(1.0);
     (lr as f64 * 0.5 * (1.0 + (std::f64::consts::PI * u).cos())) as f32
-}
-
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
-    move |source| TrainError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
 }
 
 /// Rolls the teacher's mean action out from jittered starts of every training task and keeps up to

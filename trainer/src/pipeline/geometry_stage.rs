@@ -20,6 +20,7 @@ use super::stage_env::{stages_dir, Ran, StageEnv};
 use super::StageResult;
 use crate::geometry::{AeConfig, AeFit, PointCloudAe};
 use crate::nn::{load_checkpoint, save_checkpoint, Adam};
+use crate::train::run_dir::io;
 use crate::train::run_dir::{write_atomic, RngState};
 use crate::train::{sample_clouds, task_features, Progress, RunDir};
 use crate::{Result, TrainError};
@@ -36,13 +37,6 @@ pub fn encoder_path(root: &Path) -> PathBuf {
 
 fn features_path(dir: &Path) -> PathBuf {
     dir.join("z.safetensors")
-}
-
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
-    move |source| TrainError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
 }
 
 /// The non-tensor part of an autoencoder checkpoint.

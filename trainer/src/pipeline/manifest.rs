@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use super::ClusterChoice;
+use crate::train::run_dir::io;
 use crate::train::run_dir::write_atomic;
 use crate::train::{SplitResult, TrainConfig};
 use crate::{Result, TrainError};
@@ -191,13 +192,6 @@ struct StageFile {
     version: u32,
     config_sha256: String,
     record: StageRecord,
-}
-
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
-    move |source| TrainError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
 }
 
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path, what: &str) -> Result<Option<T>> {

@@ -9,6 +9,7 @@ use std::process::Command;
 
 use serde::{Deserialize, Serialize};
 
+use crate::train::run_dir::io;
 use crate::{Result, TrainError};
 
 /// The lock file's name inside a stage folder.
@@ -93,13 +94,6 @@ fn lock_error(path: &Path, message: String) -> TrainError {
     TrainError::RunDir {
         path: path.to_path_buf(),
         message,
-    }
-}
-
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
-    move |source| TrainError::Io {
-        path: path.to_path_buf(),
-        source,
     }
 }
 

@@ -5,6 +5,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use unidex_trainer::nn::{
     Adam, AttentionPool, Init, Layer, Mlp, MultiHeadAttention, Par, Parameters, PointNet, Tensor,
+    TransformerBlock,
 };
 
 /// FNV-1a over the bits of every parameter value, in visiting order.
@@ -93,6 +94,30 @@ fn set_steps(par: Par) -> u64 {
     hash(&net)
 }
 
+/// Two AdamW steps of a causal pre-norm transformer block (the denoiser's), with enough rows that
+/// its LayerNorms, ELU and optimiser split their loops across threads (`nn::chunks`).
+fn transformer_steps(par: Par) -> u64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(16);
+    let (batch, tokens, dim) = (64, 7, 64);
+    let mut block = TransformerBlock::new(dim, 4, 256, tokens, &mut rng)
+        .unwrap()
+        .with_mask(|i, j| j <= i)
+        .unwrap();
+    let mut adam = Adam::new(1e-3);
+    adam.weight_decay = 1e-2;
+    for _ in 0..2 {
+        let x = random(batch * tokens, dim, &mut rng);
+        let y = block.forward(&x, par).clone();
+        let dy = Tensor::from_fn(y.rows(), y.cols(), |r, c| {
+            y.get(r, c) * 0.1 + (r % 3 == c % 5) as u8 as f32
+        });
+        block.zero_grad();
+        block.backward(&dy, par);
+        adam.step(&mut block);
+    }
+    hash(&block)
+}
+
 fn two_threads<T: Send>(f: impl FnOnce() -> T + Send) -> T {
     rayon::ThreadPoolBuilder::new()
         .num_threads(2)
@@ -114,6 +139,18 @@ fn set_encoder_training_is_bit_identical_across_runs_and_thread_counts() {
     let seq = set_steps(Par::Seq);
     assert_eq!(seq, set_steps(Par::Seq), "two sequential runs differ");
     let par = two_threads(|| set_steps(Par::rayon(2)));
+    assert_eq!(seq, par, "1 thread and 2 threads give different weights");
+}
+
+#[test]
+fn transformer_training_is_bit_identical_across_runs_and_thread_counts() {
+    let seq = transformer_steps(Par::Seq);
+    assert_eq!(
+        seq,
+        transformer_steps(Par::Seq),
+        "two sequential runs differ"
+    );
+    let par = two_threads(|| transformer_steps(Par::rayon(2)));
     assert_eq!(seq, par, "1 thread and 2 threads give different weights");
 }
 

@@ -1,6 +1,8 @@
 //! The Adam optimiser with global-norm gradient clipping.
 
+use super::chunks::{pool_par, splits, CHUNK};
 use super::{Parameters, Tensor};
+use rayon::prelude::*;
 
 /// Adam (Kingma & Ba 2015, Algorithm 1) in the form PyTorch's `torch.optim.Adam` computes it, preceded by
 /// `clip_grad_norm_`-style clipping of the global gradient norm.
@@ -98,9 +100,17 @@ impl Adam {
         let bias2 = 1.0 - self.beta2.powi(t);
         let step_size = (self.lr as f64 / bias1) as f32;
         let bias2_sqrt = bias2.sqrt() as f32;
-        let (b1, b2, eps) = (self.beta1 as f32, self.beta2 as f32, self.eps);
-        let (c1, c2) = ((1.0 - self.beta1) as f32, (1.0 - self.beta2) as f32);
-        let decay = 1.0 - self.lr * self.weight_decay;
+        let k = Moments {
+            b1: self.beta1 as f32,
+            b2: self.beta2 as f32,
+            c1: (1.0 - self.beta1) as f32,
+            c2: (1.0 - self.beta2) as f32,
+            eps: self.eps,
+            step_size,
+            bias2_sqrt,
+            decay: 1.0 - self.lr * self.weight_decay,
+        };
+        let par = pool_par();
         let mut index = 0;
         let state = &mut self.state;
         params.visit_params_mut("", &mut |name, p| {
@@ -114,15 +124,15 @@ impl Adam {
             index += 1;
             let (m, v) = (m.as_mut_slice(), v.as_mut_slice());
             let (theta, grad) = (p.value.as_mut_slice(), p.grad.as_slice());
-            for i in 0..theta.len() {
-                if decay != 1.0 {
-                    theta[i] *= decay;
-                }
-                let g = grad[i];
-                m[i] = b1 * m[i] + c1 * g;
-                v[i] = b2 * v[i] + c2 * g * g;
-                let denom = v[i].sqrt() / bias2_sqrt + eps;
-                theta[i] -= step_size * m[i] / denom;
+            if splits(par, theta.len()) {
+                theta
+                    .par_chunks_mut(CHUNK)
+                    .zip(grad.par_chunks(CHUNK))
+                    .zip(m.par_chunks_mut(CHUNK))
+                    .zip(v.par_chunks_mut(CHUNK))
+                    .for_each(|(((t, g), m), v)| k.update(t, g, m, v));
+            } else {
+                k.update(theta, grad, m, v);
             }
         });
         assert_eq!(
@@ -131,6 +141,33 @@ impl Adam {
             "Adam: the network has fewer parameters than at the first step"
         );
         norm
+    }
+}
+
+/// The `f32` coefficients of one Adam step, shared by every parameter.
+struct Moments {
+    b1: f32,
+    b2: f32,
+    c1: f32,
+    c2: f32,
+    eps: f32,
+    step_size: f32,
+    bias2_sqrt: f32,
+    decay: f32,
+}
+
+impl Moments {
+    /// The update of [`Adam`]'s doc on matching runs of values, gradients and moments. Element by
+    /// element (so any split of the slices gives the same bits); the decay multiplies by exactly 1
+    /// without weight decay.
+    fn update(&self, theta: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
+        for (((theta, &g), m), v) in theta.iter_mut().zip(grad).zip(m).zip(v) {
+            *theta *= self.decay;
+            *m = self.b1 * *m + self.c1 * g;
+            *v = self.b2 * *v + self.c2 * g * g;
+            let denom = v.sqrt() / self.bias2_sqrt + self.eps;
+            *theta -= self.step_size * *m / denom;
+        }
     }
 }
 

@@ -1,8 +1,13 @@
 //! Layer normalisation over the feature dimension.
 
+use super::chunks::splits;
 use super::param::join;
 use super::{Layer, Param, Parameters, Tensor};
 use faer::Par;
+use rayon::prelude::*;
+
+/// Rows per rayon task when a LayerNorm's rows are split across the pool.
+const ROWS_PER_TASK: usize = 64;
 
 /// `y = γ ⊙ (x − μ) / √(σ² + ε) + β` per row of `x: [batch, dim]`, where `μ` and `σ²` are the row's mean
 /// and (biased) variance (Ba et al. 2016). `γ, β: [1, dim]` start at one and zero.
@@ -51,7 +56,7 @@ impl Parameters for LayerNorm {
 }
 
 impl Layer for LayerNorm {
-    fn forward(&mut self, x: &Tensor, _: Par) -> &Tensor {
+    fn forward(&mut self, x: &Tensor, par: Par) -> &Tensor {
         let dim = self.gamma.value.cols();
         assert_eq!(
             x.cols(),
@@ -63,26 +68,45 @@ impl Layer for LayerNorm {
         self.xhat.resize(x.rows(), dim);
         self.out.resize(x.rows(), dim);
         self.rstd.resize(x.rows(), 0.0);
-        let (gamma, beta) = (self.gamma.value.as_slice(), self.beta.value.as_slice());
-        for r in 0..x.rows() {
-            let row = x.row(r);
+        let (gamma, beta, eps) = (
+            self.gamma.value.as_slice(),
+            self.beta.value.as_slice(),
+            self.eps,
+        );
+        let row = |(((row, xhat), out), rstd): (((&[f32], &mut [f32]), &mut [f32]), &mut f32)| {
             let mean = row.iter().sum::<f32>() / n;
             let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
-            let rstd = 1.0 / (var + self.eps).sqrt();
-            self.rstd[r] = rstd;
-            let xhat = self.xhat.row_mut(r);
+            *rstd = 1.0 / (var + eps).sqrt();
             for (h, v) in xhat.iter_mut().zip(row) {
-                *h = (v - mean) * rstd;
+                *h = (v - mean) * *rstd;
             }
-            let xhat = self.xhat.row(r);
-            for (i, y) in self.out.row_mut(r).iter_mut().enumerate() {
-                *y = gamma[i] * xhat[i] + beta[i];
+            for (((y, h), g), b) in out.iter_mut().zip(&*xhat).zip(gamma).zip(beta) {
+                *y = g * h + b;
             }
+        };
+        let (xs, xhat, out) = (
+            x.as_slice(),
+            self.xhat.as_mut_slice(),
+            self.out.as_mut_slice(),
+        );
+        if splits(par, xs.len()) {
+            xs.par_chunks(dim)
+                .zip(xhat.par_chunks_mut(dim))
+                .zip(out.par_chunks_mut(dim))
+                .zip(self.rstd.par_iter_mut())
+                .with_min_len(ROWS_PER_TASK)
+                .for_each(row);
+        } else {
+            xs.chunks(dim)
+                .zip(xhat.chunks_mut(dim))
+                .zip(out.chunks_mut(dim))
+                .zip(self.rstd.iter_mut())
+                .for_each(row);
         }
         &self.out
     }
 
-    fn backward(&mut self, dy: &Tensor, _: Par) -> &Tensor {
+    fn backward(&mut self, dy: &Tensor, par: Par) -> &Tensor {
         assert_eq!(
             dy.shape(),
             self.xhat.shape(),
@@ -92,16 +116,23 @@ impl Layer for LayerNorm {
         let n = dim as f32;
         self.dx.resize(dy.rows(), dim);
         let gamma = self.gamma.value.as_slice();
-        for r in 0..dy.rows() {
-            let (g_row, xhat) = (dy.row(r), self.xhat.row(r));
-            let dgamma = self.gamma.grad.as_mut_slice();
-            for i in 0..dim {
-                dgamma[i] += g_row[i] * xhat[i];
+        let (dgamma, dbeta) = (
+            self.gamma.grad.as_mut_slice(),
+            self.beta.grad.as_mut_slice(),
+        );
+        for (g_row, xhat) in dy
+            .as_slice()
+            .chunks(dim)
+            .zip(self.xhat.as_slice().chunks(dim))
+        {
+            for ((dg, g), h) in dgamma.iter_mut().zip(g_row).zip(xhat) {
+                *dg += g * h;
             }
-            let dbeta = self.beta.grad.as_mut_slice();
-            for i in 0..dim {
-                dbeta[i] += g_row[i];
+            for (db, g) in dbeta.iter_mut().zip(g_row) {
+                *db += g;
             }
+        }
+        let row = |(((g_row, xhat), dx), &rstd): (((&[f32], &[f32]), &mut [f32]), &f32)| {
             let mut mean_g = 0.0f32;
             let mut mean_gx = 0.0f32;
             for i in 0..dim {
@@ -111,11 +142,24 @@ impl Layer for LayerNorm {
             }
             mean_g /= n;
             mean_gx /= n;
-            let rstd = self.rstd[r];
-            let dx = self.dx.row_mut(r);
             for i in 0..dim {
                 dx[i] = rstd * (g_row[i] * gamma[i] - mean_g - xhat[i] * mean_gx);
             }
+        };
+        let (dys, xhat, dx) = (dy.as_slice(), self.xhat.as_slice(), self.dx.as_mut_slice());
+        if splits(par, dys.len()) {
+            dys.par_chunks(dim)
+                .zip(xhat.par_chunks(dim))
+                .zip(dx.par_chunks_mut(dim))
+                .zip(self.rstd.par_iter())
+                .with_min_len(ROWS_PER_TASK)
+                .for_each(row);
+        } else {
+            dys.chunks(dim)
+                .zip(xhat.chunks(dim))
+                .zip(dx.chunks_mut(dim))
+                .zip(self.rstd.iter())
+                .for_each(row);
         }
         &self.dx
     }

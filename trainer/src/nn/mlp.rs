@@ -1,5 +1,6 @@
 //! A stack of Linear layers with ELU between them.
 
+use super::chunks::for_each_chunk;
 use super::elu::{elu_backward_in_place, elu_in_place};
 use super::param::join;
 use super::{Init, Layer, Linear, Param, Parameters, Tensor};
@@ -162,7 +163,8 @@ impl Layer for Mlp {
             let (done, rest) = self.acts.split_at_mut(i + 1);
             self.layers[i].apply(&done[i], &mut rest[0], par);
             if i + 1 < n || self.activate_output {
-                elu_in_place(rest[0].as_mut_slice(), self.alpha);
+                let alpha = self.alpha;
+                for_each_chunk(rest[0].as_mut_slice(), par, |c| elu_in_place(c, alpha));
             }
         }
         &self.acts[n]

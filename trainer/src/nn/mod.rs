@@ -12,6 +12,7 @@ mod adam;
 mod attention;
 mod attention_pool;
 mod checkpoint;
+mod chunks;
 mod elu;
 mod exp;
 #[cfg(test)]

@@ -9,6 +9,12 @@ use rayon::prelude::*;
 /// Rows per rayon task when a LayerNorm's rows are split across the pool.
 const ROWS_PER_TASK: usize = 64;
 
+/// One row of the forward pass as the zipped iterators give it: input, `x̂`, output, `r`.
+type ForwardRow<'a> = (((&'a [f32], &'a mut [f32]), &'a mut [f32]), &'a mut f32);
+
+/// One row of the backward pass: `dy`, `x̂`, `dx`, `r`.
+type BackwardRow<'a> = (((&'a [f32], &'a [f32]), &'a mut [f32]), &'a f32);
+
 /// `y = γ ⊙ (x − μ) / √(σ² + ε) + β` per row of `x: [batch, dim]`, where `μ` and `σ²` are the row's mean
 /// and (biased) variance (Ba et al. 2016). `γ, β: [1, dim]` start at one and zero.
 ///
@@ -73,7 +79,7 @@ impl Layer for LayerNorm {
             self.beta.value.as_slice(),
             self.eps,
         );
-        let row = |(((row, xhat), out), rstd): (((&[f32], &mut [f32]), &mut [f32]), &mut f32)| {
+        let row = |(((row, xhat), out), rstd): ForwardRow<'_>| {
             let mean = row.iter().sum::<f32>() / n;
             let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
             *rstd = 1.0 / (var + eps).sqrt();
@@ -132,7 +138,7 @@ impl Layer for LayerNorm {
                 *db += g;
             }
         }
-        let row = |(((g_row, xhat), dx), &rstd): (((&[f32], &[f32]), &mut [f32]), &f32)| {
+        let row = |(((g_row, xhat), dx), &rstd): BackwardRow<'_>| {
             let mut mean_g = 0.0f32;
             let mut mean_gx = 0.0f32;
             for i in 0..dim {

@@ -1,6 +1,7 @@
 //! The Adam optimiser with global-norm gradient clipping.
 
 use super::chunks::{pool_par, splits, CHUNK};
+use super::wide::widened;
 use super::{Parameters, Tensor};
 use rayon::prelude::*;
 
@@ -130,9 +131,9 @@ impl Adam {
                     .zip(grad.par_chunks(CHUNK))
                     .zip(m.par_chunks_mut(CHUNK))
                     .zip(v.par_chunks_mut(CHUNK))
-                    .for_each(|(((t, g), m), v)| k.update(t, g, m, v));
+                    .for_each(|(((t, g), m), v)| adam_update(&k, t, g, m, v));
             } else {
-                k.update(theta, grad, m, v);
+                adam_update(&k, theta, grad, m, v);
             }
         });
         assert_eq!(
@@ -156,17 +157,17 @@ struct Moments {
     decay: f32,
 }
 
-impl Moments {
-    /// The update of [`Adam`]'s doc on matching runs of values, gradients and moments. Element by
-    /// element (so any split of the slices gives the same bits); the decay multiplies by exactly 1
-    /// without weight decay.
-    fn update(&self, theta: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
+widened! {
+    /// The update of [`Adam`]'s doc on matching runs of values, gradients and moments with the
+    /// coefficients `k`. Element by element (so any split of the slices, and any vector width,
+    /// gives the same bits); the decay multiplies by exactly 1 without weight decay.
+    fn adam_update / adam_update_base(k: &Moments, theta: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
         for (((theta, &g), m), v) in theta.iter_mut().zip(grad).zip(m).zip(v) {
-            *theta *= self.decay;
-            *m = self.b1 * *m + self.c1 * g;
-            *v = self.b2 * *v + self.c2 * g * g;
-            let denom = v.sqrt() / self.bias2_sqrt + self.eps;
-            *theta -= self.step_size * *m / denom;
+            *theta *= k.decay;
+            *m = k.b1 * *m + k.c1 * g;
+            *v = k.b2 * *v + k.c2 * g * g;
+            let denom = v.sqrt() / k.bias2_sqrt + k.eps;
+            *theta -= k.step_size * *m / denom;
         }
     }
 }
@@ -229,6 +230,45 @@ mod tests {
             rel(v.get(0, 0), 4.9975e-4) && rel(v.get(0, 1), 9.999e-5),
             "v = {v:?}"
         );
+    }
+
+    /// The update at the CPU's vector width keeps the baseline build's bits, on odd lengths and
+    /// with weight decay, over values that exercise rounding (tiny, huge, negative, zero).
+    #[test]
+    fn widened_update_has_the_baseline_bits() {
+        let k = Moments {
+            b1: 0.9,
+            b2: 0.999,
+            c1: 0.1,
+            c2: 0.001,
+            eps: 1e-8,
+            step_size: 3e-4,
+            bias2_sqrt: 0.0447,
+            decay: 0.9999,
+        };
+        let n = 1_037;
+        let f = |i: usize, s: f32| (i as f32 * s).sin() * 10f32.powi((i % 9) as i32 - 4);
+        let (theta, grad, m, v): (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) = (
+            (0..n).map(|i| f(i, 0.37)).collect(),
+            (0..n)
+                .map(|i| if i % 17 == 0 { 0.0 } else { f(i, 1.3) })
+                .collect(),
+            (0..n).map(|i| f(i, 0.11)).collect(),
+            (0..n).map(|i| f(i, 0.53).abs()).collect(),
+        );
+        let (mut t1, mut m1, mut v1) = (theta.clone(), m.clone(), v.clone());
+        let (mut t2, mut m2, mut v2) = (theta, m, v);
+        adam_update(&k, &mut t1, &grad, &mut m1, &mut v1);
+        adam_update_base(&k, &mut t2, &grad, &mut m2, &mut v2);
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&t1),
+            bits(&t2),
+            "values ({:?})",
+            crate::nn::wide::level()
+        );
+        assert_eq!(bits(&m1), bits(&m2));
+        assert_eq!(bits(&v1), bits(&v2));
     }
 
     /// AdamW: with a zero gradient the Adam step is 0 and only the decay acts, `θ·(1 − lr·λ)`.

@@ -1,6 +1,7 @@
 //! The ELU activation.
 
 use super::exp::fast_expm1;
+use super::wide::widened;
 use super::{Layer, Param, Parameters, Tensor};
 use faer::Par;
 
@@ -33,20 +34,24 @@ impl Default for Elu {
     }
 }
 
-/// Replaces every `x` in `v` by `ELU(x)`.
-pub(crate) fn elu_in_place(v: &mut [f32], alpha: f32) {
-    for x in v.iter_mut() {
-        let neg = alpha * fast_expm1(x.min(0.0));
-        *x = if *x > 0.0 { *x } else { neg };
+widened! {
+    /// Replaces every `x` in `v` by `ELU(x)` (at the CPU's vector width, the same bits).
+    pub(crate) fn elu_in_place / elu_in_place_base(v: &mut [f32], alpha: f32) {
+        for x in v.iter_mut() {
+            let neg = alpha * fast_expm1(x.min(0.0));
+            *x = if *x > 0.0 { *x } else { neg };
+        }
     }
 }
 
-/// Multiplies every gradient in `g` by `ELU'` evaluated from the ELU outputs `y`.
-pub(crate) fn elu_backward_in_place(g: &mut [f32], y: &[f32], alpha: f32) {
-    assert_eq!(g.len(), y.len());
-    for (g, &y) in g.iter_mut().zip(y) {
-        let d = if y > 0.0 { 1.0 } else { y + alpha };
-        *g *= d;
+widened! {
+    /// Multiplies every gradient in `g` by `ELU'` evaluated from the ELU outputs `y`.
+    pub(crate) fn elu_backward_in_place / elu_backward_in_place_base(g: &mut [f32], y: &[f32], alpha: f32) {
+        assert_eq!(g.len(), y.len());
+        for (g, &y) in g.iter_mut().zip(y) {
+            let d = if y > 0.0 { 1.0 } else { y + alpha };
+            *g *= d;
+        }
     }
 }
 
@@ -77,6 +82,24 @@ impl Layer for Elu {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// ELU and its backward at the CPU's vector width keep the baseline build's bits over the
+    /// whole range of `exp`'s clamp, zero, NaN and an odd length.
+    #[test]
+    fn widened_elu_has_the_baseline_bits() {
+        let mut x: Vec<f32> = (0..20_011).map(|i| -95.0 + i as f32 * 0.0095).collect();
+        x.extend([0.0, -0.0, f32::NAN, 1e-30, -1e-30, f32::MIN_POSITIVE]);
+        let (mut wide, mut base) = (x.clone(), x.clone());
+        elu_in_place(&mut wide, 1.0);
+        elu_in_place_base(&mut base, 1.0);
+        let bits = |v: &[f32]| v.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&wide), bits(&base), "{:?}", crate::nn::wide::level());
+        let g: Vec<f32> = x.iter().map(|v| v * 0.3 - 1.0).collect();
+        let (mut gw, mut gb) = (g.clone(), g);
+        elu_backward_in_place(&mut gw, &wide, 1.0);
+        elu_backward_in_place_base(&mut gb, &base, 1.0);
+        assert_eq!(bits(&gw), bits(&gb));
+    }
     use crate::nn::gradcheck::check_layer;
 
     #[test]

@@ -27,6 +27,7 @@ mod pointnet;
 mod softmax;
 mod tensor;
 mod transformer;
+mod wide;
 
 pub use adam::Adam;
 pub use attention::MultiHeadAttention;

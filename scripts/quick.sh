@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The quick end-to-end run (issue 17; docs/results.md, "The quick end-to-end run"): the whole
-# pipeline of assets/configs/quick.toml (geometry -> GeoClustering -> GeoCurriculum with PPO -> one
-# GiGSL cycle -> evaluation), then the chosen generalist exported to the runtime's int8 blob and
+# pipeline of assets/configs/quick.toml (geometry -> GeoClustering -> GeoCurriculum with PPO -> two
+# GiGSL cycles -> evaluation), then the chosen generalist exported to the runtime's int8 blob and
 # rolled out through the 1 kHz runtime on every split, then the report. A killed run resumes when
 # the script is run again with the same folder.
 #   scripts/quick.sh [RUN_DIR]     (default runs/quick)

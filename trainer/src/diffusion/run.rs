@@ -44,8 +44,7 @@ use crate::nn::{load_checkpoint, save_checkpoint, Adam, Init, Mlp, Parameters, T
 use crate::runner::{EnvRunner, MeanAction};
 use crate::runtime_policy::{CheckpointPolicy, WithGeometry};
 use crate::tasks::EVAL_SPLITS;
-use crate::train::run_dir::io;
-use crate::train::run_dir::write_atomic;
+use crate::train::run_dir::{io, write_atomic};
 use crate::train::{eval_markdown, load_hand, with_threads, Progress, RunDir, SplitResult};
 use crate::vision::run::split_row;
 use crate::{Result, TrainError};

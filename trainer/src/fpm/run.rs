@@ -33,7 +33,7 @@ use super::curriculum::{CurriculumState, CurriculumStep, GoalCurriculum, Toleran
 use super::expert::{fpm_iteration, metrics_path, FpmEval, FpmRunner, FpmRunnerState, FpmTask};
 use crate::nn::{load_checkpoint, save_checkpoint, Adam};
 use crate::ppo::{ActorCritic, PpoConfig, RolloutBuffer, RunningNorm};
-use crate::train::run_dir::{commit_folder, numbered_folders, write_atomic, RngState};
+use crate::train::run_dir::{commit_folder, io, numbered_folders, write_atomic, RngState};
 use crate::train::with_threads;
 use crate::{Result, TrainError};
 
@@ -406,13 +406,6 @@ struct FpmState {
     curricula: CurriculumState,
 }
 
-fn io(path: &Path, e: std::io::Error) -> TrainError {
-    TrainError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    }
-}
-
 /// Replaces `ac`'s networks and normalisers by the final policy of the finished expert run `from`
 /// (`init_from`); a run whose networks have other widths is refused naming `init_from`.
 fn start_from(ac: &mut ActorCritic, cfg: &FpmConfig, from: &Path, source: &str) -> Result<()> {
@@ -497,13 +490,13 @@ pub fn run_fpm(
     let tasks = cfg
         .goal_curriculum
         .ordered(load_tasks(cfg, source)?, &hand, &cfg.env, source)?;
-    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    std::fs::create_dir_all(out).map_err(io(out))?;
     let text = toml::to_string(cfg).map_err(|e| bad(source, "(toml)", e.to_string()))?;
     let cfg_path = out.join("config.toml");
     let ckpts = out.join("checkpoints");
     let latest = numbered_folders(&ckpts, "iter-")?.last().copied();
     if let Some(newest) = latest.filter(|_| resume) {
-        let was = std::fs::read_to_string(&cfg_path).map_err(|e| io(&cfg_path, e))?;
+        let was = std::fs::read_to_string(&cfg_path).map_err(io(&cfg_path))?;
         if was != text {
             extend_iterations(&was, cfg, source, &cfg_path, newest)?;
             write_atomic(&cfg_path, text.as_bytes())?;
@@ -540,7 +533,7 @@ pub fn run_fpm(
             let dir = ckpts.join(format!("iter-{it:06}"));
             load_checkpoint(&dir.join("model.safetensors"), &mut ac, Some(&mut adam))?;
             let sp = dir.join("state.json");
-            let bytes = std::fs::read(&sp).map_err(|e| io(&sp, e))?;
+            let bytes = std::fs::read(&sp).map_err(io(&sp))?;
             let st: FpmState = serde_json::from_slice(&bytes).map_err(|e| TrainError::RunDir {
                 path: sp.clone(),
                 message: format!("not an FPM expert state: {e}"),
@@ -575,7 +568,7 @@ pub fn run_fpm(
         }
         None => {
             if ckpts.exists() {
-                std::fs::remove_dir_all(&ckpts).map_err(|e| io(&ckpts, e))?;
+                std::fs::remove_dir_all(&ckpts).map_err(io(&ckpts))?;
             }
             if let Some(from) = &cfg.init_from {
                 start_from(&mut ac, cfg, from, source)?;
@@ -591,7 +584,7 @@ pub fn run_fpm(
     let mut file = std::fs::OpenOptions::new()
         .append(true)
         .open(&metrics)
-        .map_err(|e| io(&metrics, e))?;
+        .map_err(io(&metrics))?;
     let t0 = Instant::now();
     println!(
         "FPM expert: {} goals on {} envs, {} iterations ({} env steps)",
@@ -663,8 +656,8 @@ pub fn run_fpm(
                 ),
                 None => {}
             }
-            writeln!(file, "{line}").map_err(|e| io(&metrics, e))?;
-            file.flush().map_err(|e| io(&metrics, e))?;
+            writeln!(file, "{line}").map_err(io(&metrics))?;
+            file.flush().map_err(io(&metrics))?;
             lines.push(line);
             if (cfg.checkpoint_every > 0 && it % cfg.checkpoint_every == 0) || it == cfg.iterations
             {

@@ -17,6 +17,16 @@ pub(crate) fn splits(par: Par, len: usize) -> bool {
     !matches!(par, Par::Seq) && len > CHUNK
 }
 
+/// Rows per rayon task of a row-wise loop over `len` values: 64 rows when [`splits`] says yes,
+/// else every row in one task (which rayon runs on the calling thread, in order).
+pub(crate) fn rows_per_task(par: Par, len: usize) -> usize {
+    if splits(par, len) {
+        64
+    } else {
+        usize::MAX
+    }
+}
+
 /// `f(chunk)` over `v` in chunks of [`CHUNK`] values, in parallel unless [`splits`] says no.
 pub(crate) fn for_each_chunk(v: &mut [f32], par: Par, f: impl Fn(&mut [f32]) + Sync) {
     if splits(par, v.len()) {

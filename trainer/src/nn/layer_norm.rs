@@ -1,19 +1,10 @@
 //! Layer normalisation over the feature dimension.
 
-use super::chunks::splits;
+use super::chunks::rows_per_task;
 use super::param::join;
 use super::{Layer, Param, Parameters, Tensor};
 use faer::Par;
 use rayon::prelude::*;
-
-/// Rows per rayon task when a LayerNorm's rows are split across the pool.
-const ROWS_PER_TASK: usize = 64;
-
-/// One row of the forward pass as the zipped iterators give it: input, `x̂`, output, `r`.
-type ForwardRow<'a> = (((&'a [f32], &'a mut [f32]), &'a mut [f32]), &'a mut f32);
-
-/// One row of the backward pass: `dy`, `x̂`, `dx`, `r`.
-type BackwardRow<'a> = (((&'a [f32], &'a [f32]), &'a mut [f32]), &'a f32);
 
 /// `y = γ ⊙ (x − μ) / √(σ² + ε) + β` per row of `x: [batch, dim]`, where `μ` and `σ²` are the row's mean
 /// and (biased) variance (Ba et al. 2016). `γ, β: [1, dim]` start at one and zero.
@@ -79,36 +70,23 @@ impl Layer for LayerNorm {
             self.beta.value.as_slice(),
             self.eps,
         );
-        let row = |(((row, xhat), out), rstd): ForwardRow<'_>| {
-            let mean = row.iter().sum::<f32>() / n;
-            let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
-            *rstd = 1.0 / (var + eps).sqrt();
-            for (h, v) in xhat.iter_mut().zip(row) {
-                *h = (v - mean) * *rstd;
-            }
-            for (((y, h), g), b) in out.iter_mut().zip(&*xhat).zip(gamma).zip(beta) {
-                *y = g * h + b;
-            }
-        };
-        let (xs, xhat, out) = (
-            x.as_slice(),
-            self.xhat.as_mut_slice(),
-            self.out.as_mut_slice(),
-        );
-        if splits(par, xs.len()) {
-            xs.par_chunks(dim)
-                .zip(xhat.par_chunks_mut(dim))
-                .zip(out.par_chunks_mut(dim))
-                .zip(self.rstd.par_iter_mut())
-                .with_min_len(ROWS_PER_TASK)
-                .for_each(row);
-        } else {
-            xs.chunks(dim)
-                .zip(xhat.chunks_mut(dim))
-                .zip(out.chunks_mut(dim))
-                .zip(self.rstd.iter_mut())
-                .for_each(row);
-        }
+        let x = x.as_slice();
+        x.par_chunks(dim)
+            .zip(self.xhat.as_mut_slice().par_chunks_mut(dim))
+            .zip(self.out.as_mut_slice().par_chunks_mut(dim))
+            .zip(self.rstd.par_iter_mut())
+            .with_min_len(rows_per_task(par, x.len()))
+            .for_each(|(((row, xhat), out), rstd)| {
+                let mean = row.iter().sum::<f32>() / n;
+                let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+                *rstd = 1.0 / (var + eps).sqrt();
+                for (h, v) in xhat.iter_mut().zip(row) {
+                    *h = (v - mean) * *rstd;
+                }
+                for (((y, h), g), b) in out.iter_mut().zip(&*xhat).zip(gamma).zip(beta) {
+                    *y = g * h + b;
+                }
+            });
         &self.out
     }
 
@@ -138,35 +116,26 @@ impl Layer for LayerNorm {
                 *db += g;
             }
         }
-        let row = |(((g_row, xhat), dx), &rstd): BackwardRow<'_>| {
-            let mut mean_g = 0.0f32;
-            let mut mean_gx = 0.0f32;
-            for i in 0..dim {
-                let g = g_row[i] * gamma[i];
-                mean_g += g;
-                mean_gx += g * xhat[i];
-            }
-            mean_g /= n;
-            mean_gx /= n;
-            for i in 0..dim {
-                dx[i] = rstd * (g_row[i] * gamma[i] - mean_g - xhat[i] * mean_gx);
-            }
-        };
-        let (dys, xhat, dx) = (dy.as_slice(), self.xhat.as_slice(), self.dx.as_mut_slice());
-        if splits(par, dys.len()) {
-            dys.par_chunks(dim)
-                .zip(xhat.par_chunks(dim))
-                .zip(dx.par_chunks_mut(dim))
-                .zip(self.rstd.par_iter())
-                .with_min_len(ROWS_PER_TASK)
-                .for_each(row);
-        } else {
-            dys.chunks(dim)
-                .zip(xhat.chunks(dim))
-                .zip(dx.chunks_mut(dim))
-                .zip(self.rstd.iter())
-                .for_each(row);
-        }
+        let dy = dy.as_slice();
+        dy.par_chunks(dim)
+            .zip(self.xhat.as_slice().par_chunks(dim))
+            .zip(self.dx.as_mut_slice().par_chunks_mut(dim))
+            .zip(self.rstd.par_iter())
+            .with_min_len(rows_per_task(par, dy.len()))
+            .for_each(|(((g_row, xhat), dx), &rstd)| {
+                let mut mean_g = 0.0f32;
+                let mut mean_gx = 0.0f32;
+                for i in 0..dim {
+                    let g = g_row[i] * gamma[i];
+                    mean_g += g;
+                    mean_gx += g * xhat[i];
+                }
+                mean_g /= n;
+                mean_gx /= n;
+                for i in 0..dim {
+                    dx[i] = rstd * (g_row[i] * gamma[i] - mean_g - xhat[i] * mean_gx);
+                }
+            });
         &self.dx
     }
 }

@@ -54,15 +54,14 @@ fn records_before<'m>(m: &'m Manifest, at: &str) -> &'m [StageRecord] {
     }
 }
 
-fn names(records: &[StageRecord]) -> String {
-    if records.is_empty() {
-        return "none".into();
+/// The stage names joined by commas, or "none".
+fn names<'a>(names: impl IntoIterator<Item = &'a str>) -> String {
+    let list: Vec<&str> = names.into_iter().collect();
+    if list.is_empty() {
+        "none".into()
+    } else {
+        list.join(", ")
     }
-    records
-        .iter()
-        .map(|s| s.name.as_str())
-        .collect::<Vec<_>>()
-        .join(", ")
 }
 
 /// Creates the pipeline run of `cfg` at `root` (which must not exist, or be an empty folder) from
@@ -118,11 +117,7 @@ pub fn fork_pipeline(cfg: &TrainConfig, root: &Path, from: &Path, at: &str) -> R
         // The stage after the copied ones must be `at` under this config too.
         let next = ready_stages(&tmp)?;
         if !next.iter().any(|n| is_stage(n, at)) {
-            let next = if next.is_empty() {
-                "none".to_string()
-            } else {
-                next.join(", ")
-            };
+            let next = names(next.iter().map(String::as_str));
             return Err(run_dir_error(
                 root,
                 format!(
@@ -130,7 +125,7 @@ pub fn fork_pipeline(cfg: &TrainConfig, root: &Path, from: &Path, at: &str) -> R
                      that follows the copied ones (those are: {next}; first difference of the \
                      configs: `{}`)",
                     from.display(),
-                    names(&source.stages),
+                    names(source.stages.iter().map(|s| s.name.as_str())),
                     record.first_difference.as_deref().unwrap_or("none")
                 ),
             ));

@@ -20,8 +20,7 @@ use super::stage_env::{stages_dir, Ran, StageEnv};
 use super::StageResult;
 use crate::geometry::{AeConfig, AeFit, PointCloudAe};
 use crate::nn::{load_checkpoint, save_checkpoint, Adam};
-use crate::train::run_dir::io;
-use crate::train::run_dir::{write_atomic, RngState};
+use crate::train::run_dir::{io, write_atomic, RngState};
 use crate::train::{sample_clouds, task_features, Progress, RunDir};
 use crate::{Result, TrainError};
 

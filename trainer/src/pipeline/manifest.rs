@@ -8,8 +8,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use super::ClusterChoice;
-use crate::train::run_dir::io;
-use crate::train::run_dir::write_atomic;
+use crate::train::run_dir::{io, write_atomic};
 use crate::train::{SplitResult, TrainConfig};
 use crate::{Result, TrainError};
 

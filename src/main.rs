@@ -66,7 +66,9 @@ enum Command {
         /// Policy: `scripted` (privileged top-down grasp), an exported blob (`policy.udx`, run
         /// through the runtime controller), a diffusion student's blob (`R/student.udxd` of
         /// `unidex diffusion`, sampled by the runtime's int8 sampler), a run folder of `unidex
-        /// train` (f32 checkpoint), or a finished run folder of `unidex fpm` (the FPM expert's
+        /// train` (f32 checkpoint), a finished run folder of `unidex vision` (its student with the
+        /// best training success, acting on R_t and the rendered cloud, which a recording holds
+        /// on `/unidex/points`), or a finished run folder of `unidex fpm` (the FPM expert's
         /// mean action on its goals, episode k on goal k mod goals from placement seed
         /// `seed + k`; the recorded goal is drawn in Foxglove; --categories, --config and the
         /// mesh options do not apply).
@@ -232,9 +234,10 @@ enum Command {
         stage: Option<String>,
     },
     /// Evaluate a run's policy (its selected snapshot with `train.select_every`, else its newest
-    /// checkpoint) on the train / unseen-object / unseen-category splits.
+    /// checkpoint) on the train / unseen-object / unseen-category splits; on a vision run, every
+    /// student it holds beside its state teacher (the layout of Table 1).
     Eval {
-        /// Run folder of `unidex train`.
+        /// Run folder of `unidex train` (or of `unidex vision`).
         #[arg(long)]
         run: PathBuf,
         /// Evaluate this checkpoint folder instead (e.g. a pipeline stage's
@@ -451,7 +454,11 @@ fn rollout(
     let cache = unidex_sim::objects::default_cache_dir();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut env = GraspEnv::new(cfg, model.clone());
-    let vision = record_points.then(VisionConfig::default);
+    // A vision student's recording holds the clouds it read; others' only with --record-points.
+    let vision = loaded
+        .points
+        .clone()
+        .or_else(|| record_points.then(VisionConfig::default));
     let mut ok = 0;
     for k in 0..episodes {
         let spec = &pool[rng.random_range(0..pool.len())];

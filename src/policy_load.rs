@@ -10,11 +10,12 @@ use unidex_sim::hand::HandModel;
 use unidex_sim::observation::GEOMETRY_DIM;
 use unidex_sim::scripted::ScriptedGrasp;
 use unidex_sim::task::{Task, TaskObject};
-use unidex_sim::EnvConfig;
+use unidex_sim::{EnvConfig, VisionConfig};
 use unidex_trainer::diffusion::DiffusionRuntimePolicy;
 use unidex_trainer::geometry::PointCloudAe;
 use unidex_trainer::runtime_policy::{CheckpointPolicy, RuntimePolicy, WithGeometry};
 use unidex_trainer::train::{RunDir, TrainConfig};
+use unidex_trainer::vision::{best_student, VisionStudentPolicy};
 
 use crate::export_cmd;
 
@@ -24,8 +25,12 @@ pub struct LoadedPolicy {
     pub policy: WithGeometry,
     /// The env to run it in: `--config` if given, else the training run's, else the defaults.
     pub env: EnvConfig,
-    /// The training run's config (a run folder's, or `policy.run.toml` beside a blob).
+    /// The training run's config (a run folder's, or `policy.run.toml` beside a blob; a vision
+    /// run's teacher's).
     pub run: Option<TrainConfig>,
+    /// The renderer of the clouds the policy reads, for a vision student (a recording then holds
+    /// them on `/unidex/points`).
+    pub points: Option<VisionConfig>,
     encoder: Option<PointCloudAe>,
 }
 
@@ -33,6 +38,9 @@ impl LoadedPolicy {
     /// Loads `policy` (`scripted`, `X.udx` or a run folder); `config` overrides the env.
     pub fn load(policy: &str, config: Option<&Path>) -> Result<Self> {
         let is_run = policy != "scripted" && Path::new(policy).is_dir();
+        if is_run && crate::vision_cmd::is_vision_config(&Path::new(policy).join("config.toml")) {
+            return Self::vision(Path::new(policy), config);
+        }
         // A diffusion student's blob (`R/student.udxd`): it reads no geometry feature.
         let diffusion = !is_run
             && policy != "scripted"
@@ -110,7 +118,31 @@ impl LoadedPolicy {
             policy: WithGeometry { inner, z: None },
             env,
             run,
+            points: None,
             encoder,
+        })
+    }
+
+    /// The vision student of the finished vision run `dir` with the best training success (its
+    /// `eval.json`), in its teacher's env unless `config` names another; it reads no z.
+    fn vision(dir: &Path, config: Option<&Path>) -> Result<Self> {
+        let what = || format!("--policy {}", dir.display());
+        let (name, student, cfg) = best_student(dir).with_context(what)?;
+        let teacher = RunDir::new(&cfg.teacher_dir(dir))
+            .load_config()
+            .with_context(what)?;
+        let env = match config {
+            Some(p) => EnvConfig::from_toml_file(p)?,
+            None => teacher.env.clone(),
+        };
+        eprintln!("{}: the vision student {name}", dir.display());
+        let inner = Box::new(VisionStudentPolicy::new(student, cfg.render.clone(), &name));
+        Ok(LoadedPolicy {
+            policy: WithGeometry { inner, z: None },
+            env,
+            run: Some(teacher),
+            points: Some(cfg.render),
+            encoder: None,
         })
     }
 

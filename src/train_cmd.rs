@@ -205,6 +205,9 @@ pub fn train(config: Option<&Path>, out: &Path, resume: bool, executor: Executor
 pub fn eval(run: &Path, checkpoint: Option<&Path>, rotations: Option<usize>) -> Result<()> {
     use unidex_sim::objects::Split;
     use unidex_trainer::train::{evaluate_splits, fresh_model, load_hand, with_threads};
+    if crate::vision_cmd::is_vision_config(&run.join("config.toml")) {
+        return vision_eval(run, checkpoint, rotations);
+    }
     let dir = RunDir::new(run);
     let (mut cfg, mut ac, state) = match checkpoint {
         None => dir
@@ -240,6 +243,30 @@ pub fn eval(run: &Path, checkpoint: Option<&Path>, rotations: Option<usize>) -> 
         None => println!("{} at iteration {}:", run.display(), state.iteration),
     }
     print!("{}", eval_markdown(&eval));
+    Ok(())
+}
+
+/// `unidex eval` on a vision run (`unidex vision`): every student it holds (VG_1, the fine-tuned
+/// one, each vision GiGSL generalist) and its state teacher evaluated again on the teacher's splits
+/// (Table 1's layout, vision beside state), the same episodes for all.
+fn vision_eval(run: &Path, checkpoint: Option<&Path>, rotations: Option<usize>) -> Result<()> {
+    if checkpoint.is_some() {
+        anyhow::bail!(
+            "--checkpoint: {} is a vision run, whose evaluation covers every student it holds; \
+             leave --checkpoint out",
+            run.display()
+        );
+    }
+    if rotations == Some(0) {
+        anyhow::bail!("--rotations: expected at least 1 drop pose per object");
+    }
+    let (cfg, eval, teacher) = unidex_trainer::vision::evaluate_vision_run(run, rotations)
+        .with_context(|| format!("--run {}", run.display()))?;
+    println!("{} (vision run):", run.display());
+    print!(
+        "{}",
+        unidex_trainer::vision::evaluate::vision_eval_markdown(&eval, &cfg, &teacher)
+    );
     Ok(())
 }
 

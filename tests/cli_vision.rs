@@ -338,6 +338,108 @@ fn the_finetuning_keeps_the_backbone_frozen_and_is_evaluated() {
     );
 }
 
+/// Messages per topic of a recorded episode (read with the `mcap` crate).
+fn topics(path: &Path) -> std::collections::BTreeMap<String, usize> {
+    let bytes = std::fs::read(path).unwrap();
+    let mut n = std::collections::BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        *n.entry(m.unwrap().channel.topic.clone()).or_default() += 1;
+    }
+    n
+}
+
+/// A finished vision run is a policy like a state run's: `unidex eval --run R` evaluates every
+/// student it holds again beside its teacher (Table 1's layout; the same rows as the run's own
+/// `eval.md` on the same episodes, more episodes with `--rotations`), and `unidex rollout --policy
+/// R` runs its best student on R_t and the rendered cloud, recording the cloud of every step; the
+/// episode replays bit-exactly and a second rollout writes the same bytes.
+#[test]
+fn a_vision_run_is_evaluated_and_rolled_out_like_a_state_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let teacher = tiny_teacher(dir.path());
+    let cfg = vision_config_plus(
+        dir.path(),
+        &teacher,
+        "ft.toml",
+        "\n[finetune]\niterations = 2\ncritic_warmup = 1\n\n[finetune.ppo]\nnum_envs = 4\n\
+         rollout_steps = 8\nminibatches = 2\nepochs = 2\n",
+    );
+    let run = run_vision(&cfg, &dir.path().join("v"));
+    let out = run_ok(unidex().args(["eval", "--run"]).arg(&run));
+    let md = std::fs::read_to_string(run.join("eval.md")).unwrap();
+    let table = out.split_once('\n').unwrap().1;
+    assert_eq!(table, md, "a re-evaluation gives the run's own rows");
+    for row in [
+        "| state teacher |",
+        "| VG_1 (vision) |",
+        "| VG_1 fine-tuned |",
+    ] {
+        assert!(table.contains(row), "{row} missing:\n{table}");
+    }
+    let eval: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("eval.json")).unwrap()).unwrap();
+    let episodes = eval["student"][0]["episodes"].as_u64().unwrap();
+    let more = run_ok(
+        unidex()
+            .args(["eval", "--rotations", "3", "--run"])
+            .arg(&run),
+    );
+    assert!(
+        more.contains(&format!("(0/{})", 3 * episodes))
+            || more.contains(&format!("/{}) |", 3 * episodes)),
+        "3 drop poses per object: {more}"
+    );
+    let refused = unidex()
+        .args(["eval", "--checkpoint", "x", "--run"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("vision run"));
+
+    let rollout = |name: &str| -> (PathBuf, String) {
+        let rec = dir.path().join(name);
+        let o = unidex()
+            .args([
+                "rollout",
+                "--episodes",
+                "1",
+                "--categories",
+                "box",
+                "--policy",
+            ])
+            .arg(&run)
+            .arg("--record")
+            .arg(&rec)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        (rec, String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let (rec, said) = rollout("a.mcap");
+    assert!(said.contains("the vision student VG_1"), "{said}");
+    let n = topics(&rec);
+    let steps = run_ok(unidex().arg("replay").arg(&rec));
+    assert!(steps.contains("replayed bit-exactly"), "{steps}");
+    let steps: usize = steps
+        .split_whitespace()
+        .nth(1)
+        .and_then(|w| w.parse().ok())
+        .unwrap_or_else(|| panic!("{steps}"));
+    assert_eq!(n["/unidex/points"], steps + 1, "a cloud per state: {n:?}");
+    assert_eq!(
+        std::fs::read(&rec).unwrap(),
+        std::fs::read(rollout("b.mcap").0).unwrap()
+    );
+    // The rollout runs the student with the best training success in eval.json.
+    let mut e = eval.clone();
+    e["finetuned"][0]["success_rate"] = serde_json::json!(0.5);
+    std::fs::write(run.join("eval.json"), serde_json::to_vec(&e).unwrap()).unwrap();
+    assert!(rollout("c.mcap")
+        .1
+        .contains("the vision student VG_1 fine-tuned"));
+}
+
 /// `[gigsl]` on a pipeline teacher (tiny-pipeline.toml): one specialist per GeoCluster of the
 /// teacher, fine-tuned with the backbone frozen, then VG_2 distilled from them and evaluated on the
 /// same episodes; the run replays bit-exactly. A teacher without GeoClusters is refused by name.
@@ -372,6 +474,13 @@ fn vision_gigsl_fine_tunes_a_specialist_per_cluster_and_distils_vg2() {
             assert_eq!(&s[name], data, "specialist {c}: {name} moved");
         }
     }
+    // `unidex eval` finds VG_2 in the run folder and gives its rows again.
+    let out = run_ok(unidex().args(["eval", "--run"]).arg(&a));
+    assert!(out.contains("| VG_2 |"), "{out}");
+    assert_eq!(
+        out.split_once('\n').unwrap().1,
+        std::fs::read_to_string(a.join("eval.md")).unwrap()
+    );
     let vg2 = tensors(&a.join("gigsl/cycle-1/generalist/student.safetensors"));
     assert!(vg1
         .iter()

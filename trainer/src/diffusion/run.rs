@@ -46,7 +46,7 @@ use crate::runtime_policy::{CheckpointPolicy, WithGeometry};
 use crate::tasks::EVAL_SPLITS;
 use crate::train::run_dir::{io, write_atomic};
 use crate::train::{eval_markdown, load_hand, with_threads, Progress, RunDir, SplitResult};
-use crate::vision::run::split_row;
+use crate::vision::evaluate::split_row;
 use crate::{Result, TrainError};
 use unidex_sim::config::asset_path;
 

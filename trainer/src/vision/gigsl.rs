@@ -33,6 +33,7 @@ use super::critic::VisionCritic;
 use super::dagger::{VisionDagger, VisionTeacher};
 use super::finetune::{finetune_vision, VisionFinetuneConfig};
 use super::run::VisionRunConfig;
+use super::saved::{read_student, PIECE_DONE};
 use super::student::VisionActor;
 use crate::nn::{load_checkpoint, save_checkpoint, Parameters};
 use crate::pipeline::{load_assignment, stages_dir, subset};
@@ -135,9 +136,6 @@ pub(super) fn save_piece(
     write_atomic(&dir.join(PIECE_DONE), &state)
 }
 
-/// The file a finished piece writes last.
-const PIECE_DONE: &str = "rng.json";
-
 /// Loads the piece of `dir` into `student` and `critic` and moves `rng` to its position, if the
 /// piece finished (its `rng.json` exists); false otherwise. Errors name the file.
 pub(super) fn load_piece(
@@ -150,21 +148,16 @@ pub(super) fn load_piece(
     if !done.exists() {
         return Ok(false);
     }
-    load_checkpoint(&dir.join("student.safetensors"), student, None)?;
+    read_student(dir, student)?;
     load_checkpoint(&dir.join("critic.safetensors"), critic, None)?;
-    let read = |path: &Path| -> Result<Vec<u8>> {
-        std::fs::read(path).map_err(|source| TrainError::Io {
-            path: path.to_path_buf(),
-            source,
-        })
-    };
-    let bad = |path: &Path, e: serde_json::Error| TrainError::RunDir {
-        path: path.to_path_buf(),
+    let bytes = std::fs::read(&done).map_err(|source| TrainError::Io {
+        path: done.clone(),
+        source,
+    })?;
+    let state: RngState = serde_json::from_slice(&bytes).map_err(|e| TrainError::RunDir {
+        path: done.clone(),
         message: format!("not a valid file of a finished piece: {e}"),
-    };
-    let np = dir.join("student_norm.json");
-    student.norm = serde_json::from_slice(&read(&np)?).map_err(|e| bad(&np, e))?;
-    let state: RngState = serde_json::from_slice(&read(&done)?).map_err(|e| bad(&done, e))?;
+    })?;
     *rng = state.restore(&done)?;
     Ok(true)
 }

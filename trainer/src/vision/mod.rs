@@ -12,6 +12,10 @@
 //! - [`gigsl`]: vision GiGSL, specialists per GeoCluster and their distillation ([`vision_gigsl`]).
 //! - [`checkpoint`], [`buffer_file`]: a run's checkpoint (student, Adam, buffer, envs, RNG), so a
 //!   killed run resumes bit-identically.
+//! - [`evaluate`]: the students beside their state teacher on the teacher's splits (Table 1's
+//!   layout, vision beside state).
+//! - [`policy`]: the student acting in one env ([`VisionStudentPolicy`], `unidex rollout`).
+//! - [`saved`]: a run folder's students read back (`unidex eval`, `unidex rollout`).
 //! - [`run`]: `unidex vision`, a distillation run from a trained state policy and its evaluation.
 
 pub mod backbone;
@@ -19,10 +23,13 @@ pub mod buffer_file;
 pub mod checkpoint;
 pub mod critic;
 pub mod dagger;
+pub mod evaluate;
 pub mod finetune;
 pub mod gigsl;
 pub mod input;
+pub mod policy;
 pub mod run;
+pub mod saved;
 pub mod student;
 
 pub use backbone::{BackboneConfig, VisionBackbone};
@@ -31,8 +38,13 @@ pub use dagger::{
     vision_distill_step, PendingStep, VisionDagger, VisionDaggerConfig, VisionDaggerStats,
     VisionTeacher,
 };
+pub use evaluate::{student_actions, NamedRows, NoisyEval, VisionEval};
 pub use finetune::{finetune_vision, VisionFinetuneConfig};
 pub use gigsl::{teacher_assignment, vision_gigsl, VisionGeneralist, VisionGigslConfig};
 pub use input::{PointSetConfig, VisionBatch, VisionInput, POINT_CHANNELS, ROBOT_DIM};
-pub use run::{student_actions, train_vision, VisionEval, VisionRunConfig};
+pub use policy::VisionStudentPolicy;
+pub use run::{train_vision, VisionRunConfig};
+pub use saved::{
+    best_student, evaluate_vision_run, load_students, vision_run_config, SavedStudents,
+};
 pub use student::{VisionActor, VisionStudentConfig};

@@ -29,20 +29,21 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use unidex_sim::objects::Split;
-use unidex_sim::vision::{PointCloud, VisionConfig};
+use unidex_sim::vision::VisionConfig;
 
 use super::checkpoint::{restore_vision_checkpoint, save_vision_checkpoint, VisionProgress};
 use super::critic::VisionCritic;
 use super::dagger::{VisionDagger, VisionDaggerConfig, VisionTeacher};
+use super::evaluate::{
+    evaluate_students, student_actions, vision_eval_markdown, Students, VisionEval,
+};
 use super::finetune::{finetune_vision, VisionFinetuneConfig};
 use super::gigsl::{load_piece, save_piece, teacher_assignment, vision_gigsl, VisionGigslConfig};
-use super::input::VisionInput;
 use super::student::{VisionActor, VisionStudentConfig};
 use crate::nn::save_checkpoint;
-use crate::runner::{EnvRunner, EpisodeStats, MeanAction};
-use crate::tasks::{split_name, EVAL_SPLITS};
+use crate::runner::EnvRunner;
 use crate::train::run_dir::write_atomic;
-use crate::train::{eval_markdown, load_hand, with_threads, Progress, RunDir, SplitResult};
+use crate::train::{load_hand, with_threads, Progress, RunDir};
 use crate::{Result, TrainError};
 
 /// A vision distillation run.
@@ -222,72 +223,6 @@ impl VisionRunConfig {
     pub fn from_toml_file(path: &Path) -> Result<Self> {
         Self::from_toml_str(&crate::error::read_text(path)?, &path.display().to_string())
     }
-}
-
-/// The rows of a vision run's evaluation: the student's and the teacher's per split.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct VisionEval {
-    /// The vision student (mean action on R_t and P_t).
-    pub student: Vec<SplitResult>,
-    /// The state teacher (mean action on the full observation), same episodes.
-    pub teacher: Vec<SplitResult>,
-    /// The student again, its clouds rendered with [`VisionRunConfig::eval_noise`] (same
-    /// episodes; absent without it).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub student_noise: Option<NoisyEval>,
-    /// The student after [`VisionRunConfig::finetune`] (same episodes; absent without it).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub finetuned: Option<Vec<SplitResult>>,
-    /// Every vision GiGSL cycle's generalist (VG_2, VG_3, …; same episodes; empty without it).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub gigsl: Vec<NamedRows>,
-}
-
-/// A named policy's rows per split.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct NamedRows {
-    /// E.g. `VG_2`.
-    pub name: String,
-    /// Its rows.
-    pub splits: Vec<SplitResult>,
-}
-
-/// The student's evaluation under another depth-noise model.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct NoisyEval {
-    /// The noise model the clouds were rendered with.
-    pub noise: unidex_sim::vision::NoiseConfig,
-    /// The student's rows.
-    pub splits: Vec<SplitResult>,
-}
-
-/// The evaluation row of `split` from its episode counts.
-pub(crate) fn split_row(split: Split, st: &EpisodeStats) -> SplitResult {
-    SplitResult {
-        split: split_name(split).into(),
-        episodes: st.episodes,
-        successes: st.successes,
-        success_rate: st.success_rate(),
-        sticky_successes: st.sticky_successes,
-        sticky_success_rate: st.sticky_success_rate(),
-        mean_reward: st.mean_reward(),
-        categories: Vec::new(),
-    }
-}
-
-/// The student's clipped mean action on R_t and the cloud rendered from every env.
-pub fn student_actions(
-    student: &mut VisionActor,
-    render: &VisionConfig,
-    envs: &unidex_sim::VecEnv,
-    obs: &[f32],
-    actions: &mut [f32],
-    par: Par,
-) {
-    let mut clouds: Vec<PointCloud> = Vec::new();
-    envs.point_clouds(render, &mut clouds);
-    let inputs = VisionInput::from_observations(obs, clouds);
-    actions.copy_from_slice(&student.mean_action(&inputs, par));
 }
 
 /// Runs `cfg` into `out` (a new folder): DAgger from the teacher, the final student saved, both
@@ -493,100 +428,27 @@ fn train_inner(
         .collect();
     crate::plot::distillation_curve(&out.join("learning_curve.png"), "vision student", &lines)?;
     progress.message("evaluating the vision student and its teacher");
-    let n = tcfg.eval_envs();
-    let mut eval = VisionEval {
-        student: Vec::new(),
-        teacher: Vec::new(),
-        student_noise: cfg.eval_noise.map(|noise| NoisyEval {
-            noise,
-            splits: Vec::new(),
-        }),
-        finetuned: finetuned.as_ref().map(|_| Vec::new()),
-        gigsl: generalists
-            .iter()
-            .map(|g| NamedRows {
-                name: g.name.clone(),
-                splits: Vec::new(),
-            })
+    let students = Students {
+        student: &mut student,
+        finetuned: finetuned.as_mut(),
+        generalists: generalists
+            .iter_mut()
+            .map(|g| (g.name.clone(), &mut g.student))
             .collect(),
     };
-    for split in EVAL_SPLITS {
-        let set = tcfg.tasks.eval_set(split, &train_set, &source)?;
-        let set = tdir.with_features(set, model.clone(), par)?;
-        let mut r = EnvRunner::new(n.min(set.tasks.len()), &tcfg.env, model.clone());
-        let render = &cfg.render;
-        let st = r.evaluate_with(&set, &mut |envs, obs, _, actions| {
-            student_actions(&mut student, render, envs, obs, actions, par);
-            Ok(())
-        })?;
-        eval.student.push(split_row(split, &st));
-        if let Some(noisy) = eval.student_noise.as_mut() {
-            let render = VisionConfig {
-                noise: noisy.noise,
-                ..cfg.render.clone()
-            };
-            let st = r.evaluate_with(&set, &mut |envs, obs, _, actions| {
-                student_actions(&mut student, &render, envs, obs, actions, par);
-                Ok(())
-            })?;
-            noisy.splits.push(split_row(split, &st));
-        }
-        if let (Some(ft), Some(rows)) = (finetuned.as_mut(), eval.finetuned.as_mut()) {
-            let render = &cfg.render;
-            let st = r.evaluate_with(&set, &mut |envs, obs, _, actions| {
-                student_actions(ft, render, envs, obs, actions, par);
-                Ok(())
-            })?;
-            rows.push(split_row(split, &st));
-        }
-        for (g, rows) in generalists.iter_mut().zip(eval.gigsl.iter_mut()) {
-            let render = &cfg.render;
-            let st = r.evaluate_with(&set, &mut |envs, obs, _, actions| {
-                student_actions(&mut g.student, render, envs, obs, actions, par);
-                Ok(())
-            })?;
-            rows.splits.push(split_row(split, &st));
-        }
-        let st = r.evaluate(
-            &mut MeanAction {
-                ac: &mut teacher,
-                par,
-            },
-            &set,
-        )?;
-        eval.teacher.push(split_row(split, &st));
-    }
+    let eval = evaluate_students(
+        cfg,
+        &mut tdir,
+        &mut teacher,
+        &train_set,
+        model.clone(),
+        &source,
+        students,
+        par,
+    )?;
     let json = serde_json::to_vec_pretty(&eval).expect("eval serialises");
     write_atomic(&out.join("eval.json"), &json)?;
-    let mut md = format!(
-        "## Vision student (R_t and P_t)\n\n{}\n## State teacher ({})\n\n{}",
-        eval_markdown(&eval.student),
-        teacher_dir.display(),
-        eval_markdown(&eval.teacher)
-    );
-    if let Some(n) = &eval.student_noise {
-        md.push_str(&format!(
-            "\n## Vision student, clouds with depth noise σ = {} m and dropout {} (seed {})\n\n{}",
-            n.noise.depth_sigma,
-            n.noise.dropout,
-            n.noise.seed,
-            eval_markdown(&n.splits)
-        ));
-    }
-    if let Some(rows) = &eval.finetuned {
-        md.push_str(&format!(
-            "\n## Vision student fine-tuned by PPO, backbone frozen ({} iterations)\n\n{}",
-            cfg.finetune.iterations,
-            eval_markdown(rows)
-        ));
-    }
-    for g in &eval.gigsl {
-        md.push_str(&format!(
-            "\n## Vision GiGSL generalist {} (specialists fine-tuned by PPO, backbone frozen)\n\n{}",
-            g.name,
-            eval_markdown(&g.splits)
-        ));
-    }
+    let md = vision_eval_markdown(&eval, cfg, &teacher_dir);
     write_atomic(&out.join("eval.md"), md.as_bytes())?;
     Ok(eval)
 }

@@ -155,6 +155,7 @@ fn stage_steps(r: &StageRecord) -> u64 {
     match &r.result {
         StageResult::Ppo(p) => p.env_steps,
         StageResult::Distill(d) => d.env_steps,
+        StageResult::Vision(v) => v.env_steps,
         _ => 0,
     }
 }
@@ -167,6 +168,11 @@ fn stage_kind(r: &StageRecord) -> &'static str {
         StageResult::Ppo(_) => "PPO",
         StageResult::Distill(_) => "distillation",
         StageResult::Eval { .. } => "evaluation",
+        StageResult::Vision(v) => match v.step {
+            crate::pipeline::VisionStep::Distill => "vision distillation",
+            crate::pipeline::VisionStep::Specialist => "vision specialist (PPO, backbone frozen)",
+            crate::pipeline::VisionStep::Eval => "vision evaluation",
+        },
     }
 }
 

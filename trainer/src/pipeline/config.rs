@@ -137,6 +137,10 @@ pub struct PipelineConfig {
     /// `n_clusters`); the `threads` are shared among them. Results do not depend on it, and it
     /// may change when a run is resumed.
     pub workers: usize,
+    /// `[pipeline.vision]`: the vision student of the run's final state generalist and vision
+    /// GiGSL, as stages after the state ones (vision_config.rs). Default: none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vision: Option<super::vision_config::VisionStagesConfig>,
 }
 
 impl Default for PipelineConfig {
@@ -167,6 +171,7 @@ impl Default for PipelineConfig {
             distill_labels: DistillLabels::Clamped,
             distill_checkpoint_every: 200,
             workers: 0,
+            vision: None,
         }
     }
 }
@@ -174,6 +179,9 @@ impl Default for PipelineConfig {
 impl PipelineConfig {
     /// Checks the section against the rest of `cfg`; errors name `source` and the field.
     pub fn validate(&self, cfg: &TrainConfig, source: &str) -> Result<()> {
+        if let Some(v) = &self.vision {
+            v.validate(source)?;
+        }
         let bad = |field: &str, message: String| {
             Err(TrainError::Config {
                 source_name: source.into(),

@@ -2,7 +2,8 @@
 //! (the frozen encoder and `z`), clustering, the curriculum that trains `SG_1`, then GiGSL cycles —
 //! clone the generalist into one specialist per cluster, fine-tune each on the tasks assigned to its
 //! cluster online, distil them into the next generalist, evaluate — until the generalist's success
-//! saturates or `gigsl_iterations` cycles have run.
+//! saturates or `gigsl_iterations` cycles have run; then, with `[pipeline.vision]`, the vision
+//! student of the run's policy and vision GiGSL (lines 12-19, vision_walk.rs).
 
 use std::path::{Path, PathBuf};
 
@@ -30,6 +31,8 @@ pub(crate) struct Walked {
     pub chosen: usize,
     /// Why GiGSL stopped.
     pub stop_reason: String,
+    /// Every vision generalist's evaluation (`[pipeline.vision]`), `VG_1` first; empty without.
+    pub vision: Vec<GeneralistEval>,
 }
 
 fn internal(d: &Driver, message: String) -> Exit {
@@ -236,11 +239,25 @@ pub(crate) fn walk(d: &mut Driver, base: &Shared) -> Flow<Walked> {
         ));
     }
     d.message(&format!("pipeline: {stop_reason}"));
+    // Lines 12-19: the vision student of the run's policy and vision GiGSL.
+    let vision = match &p.vision {
+        Some(v) => super::vision_walk::walk(
+            d,
+            shared,
+            v,
+            &policies[chosen],
+            &members,
+            &assignment,
+            p.n_clusters,
+        )?,
+        None => Vec::new(),
+    };
     Ok(Walked {
         policy: policies.swap_remove(chosen),
         generalists,
         chosen,
         stop_reason,
+        vision,
     })
 }
 

@@ -64,6 +64,38 @@ pub struct DistillResult {
     pub value_loss: f64,
 }
 
+/// What a vision stage did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VisionStep {
+    /// A vision generalist by cross-modal DAgger (VG_1 from the state generalist, VG_{i+1} from
+    /// the vision specialists).
+    Distill,
+    /// A vision specialist: PPO with the backbone frozen on its cluster's tasks.
+    Specialist,
+    /// A vision generalist's success on the three splits.
+    Eval,
+}
+
+/// The outcome of a vision stage ([`StageResult::Vision`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VisionResult {
+    /// Which kind of stage.
+    pub step: VisionStep,
+    /// DAgger updates or PPO iterations run (0 for an evaluation).
+    pub iterations: usize,
+    /// Control steps collected (the evaluation's not counted).
+    pub env_steps: u64,
+    /// Training success of the last episodes (the specialist's or the distilling student's), if
+    /// any ended.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_success: Option<f64>,
+    /// An evaluation's rows (train, unseen objects, unseen categories); empty otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub splits: Vec<SplitResult>,
+}
+
 /// The outcome of a finished stage.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -96,6 +128,8 @@ pub enum StageResult {
         /// Train, unseen objects of seen categories, unseen categories.
         splits: Vec<SplitResult>,
     },
+    /// A stage of the vision student (`[pipeline.vision]`).
+    Vision(VisionResult),
 }
 
 impl StageResult {
@@ -124,13 +158,30 @@ impl StageResult {
                 "{} DAgger iterations from {} specialists, action loss {:.4}, value loss {:.4}",
                 r.iterations, r.teachers, r.action_loss, r.value_loss
             ),
-            StageResult::Eval { splits } => splits
-                .iter()
-                .map(|s| format!("{} {:.1}%", s.split, 100.0 * s.success_rate))
-                .collect::<Vec<_>>()
-                .join(", "),
+            StageResult::Eval { splits } => splits_summary(splits),
+            StageResult::Vision(r) => match r.step {
+                VisionStep::Eval => splits_summary(&r.splits),
+                VisionStep::Distill => format!(
+                    "{} cross-modal DAgger updates, the student's training success {}",
+                    r.iterations,
+                    pct(r.last_success)
+                ),
+                VisionStep::Specialist => format!(
+                    "{} PPO iterations with the backbone frozen, training success {}",
+                    r.iterations,
+                    pct(r.last_success)
+                ),
+            },
         }
     }
+}
+
+fn splits_summary(splits: &[SplitResult]) -> String {
+    splits
+        .iter()
+        .map(|s| format!("{} {:.1}%", s.split, 100.0 * s.success_rate))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// One finished stage.

@@ -1,4 +1,5 @@
-//! The state-based GiGSL pipeline of UniDexGrasp++ (sec. 4.2–4.4, Algorithm 3 lines 1–11), run by
+//! The GiGSL pipeline of UniDexGrasp++ (sec. 4.2–4.4, Algorithm 3 lines 1–11, and with
+//! `[pipeline.vision]` lines 12–19), run by
 //! `unidex train` when the config has a `[pipeline]` section.
 //!
 //! Every step is a *stage* with a folder of its own, `RUN_DIR/stages/NNN-label/`, that it alone
@@ -13,6 +14,9 @@
 //! gigsl1-specialist-00 … -NN   SG_1 cloned per cluster, PPO on the cluster's tasks (parallel)
 //! gigsl1-distill               DAgger + critic (eq. 1) from the specialists → SG_2
 //! eval-sg2, gigsl2-…           … until the success saturates or gigsl_iterations cycles ran
+//! vision-distill, eval-vg1, vgigsl1-specialist-NN, vgigsl1-distill, eval-vg2, …
+//!                              with `[pipeline.vision]`: the vision student of the run's policy
+//!                              and vision GiGSL (Algorithm 3 lines 12-19, vision_walk.rs)
 //! ```
 //!
 //! A finished stage writes `result.json` into its folder and is recorded in the manifest
@@ -45,6 +49,9 @@ mod slurm;
 mod stage_env;
 mod stage_lock;
 mod stage_seed;
+mod vision_config;
+mod vision_stage;
+mod vision_walk;
 
 pub use ablation_table::{
     ablation_table_markdown, parse_ablation_run, run_progress, AblationRun, EvalAt, RunProgress,
@@ -57,7 +64,8 @@ pub use geometry_stage::encoder_path;
 pub use level_rule::LevelRule;
 pub use manifest::{
     config_sha256, first_difference, DistillResult, ForkRecord, Manifest, PpoResult,
-    SelectedSnapshot, StageRecord, StageResult, MANIFEST_FORMAT, MANIFEST_VERSION, STAGE_FORMAT,
+    SelectedSnapshot, StageRecord, StageResult, VisionResult, VisionStep, MANIFEST_FORMAT,
+    MANIFEST_VERSION, STAGE_FORMAT,
 };
 pub use publish::{table1_markdown, GeneralistEval};
 pub use run::{
@@ -66,6 +74,7 @@ pub use run::{
 pub use slurm::{Executor, SlurmOptions};
 pub use stage_lock::{LockHolder, LOCK_FILE};
 pub use stage_seed::stage_seed;
+pub use vision_config::VisionStagesConfig;
 
 pub(crate) use clustering_stage::load_assignment;
 pub(crate) use stage_env::{stages_dir, subset};

@@ -1,7 +1,8 @@
 //! The end of a pipeline run: the chosen generalist (the last one, unless the last GiGSL cycle made
 //! it worse) becomes the run's policy in
 //! `RUN_DIR/checkpoints/` (where `unidex eval`, `export` and `rollout` look), and `RUN_DIR/eval.md`
-//! shows every generalist on the three splits in the layout of Table 1.
+//! shows every generalist on the three splits in the layout of Table 1 (the vision generalists
+//! after the state ones, and in `RUN_DIR/vision.json`).
 
 use serde::{Deserialize, Serialize};
 
@@ -79,9 +80,15 @@ pub(crate) fn publish(d: &Driver, walked: &Walked) -> Result<String> {
     let run = RunDir::new(&d.root);
     run.save(&ac, &adam, &state, &d.cfg, 1)?;
     let last = &walked.generalists[walked.chosen];
-    let md = format!(
+    let rows: Vec<GeneralistEval> = walked
+        .generalists
+        .iter()
+        .chain(&walked.vision)
+        .cloned()
+        .collect();
+    let mut md = format!(
         "# Success rates of the generalists (layout of Table 1)\n\n{}\nGiGSL: {}. The final policy is {} (`{}`), copied to `checkpoints/iter-{iterations:06}/`.\n",
-        table1_markdown(&walked.generalists, walked.chosen),
+        table1_markdown(&rows, walked.chosen),
         walked.stop_reason,
         last.name,
         walked
@@ -90,6 +97,15 @@ pub(crate) fn publish(d: &Driver, walked: &Walked) -> Result<String> {
             .unwrap_or(&walked.policy)
             .display(),
     );
+    if !walked.vision.is_empty() {
+        md.push_str(&format!(
+            "The vision generalists (VG_i, on R_t and the point cloud only) are distilled from {}; \
+             each is the `student.safetensors` of the stage that made it.\n",
+            last.name
+        ));
+        let json = serde_json::to_vec_pretty(&walked.vision).expect("serialises");
+        write_atomic(&d.root.join("vision.json"), &json)?;
+    }
     write_atomic(&d.root.join("eval.md"), md.as_bytes())?;
     let json = serde_json::to_vec_pretty(&last.splits).expect("eval serialises");
     write_atomic(&d.root.join("eval.json"), &json)?;

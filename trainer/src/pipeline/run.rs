@@ -38,6 +38,8 @@ pub struct PipelineSummary {
     pub ran: Vec<String>,
     /// Every generalist's evaluation (when finished).
     pub generalists: Vec<GeneralistEval>,
+    /// Every vision generalist's evaluation (when finished, with `[pipeline.vision]`).
+    pub vision: Vec<GeneralistEval>,
     /// `RUN_DIR/eval.md` (when finished).
     pub eval_markdown: Option<String>,
 }
@@ -180,6 +182,10 @@ pub fn run_pipeline(
         finished: walked.is_some(),
         stages: d.names.clone(),
         ran,
+        vision: walked
+            .as_ref()
+            .map(|w| w.vision.clone())
+            .unwrap_or_default(),
         generalists: walked.map(|w| w.generalists).unwrap_or_default(),
         eval_markdown,
     })

@@ -23,6 +23,7 @@ pub mod buffer_file;
 pub mod checkpoint;
 pub mod critic;
 pub mod dagger;
+pub(crate) mod distill_loop;
 pub mod evaluate;
 pub mod finetune;
 pub mod gigsl;

@@ -31,16 +31,16 @@ use serde::{Deserialize, Serialize};
 use unidex_sim::objects::Split;
 use unidex_sim::vision::VisionConfig;
 
-use super::checkpoint::{restore_vision_checkpoint, save_vision_checkpoint, VisionProgress};
+use super::checkpoint::VisionProgress;
 use super::critic::VisionCritic;
 use super::dagger::{VisionDagger, VisionDaggerConfig, VisionTeacher};
+use super::distill_loop::{run_updates, save_student};
 use super::evaluate::{
     evaluate_students, student_actions, vision_eval_markdown, Students, VisionEval,
 };
 use super::finetune::{finetune_vision, VisionFinetuneConfig};
 use super::gigsl::{load_piece, save_piece, teacher_assignment, vision_gigsl, VisionGigslConfig};
 use super::student::{VisionActor, VisionStudentConfig};
-use crate::nn::save_checkpoint;
 use crate::runner::EnvRunner;
 use crate::train::run_dir::write_atomic;
 use crate::train::{load_hand, with_threads, Progress, RunDir};
@@ -99,6 +99,27 @@ pub struct VisionRunConfig {
     pub gigsl: VisionGigslConfig,
 }
 
+/// The defaults of every field, no teacher (a config must name one).
+impl Default for VisionRunConfig {
+    fn default() -> Self {
+        VisionRunConfig {
+            teacher: None,
+            teacher_config: None,
+            seed: one(),
+            threads: two(),
+            num_envs: sixty_four(),
+            updates: two_thousand(),
+            checkpoint_every: hundred(),
+            student: VisionStudentConfig::default(),
+            dagger: VisionDaggerConfig::default(),
+            render: VisionConfig::default(),
+            eval_noise: None,
+            finetune: VisionFinetuneConfig::default(),
+            gigsl: VisionGigslConfig::default(),
+        }
+    }
+}
+
 fn no_gigsl(g: &VisionGigslConfig) -> bool {
     *g == VisionGigslConfig::default()
 }
@@ -132,20 +153,30 @@ impl VisionRunConfig {
                 field: e.field,
                 message: e.message,
             })?;
+        if cfg.teacher.is_some() == cfg.teacher_config.is_some() {
+            return Err(TrainError::Config {
+                source_name: source.into(),
+                field: "teacher".into(),
+                message: "expected exactly one of teacher (a run folder) and teacher_config (a \
+                          config to train the teacher from)"
+                    .into(),
+            });
+        }
+        cfg.check(source, "")?;
+        Ok(cfg)
+    }
+
+    /// Checks the counts and ranges of every section; a refused field is named with `prefix`
+    /// before it (e.g. `pipeline.vision.`).
+    pub(crate) fn check(&self, source: &str, prefix: &str) -> Result<()> {
+        let cfg = self;
         let bad = |field: &str, message: &str| {
             Err(TrainError::Config {
                 source_name: source.into(),
-                field: field.into(),
+                field: format!("{prefix}{field}"),
                 message: message.into(),
             })
         };
-        if cfg.teacher.is_some() == cfg.teacher_config.is_some() {
-            return bad(
-                "teacher",
-                "expected exactly one of teacher (a run folder) and teacher_config (a config to \
-                 train the teacher from)",
-            );
-        }
         if cfg.num_envs == 0 || cfg.threads == 0 {
             return bad("num_envs", "expected num_envs >= 1 and threads >= 1");
         }
@@ -182,11 +213,11 @@ impl VisionRunConfig {
         }
         cfg.finetune
             .ppo
-            .validate(&format!("{source} ([finetune])"))?;
+            .validate(&format!("{source} ([{prefix}finetune])"))?;
         let g = &cfg.gigsl;
         g.specialist
             .ppo
-            .validate(&format!("{source} ([gigsl.specialist])"))?;
+            .validate(&format!("{source} ([{prefix}gigsl.specialist])"))?;
         if g.cycles > 0 && (g.distill_updates == 0 || g.specialist.iterations == 0) {
             return bad(
                 "gigsl.distill_updates",
@@ -210,7 +241,7 @@ impl VisionRunConfig {
                 );
             }
         }
-        Ok(cfg)
+        Ok(())
     }
 
     /// The teacher's run folder for a run in `out`: `teacher`, or `out/teacher` with
@@ -299,62 +330,19 @@ fn train_inner(
         runner: &mut runner,
         rng: &mut rng,
     };
-    let done = restore_vision_checkpoint(out, &mut at, &train_set, cfg)?.unwrap_or(0);
-    // The metrics lines of the updates the checkpoint holds (lines are written before it).
-    let mut metrics = String::new();
-    let mp = out.join("metrics.jsonl");
-    if done > 0 && mp.exists() {
-        let text = std::fs::read_to_string(&mp).map_err(|source| TrainError::Io {
-            path: mp.clone(),
-            source,
-        })?;
-        for line in text.lines() {
-            let v: serde_json::Value = serde_json::from_str(line).unwrap_or_default();
-            if v["update"].as_u64().is_some_and(|u| u as usize <= done) {
-                metrics.push_str(line);
-                metrics.push('\n');
-            }
-        }
-        progress.message(&format!("resumed at update {done}"));
-    }
-    progress.start(done, cfg.updates);
-    for u in done..cfg.updates {
-        let st = at.dagger.update(
-            at.student,
-            &mut VisionTeacher::State(&mut teacher),
-            at.runner,
-            &train_set,
-            at.rng,
-            par,
-        )?;
-        let line = st.metrics_line(u + 1, cfg.num_envs, cfg.dagger.rollout_steps);
-        metrics.push_str(&line.to_string());
-        metrics.push('\n');
-        let at_checkpoint = (u + 1) % cfg.checkpoint_every == 0;
-        if (u + 1) % 50 == 0 || u + 1 == cfg.updates || at_checkpoint {
-            write_atomic(&mp, metrics.as_bytes())?;
-            progress.message(&format!("update {} · loss {:.5}", u + 1, st.loss));
-        }
-        if at_checkpoint && u + 1 < cfg.updates {
-            save_vision_checkpoint(out, u + 1, &at, cfg)?;
-        }
-    }
-    let tmp = out.join("student.safetensors.tmp");
-    save_checkpoint(&tmp, &student, Some(&dagger.adam), cfg, cfg.threads)?;
-    std::fs::rename(&tmp, out.join("student.safetensors")).map_err(|source| TrainError::Io {
-        path: out.join("student.safetensors"),
-        source,
-    })?;
-    if let Some((critic, adam)) = &dagger.critic {
-        let tmp = out.join("critic.safetensors.tmp");
-        save_checkpoint(&tmp, critic, Some(adam), cfg, cfg.threads)?;
-        std::fs::rename(&tmp, out.join("critic.safetensors")).map_err(|source| TrainError::Io {
-            path: out.join("critic.safetensors"),
-            source,
-        })?;
-    }
-    let norm = serde_json::to_vec(&student.norm).expect("normaliser serialises");
-    write_atomic(&out.join("student_norm.json"), &norm)?;
+    let metrics = run_updates(
+        cfg,
+        cfg.updates,
+        out,
+        &mut at,
+        &mut VisionTeacher::State(&mut teacher),
+        &train_set,
+        progress,
+        par,
+        &|_| false,
+    )?
+    .expect("no stop point");
+    save_student(out, &student, &dagger, cfg)?;
     // The critic the fine-tunings start from: the distillation's (eq. 1's value term), or a fresh
     // head when the run trained none.
     let distilled_critic = || match &dagger.critic {

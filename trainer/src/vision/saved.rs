@@ -34,7 +34,7 @@ pub struct SavedStudents {
 
 /// Reads `dir/student.safetensors` (weights only) and the normaliser `dir/student_norm.json` into
 /// `student`, whose shapes must be the file's. Errors name the file.
-pub(super) fn read_student(dir: &Path, student: &mut VisionActor) -> Result<()> {
+pub(crate) fn read_student(dir: &Path, student: &mut VisionActor) -> Result<()> {
     load_checkpoint(&dir.join("student.safetensors"), student, None)?;
     let path = dir.join("student_norm.json");
     let bytes = std::fs::read(&path).map_err(|source| TrainError::Io {

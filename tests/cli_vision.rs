@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 mod common;
 use common::{
-    assert_same_files, assert_teacher_rows_are_its_own, kill_when_exists, run_ok,
+    assert_same_files, assert_teacher_rows_are_its_own, kill_when_exists, run_ok, tensors,
     tiny_geometry_teacher, tiny_teacher, unidex,
 };
 
@@ -262,16 +262,6 @@ fn the_committed_vision_configs_parse() {
             .unwrap_or_else(|e| panic!("{name}: {e}"));
         assert!(cfg.updates > 0, "{name}");
     }
-}
-
-/// The tensors of a safetensors file by name, as raw bytes.
-fn tensors(path: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
-    let bytes = std::fs::read(path).unwrap();
-    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    st.tensors()
-        .into_iter()
-        .map(|(name, view)| (name, view.data().to_vec()))
-        .collect()
 }
 
 /// `[finetune]`: PPO on the distilled student with the backbone frozen — every backbone tensor of

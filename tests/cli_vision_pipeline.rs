@@ -12,17 +12,7 @@ use unidex_trainer::pipeline::{run_pipeline, Manifest, PipelineOptions, LOCK_FIL
 use unidex_trainer::train::{Quiet, TrainConfig};
 
 mod common;
-use common::{kill_when_exists, run_ok, unidex};
-
-/// Every tensor of a safetensors file, by name (the metadata differs between processes).
-fn tensors(path: &Path) -> BTreeMap<String, Vec<u8>> {
-    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    st.tensors()
-        .into_iter()
-        .map(|(name, view)| (name, view.data().to_vec()))
-        .collect()
-}
+use common::{kill_when_exists, run_ok, tensors, unidex};
 
 #[test]
 fn a_vision_pipeline_killed_inside_a_distillation_and_a_specialist_resumes_bit_identically() {

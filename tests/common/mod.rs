@@ -105,3 +105,14 @@ pub fn assert_teacher_rows_are_its_own(teacher: &Path, student_eval: &Path) {
         }
     }
 }
+
+/// Every tensor of a safetensors file by name (file bytes also hold metadata such as the thread
+/// count, which differs between runs that must agree tensor for tensor).
+pub fn tensors(path: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    st.tensors()
+        .into_iter()
+        .map(|(name, view)| (name, view.data().to_vec()))
+        .collect()
+}

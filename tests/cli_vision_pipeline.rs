@@ -143,6 +143,7 @@ fn a_vision_pipeline_killed_inside_a_distillation_and_a_specialist_resumes_bit_i
     run_ok(unidex().args(["report", "--run"]).arg(&run));
     let report = std::fs::read_to_string(run.join("report/report.md")).unwrap();
     assert!(report.contains("vision specialist"), "{report}");
+    assert!(report.contains("| `020-eval-vg2` |"), "{report}");
 }
 
 /// A refused value of `[pipeline.vision]` names its field and the file.

@@ -404,6 +404,10 @@ pub fn write_report(run: &Path) -> Result<Report> {
             .iter()
             .filter_map(|s| match &s.result {
                 StageResult::Eval { splits } => Some((s.name.as_str(), splits.as_slice())),
+                // The vision generalists (`eval-vgN`) after the state ones.
+                StageResult::Vision(v) if v.step == crate::pipeline::VisionStep::Eval => {
+                    Some((s.name.as_str(), v.splits.as_slice()))
+                }
                 _ => None,
             })
             .collect();

@@ -174,3 +174,48 @@ fn a_bad_vision_stage_setting_names_its_field() {
         "{err}"
     );
 }
+
+/// The vision stages added to a finished state pipeline by `--fork … --fork-at vision-distill`
+/// with the same config plus `[pipeline.vision]`: the state stages are copied (the two configs
+/// give them the same seeds), the vision stages computed, and every vision student equals the
+/// one of a run made with the vision config from the start.
+#[test]
+fn a_finished_pipeline_gets_its_vision_stages_by_a_fork() {
+    let dir = tempfile::tempdir().unwrap();
+    let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/configs");
+    let (state, direct, fork) = (
+        dir.path().join("state"),
+        dir.path().join("direct"),
+        dir.path().join("fork"),
+    );
+    for (config, out) in [
+        ("tiny-pipeline.toml", &state),
+        ("tiny-vision-pipeline.toml", &direct),
+    ] {
+        run_ok(
+            unidex()
+                .args(["train", "--config"])
+                .arg(configs.join(config))
+                .arg("--out")
+                .arg(out),
+        );
+    }
+    let out = run_ok(
+        unidex()
+            .args(["train", "--fork-at", "vision-distill", "--config"])
+            .arg(configs.join("tiny-vision-pipeline.toml"))
+            .arg("--out")
+            .arg(&fork)
+            .arg("--fork")
+            .arg(&state),
+    );
+    assert!(out.contains("forked 14 stages"), "{out}");
+    assert!(out.contains("20 stages (6 run by this call)"), "{out}");
+    for stage in ["015-vision-distill", "019-vgigsl1-distill"] {
+        let path = format!("stages/{stage}/student.safetensors");
+        assert!(
+            tensors(&direct.join(&path)) == tensors(&fork.join(&path)),
+            "{path}"
+        );
+    }
+}

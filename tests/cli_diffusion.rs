@@ -337,7 +337,7 @@ fn a_geometry_aware_teacher_gives_demos_and_is_evaluated_with_its_own_z() {
 }
 
 /// The committed diffusion configs parse (the must-show run's `diffusion-ppo-box.toml`, with its
-/// DAgger baseline on, the smoke one, and the sampling-steps study's).
+/// DAgger baseline on, the smoke one, and the sampling-steps studies').
 #[test]
 fn the_committed_diffusion_configs_parse() {
     for name in ["tiny-diffusion.toml", "diffusion-ppo-box.toml"] {
@@ -347,10 +347,14 @@ fn the_committed_diffusion_configs_parse() {
     }
     // The sampling-steps study's config (scripts/diffusion-respacing.sh): no BC, no DAgger, and
     // no `sampling_steps` of its own (the script adds it per S).
-    let name = "diffusion-one-task.toml";
-    let cfg = unidex_trainer::diffusion::DiffusionRunConfig::from_toml_file(&config(name))
-        .unwrap_or_else(|e| panic!("{name}: {e}"));
-    assert!(!cfg.bc.enabled && !cfg.dagger.enabled && cfg.sampling_steps.is_none());
+    for name in ["diffusion-one-task.toml", "diffusion-quick.toml"] {
+        let cfg = unidex_trainer::diffusion::DiffusionRunConfig::from_toml_file(&config(name))
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(
+            !cfg.bc.enabled && !cfg.dagger.enabled && cfg.sampling_steps.is_none(),
+            "{name}"
+        );
+    }
     // More sampling steps than diffusion steps is refused by name.
     let text = std::fs::read_to_string(config("tiny-diffusion.toml"))
         .unwrap()

@@ -2,12 +2,13 @@
 //! UniDexGrasp++ Fig. 4 (one curve per variant): the training success of the stages' own rollouts
 //! (curriculum levels, distillations, and for a cycle's specialists, which train side by side, the
 //! mean over the specialists of each logged episode end on their own clusters, at the steps of all
-//! of them together), and every generalist's train-split evaluation.
+//! of them together; the vision stages' after them), and every generalist's train-split
+//! evaluation (state and vision).
 
 use std::path::{Path, PathBuf};
 
 use super::gigsl::is_specialist;
-use super::manifest::{Manifest, StageResult};
+use super::manifest::{Manifest, StageResult, VisionStep};
 use super::stage_env::stages_dir;
 use crate::plot::{plot_panels, Series};
 use crate::tasks::split_name;
@@ -24,6 +25,9 @@ pub struct PipelineCurve {
     /// Each generalist's train-split success (mean action; fresh drop poses, or the training tasks
     /// themselves with `tasks.eval_train_tasks`), `SG_1` first.
     pub generalists: Vec<(f64, f64)>,
+    /// Each vision generalist's train-split success (`[pipeline.vision]`: VG_1, VG_2, …), whose
+    /// stages' rollouts follow the state ones in `rollouts`.
+    pub vision: Vec<(f64, f64)>,
 }
 
 /// Reads the curves of the pipeline run in `root` from its manifest and its stages' metrics.
@@ -42,12 +46,19 @@ pub fn pipeline_curve(root: &Path) -> Result<PipelineCurve> {
             StageResult::Distill(r) => r.env_steps,
             StageResult::Eval { splits } => {
                 batch.flush(&mut curve, &mut offset);
-                let train = split_name(Split::Train);
-                if let Some(s) = splits.iter().find(|s| s.split == train) {
-                    curve.generalists.push((offset, 100.0 * s.success_rate));
+                if let Some(s) = train_row(splits) {
+                    curve.generalists.push((offset, s));
                 }
                 continue;
             }
+            StageResult::Vision(r) if r.step == VisionStep::Eval => {
+                batch.flush(&mut curve, &mut offset);
+                if let Some(s) = train_row(&r.splits) {
+                    curve.vision.push((offset, s));
+                }
+                continue;
+            }
+            StageResult::Vision(r) => r.env_steps,
             _ => continue,
         };
         let metrics = RunDir::new(&stages_dir(root).join(&stage.name)).read_metrics()?;
@@ -66,6 +77,15 @@ pub fn pipeline_curve(root: &Path) -> Result<PipelineCurve> {
     }
     batch.flush(&mut curve, &mut offset);
     Ok(curve)
+}
+
+/// The train-split success of an evaluation's rows, in percent.
+fn train_row(splits: &[crate::train::SplitResult]) -> Option<f64> {
+    let train = split_name(Split::Train);
+    splits
+        .iter()
+        .find(|s| s.split == train)
+        .map(|s| 100.0 * s.success_rate)
 }
 
 /// The specialists of one GiGSL cycle, which train side by side.
@@ -122,6 +142,13 @@ pub fn plot_pipeline_curves(path: &Path, runs: &[(String, PathBuf)]) -> Result<(
             points: c.generalists,
             markers: true,
         });
+        if !c.vision.is_empty() {
+            generalists.push(Series {
+                name: format!("{name}: vision VG_i"),
+                points: c.vision,
+                markers: true,
+            });
+        }
     }
     plot_panels(
         path,
@@ -134,7 +161,7 @@ pub fn plot_pipeline_curves(path: &Path, runs: &[(String, PathBuf)]) -> Result<(
                 rollouts,
             ),
             (
-                "Generalists SG_i on the train split (mean action, the run's evaluation)",
+                "Generalists SG_i (and vision VG_i) on the train split (mean action, the run's evaluation)",
                 "success (%)",
                 (0.0, 100.0),
                 generalists,

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The Slurm executor, tested for real (issue 17): starts a one-node Slurm cluster on this machine
 # (scripts/slurm-up.sh: Debian's slurm-wlm and munge, slurmctld + slurmd on loopback), runs the
-# tiny pipeline through it (`unidex train --executor slurm`: every batch of ready stages one sbatch
-# job array), runs the same config on the local pool, and compares every tensor file and every
-# stage result. Then a job that fails (the jobs' binary replaced by /bin/false): the driver must
+# tiny pipeline with its vision stages through it (tiny-vision-pipeline.toml; `unidex train
+# --executor slurm`: every batch of ready stages one sbatch job array, the state and the vision
+# specialists as arrays of two), runs the same config on the local pool, and compares every tensor
+# file and every stage result. Then a job that fails (the jobs' binary replaced by /bin/false): the driver must
 # stop naming the stage, the Slurm job, its state and its log; and a stage whose lock a live
 # process holds: the driver must wait for it without submitting it, and stop naming the stage
 # and the holder when the holder goes without a result.
@@ -17,7 +18,7 @@ bin=$PWD/target/debug/unidex
 work=${1:-$(mktemp -d /tmp/unidex-slurm.XXXXXX)}
 mkdir -p "$work"
 rm -rf "$work/slurm" "$work/local" "$work/failed" "$work/locked" "$work/locked.log"
-cfg=assets/configs/tiny-pipeline.toml
+cfg=assets/configs/tiny-vision-pipeline.toml
 
 echo "== the tiny pipeline through Slurm"
 "$bin" train --config $cfg --out "$work/slurm" --executor slurm --poll-s 0.5

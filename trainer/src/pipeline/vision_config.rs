@@ -50,15 +50,11 @@ impl Default for VisionStagesConfig {
 }
 
 impl VisionStagesConfig {
-    /// The settings as the config of one vision stage: `seed` (the stage's), `threads`, no
-    /// fine-tuning of its own, no noisy evaluation; `teacher` names the run folder (for the
-    /// checkpoints' metadata).
-    pub fn run_config(
-        &self,
-        seed: u64,
-        threads: usize,
-        teacher: &std::path::Path,
-    ) -> VisionRunConfig {
+    /// The settings as the config of one vision stage (written into its checkpoints' metadata):
+    /// `seed` (the stage's), `threads`, no teacher field (the teacher is the run's own policy, and
+    /// the metadata must not depend on where the run folder is), no fine-tuning of its own, no
+    /// noisy evaluation.
+    pub fn run_config(&self, seed: u64, threads: usize) -> VisionRunConfig {
         VisionRunConfig {
             seed,
             threads,
@@ -69,14 +65,12 @@ impl VisionStagesConfig {
             dagger: self.dagger.clone(),
             render: self.render.clone(),
             gigsl: self.gigsl.clone(),
-            teacher: Some(teacher.to_path_buf()),
             ..VisionRunConfig::default()
         }
     }
 
     /// Checks every count and range; errors name `source` and the field (`pipeline.vision.…`).
     pub fn validate(&self, source: &str) -> Result<()> {
-        self.run_config(0, 1, std::path::Path::new("."))
-            .check(source, "pipeline.vision.")
+        self.run_config(0, 1).check(source, "pipeline.vision.")
     }
 }

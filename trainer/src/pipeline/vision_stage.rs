@@ -65,7 +65,7 @@ fn settings<'a>(env: &StageEnv<'a, '_>) -> &'a VisionStagesConfig {
 
 /// The stage's vision config (its seed, the run's threads) and the student's critic head, fresh.
 fn stage_config(env: &StageEnv) -> VisionRunConfig {
-    settings(env).run_config(env.seed, env.cfg().threads, &env.shared.root)
+    settings(env).run_config(env.seed, env.cfg().threads)
 }
 
 fn fresh_critic(cfg: &VisionRunConfig) -> VisionCritic {

@@ -46,6 +46,14 @@ fn vision_config_plus(dir: &Path, teacher: &Path, name: &str, extra: &str) -> Pa
     cfg
 }
 
+/// A `[finetune]` section of `iterations` tiny PPO iterations (4 envs, one-step critic warm-up).
+fn finetune_section(iterations: usize) -> String {
+    format!(
+        "\n[finetune]\niterations = {iterations}\ncritic_warmup = 1\n\n[finetune.ppo]\n\
+         num_envs = 4\nrollout_steps = 8\nminibatches = 2\nepochs = 2\n"
+    )
+}
+
 /// Trains `assets/configs/tiny-pipeline.toml` (a pipeline with GeoClusters) into `dir/pipeline`.
 fn tiny_pipeline_teacher(dir: &Path) -> PathBuf {
     let teacher = dir.join("pipeline");
@@ -271,13 +279,7 @@ fn the_committed_vision_configs_parse() {
 fn the_finetuning_keeps_the_backbone_frozen_and_is_evaluated() {
     let dir = tempfile::tempdir().unwrap();
     let teacher = tiny_teacher(dir.path());
-    let cfg = vision_config_plus(
-        dir.path(),
-        &teacher,
-        "ft.toml",
-        "\n[finetune]\niterations = 3\ncritic_warmup = 1\n\n[finetune.ppo]\nnum_envs = 4\n\
-         rollout_steps = 8\nminibatches = 2\nepochs = 2\n",
-    );
+    let cfg = vision_config_plus(dir.path(), &teacher, "ft.toml", &finetune_section(3));
     let (a, b) = (
         run_vision(&cfg, &dir.path().join("a")),
         run_vision(&cfg, &dir.path().join("b")),
@@ -347,13 +349,7 @@ fn topics(path: &Path) -> std::collections::BTreeMap<String, usize> {
 fn a_vision_run_is_evaluated_and_rolled_out_like_a_state_run() {
     let dir = tempfile::tempdir().unwrap();
     let teacher = tiny_teacher(dir.path());
-    let cfg = vision_config_plus(
-        dir.path(),
-        &teacher,
-        "ft.toml",
-        "\n[finetune]\niterations = 2\ncritic_warmup = 1\n\n[finetune.ppo]\nnum_envs = 4\n\
-         rollout_steps = 8\nminibatches = 2\nepochs = 2\n",
-    );
+    let cfg = vision_config_plus(dir.path(), &teacher, "ft.toml", &finetune_section(2));
     let run = run_vision(&cfg, &dir.path().join("v"));
     let out = run_ok(unidex().args(["eval", "--run"]).arg(&run));
     let md = std::fs::read_to_string(run.join("eval.md")).unwrap();

@@ -63,11 +63,12 @@ fn settings<'a>(env: &StageEnv<'a, '_>) -> &'a VisionStagesConfig {
         .expect("a vision stage runs with [pipeline.vision]")
 }
 
-/// The stage's vision config (its seed, the run's threads) and the student's critic head, fresh.
+/// The stage's vision config: the section's settings with the stage's seed and the run's threads.
 fn stage_config(env: &StageEnv) -> VisionRunConfig {
     settings(env).run_config(env.seed, env.cfg().threads)
 }
 
+/// A fresh critic head for the student of `cfg` (seeded by the stage), as `unidex vision` makes one.
 fn fresh_critic(cfg: &VisionRunConfig) -> VisionCritic {
     VisionCritic::new(
         cfg.student.backbone.feature_dim,

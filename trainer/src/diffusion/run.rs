@@ -46,7 +46,6 @@ use crate::runtime_policy::{CheckpointPolicy, WithGeometry};
 use crate::tasks::EVAL_SPLITS;
 use crate::train::run_dir::{io, write_atomic};
 use crate::train::{eval_markdown, load_hand, with_threads, Progress, RunDir, SplitResult};
-use crate::vision::evaluate::split_row;
 use crate::{Result, TrainError};
 use unidex_sim::config::asset_path;
 
@@ -883,7 +882,7 @@ fn train_inner(
             actor.act(obs, started, actions, par);
             Ok(())
         })?;
-        eval.diffusion.push(split_row(split, &st));
+        eval.diffusion.push(SplitResult::of(split, &st));
         if cfg.eval_runtime {
             let blob = unidex_runtime::diffusion::DiffusionBlob::parse(&student_blob)
                 .map_err(|e| TrainError::InvalidNetwork(format!("the exported student: {e}")))?;
@@ -896,21 +895,21 @@ fn train_inner(
                 actor.act(obs, started, actions);
                 Ok(())
             })?;
-            eval.diffusion_runtime.push(split_row(split, &st));
+            eval.diffusion_runtime.push(SplitResult::of(split, &st));
         }
         if let Some(bc) = bc.as_mut() {
             let st = r.evaluate_with(&set, &mut |_, obs, _, actions| {
                 mlp_actions(bc, &norm, obs, actions, par);
                 Ok(())
             })?;
-            eval.bc.push(split_row(split, &st));
+            eval.bc.push(SplitResult::of(split, &st));
         }
         if let Some(dagger) = dagger.as_mut() {
             let st = r.evaluate_with(&set, &mut |_, obs, _, actions| {
                 mlp_actions(dagger, &norm, obs, actions, par);
                 Ok(())
             })?;
-            eval.dagger.push(split_row(split, &st));
+            eval.dagger.push(SplitResult::of(split, &st));
         }
         // The students saw no z; a geometry-aware teacher acts on its tasks' z.
         let teacher_set = tdir.with_features(set, model.clone(), par)?;
@@ -921,7 +920,7 @@ fn train_inner(
             },
             &teacher_set,
         )?;
-        eval.teacher.push(split_row(split, &st));
+        eval.teacher.push(SplitResult::of(split, &st));
     }
     let json = serde_json::to_vec_pretty(&eval).expect("eval serialises");
     write_atomic(&out.join("eval.json"), &json)?;

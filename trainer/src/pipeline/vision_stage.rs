@@ -22,13 +22,14 @@ use super::{StageResult, VisionResult, VisionStep};
 use crate::runner::EnvRunner;
 use crate::tasks::EVAL_SPLITS;
 use crate::train::run_dir::write_atomic;
-use crate::train::{eval_markdown, fresh_model, Progress, RunDir};
-use crate::vision::evaluate::{split_row, student_actions};
+use crate::train::{eval_markdown, fresh_model, Progress, RunDir, SplitResult};
+use crate::vision::evaluate::student_actions;
+use crate::vision::gigsl::write_student_files;
 use crate::vision::saved::read_student;
 use crate::vision::{
     finetune_vision, VisionActor, VisionCritic, VisionDagger, VisionRunConfig, VisionTeacher,
 };
-use crate::{nn, Result, TrainError};
+use crate::{nn, Result};
 
 /// Who labels a vision distillation's states.
 pub(crate) enum VisionTeacherDirs<'a> {
@@ -207,19 +208,7 @@ pub(crate) fn specialist(
         par,
         &mut env.progress,
     )?;
-    for (name, model) in [
-        ("student", &student as &dyn nn::Parameters),
-        ("critic", &critic as &dyn nn::Parameters),
-    ] {
-        let path = env.dir.join(format!("{name}.safetensors"));
-        let tmp = env.dir.join(format!("{name}.safetensors.tmp"));
-        nn::save_checkpoint(&tmp, model, None, &cfg, cfg.threads)?;
-        std::fs::rename(&tmp, &path).map_err(|source| TrainError::Io { path, source })?;
-    }
-    let norm = serde_json::to_vec(&student.norm).expect("normaliser serialises");
-    write_atomic(&env.dir.join("student_norm.json"), &norm)?;
-    let text: String = lines.iter().map(|l| format!("{l}\n")).collect();
-    write_atomic(&env.dir.join("metrics.jsonl"), text.as_bytes())?;
+    write_student_files(&env.dir, &student, &critic, &lines, &cfg)?;
     Ok(Ran::Done(StageResult::Vision(VisionResult {
         step: VisionStep::Specialist,
         iterations: spec.iterations,
@@ -252,7 +241,7 @@ pub(crate) fn evaluate(env: &mut StageEnv, student: &Path, par: Par) -> Result<R
             student_actions(&mut s, &cfg.render, envs, obs, actions, par);
             Ok(())
         })?;
-        splits.push(split_row(split, &st));
+        splits.push(SplitResult::of(split, &st));
     }
     write_atomic(&env.dir.join("eval.md"), eval_markdown(&splits).as_bytes())?;
     let json = serde_json::to_vec_pretty(&splits).expect("eval serialises");

@@ -111,6 +111,22 @@ pub struct SplitResult {
     pub categories: Vec<CategoryResult>,
 }
 
+impl SplitResult {
+    /// The row of `split` from its episode counts (no per-category rows).
+    pub fn of(split: Split, st: &EpisodeStats) -> Self {
+        SplitResult {
+            split: split_name(split).into(),
+            episodes: st.episodes,
+            successes: st.successes,
+            success_rate: st.success_rate(),
+            sticky_successes: st.sticky_successes,
+            sticky_success_rate: st.sticky_success_rate(),
+            mean_reward: st.mean_reward(),
+            categories: Vec::new(),
+        }
+    }
+}
+
 /// One object category's episodes within an evaluated split.
 #[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct CategoryResult {
@@ -587,14 +603,8 @@ pub fn evaluate_splits(
         let mut runner = EnvRunner::new(n.min(set.tasks.len()), &cfg.env, model.clone());
         let (st, outcomes) = runner.evaluate_tasks(&mut MeanAction { ac, par }, &set)?;
         out.push(SplitResult {
-            split: split_name(split).into(),
-            episodes: st.episodes,
-            successes: st.successes,
-            success_rate: st.success_rate(),
-            sticky_successes: st.sticky_successes,
-            sticky_success_rate: st.sticky_success_rate(),
-            mean_reward: st.mean_reward(),
             categories: category_rows(&set, &outcomes),
+            ..SplitResult::of(split, &st)
         });
     }
     Ok(out)

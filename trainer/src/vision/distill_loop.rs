@@ -85,7 +85,7 @@ pub(crate) fn run_updates(
 }
 
 /// Writes `model` (with its optimiser state when given) as `path`, through a temporary name.
-fn save_atomic(
+pub(crate) fn save_atomic(
     path: &Path,
     model: &dyn Parameters,
     adam: Option<&crate::nn::Adam>,

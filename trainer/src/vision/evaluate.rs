@@ -10,7 +10,6 @@ use std::sync::Arc;
 use faer::Par;
 use serde::{Deserialize, Serialize};
 use unidex_sim::hand::HandModel;
-use unidex_sim::objects::Split;
 use unidex_sim::vision::{PointCloud, VisionConfig};
 
 use super::input::VisionInput;
@@ -18,8 +17,8 @@ use super::run::VisionRunConfig;
 use super::student::VisionActor;
 use crate::pipeline::{table1_markdown, GeneralistEval};
 use crate::ppo::ActorCritic;
-use crate::runner::{EnvRunner, EpisodeStats, MeanAction};
-use crate::tasks::{split_name, TaskSet, EVAL_SPLITS};
+use crate::runner::{EnvRunner, MeanAction};
+use crate::tasks::{TaskSet, EVAL_SPLITS};
 use crate::train::{eval_markdown, SplitResult, Teacher};
 use crate::Result;
 
@@ -68,20 +67,6 @@ pub struct Students<'a> {
     pub finetuned: Option<&'a mut VisionActor>,
     /// The vision GiGSL generalists (`VG_2`, …), in order.
     pub generalists: Vec<(String, &'a mut VisionActor)>,
-}
-
-/// The evaluation row of `split` from its episode counts.
-pub(crate) fn split_row(split: Split, st: &EpisodeStats) -> SplitResult {
-    SplitResult {
-        split: split_name(split).into(),
-        episodes: st.episodes,
-        successes: st.successes,
-        success_rate: st.success_rate(),
-        sticky_successes: st.sticky_successes,
-        sticky_success_rate: st.sticky_success_rate(),
-        mean_reward: st.mean_reward(),
-        categories: Vec::new(),
-    }
 }
 
 /// The student's clipped mean action on R_t and the cloud rendered from every env.
@@ -147,7 +132,7 @@ pub(crate) fn evaluate_students(
                 student_actions(s, render, envs, obs, actions, par);
                 Ok(())
             })?;
-            Ok(split_row(split, &st))
+            Ok(SplitResult::of(split, &st))
         };
         eval.student.push(rows_of(&mut *student, render)?);
         if let Some(noisy) = eval.student_noise.as_mut() {
@@ -164,7 +149,7 @@ pub(crate) fn evaluate_students(
             rows.splits.push(rows_of(g, render)?);
         }
         let st = r.evaluate(&mut MeanAction { ac: teacher, par }, &set)?;
-        eval.teacher.push(split_row(split, &st));
+        eval.teacher.push(SplitResult::of(split, &st));
     }
     Ok(eval)
 }

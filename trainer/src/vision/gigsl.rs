@@ -31,11 +31,12 @@ use unidex_sim::EnvConfig;
 
 use super::critic::VisionCritic;
 use super::dagger::{VisionDagger, VisionTeacher};
+use super::distill_loop::save_atomic;
 use super::finetune::{finetune_vision, VisionFinetuneConfig};
 use super::run::VisionRunConfig;
 use super::saved::{read_student, PIECE_DONE};
 use super::student::VisionActor;
-use crate::nn::{load_checkpoint, save_checkpoint, Parameters};
+use crate::nn::load_checkpoint;
 use crate::pipeline::{load_assignment, stages_dir, subset};
 use crate::runner::EnvRunner;
 use crate::tasks::TaskSet;
@@ -104,9 +105,8 @@ pub fn teacher_assignment(teacher: &Path, tasks: usize) -> Result<Vec<usize>> {
     load_assignment(&dir, tasks, usize::MAX)
 }
 
-/// Writes a finished piece into `dir`: `student` and `critic` (no optimiser state), the student's
-/// normaliser, `lines` as `metrics.jsonl`, and last the position of `rng` as `rng.json`, each
-/// atomically.
+/// Writes a finished piece into `dir`: its files ([`write_student_files`]), and last the position
+/// of `rng` as `rng.json`, atomically.
 pub(super) fn save_piece(
     dir: &Path,
     student: &VisionActor,
@@ -115,25 +115,31 @@ pub(super) fn save_piece(
     rng: &ChaCha8Rng,
     cfg: &VisionRunConfig,
 ) -> Result<()> {
+    write_student_files(dir, student, critic, lines, cfg)?;
+    let state = serde_json::to_vec(&RngState::of(rng)).expect("rng state serialises");
+    write_atomic(&dir.join(PIECE_DONE), &state)
+}
+
+/// Writes `student` and `critic` (no optimiser state), the student's normaliser and `lines` as
+/// `metrics.jsonl` into `dir` (created), each atomically: a fine-tuned student's folder (a piece of
+/// `unidex vision`, a vision specialist stage of a pipeline).
+pub(crate) fn write_student_files(
+    dir: &Path,
+    student: &VisionActor,
+    critic: &VisionCritic,
+    lines: &[serde_json::Value],
+    cfg: &VisionRunConfig,
+) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|source| TrainError::Io {
         path: dir.to_path_buf(),
         source,
     })?;
-    for (name, model) in [
-        ("student", student as &dyn Parameters),
-        ("critic", critic as &dyn Parameters),
-    ] {
-        let path = dir.join(format!("{name}.safetensors"));
-        let tmp = dir.join(format!("{name}.safetensors.tmp"));
-        save_checkpoint(&tmp, model, None, cfg, cfg.threads)?;
-        std::fs::rename(&tmp, &path).map_err(|source| TrainError::Io { path, source })?;
-    }
+    save_atomic(&dir.join("student.safetensors"), student, None, cfg)?;
+    save_atomic(&dir.join("critic.safetensors"), critic, None, cfg)?;
     let norm = serde_json::to_vec(&student.norm).expect("normaliser serialises");
     write_atomic(&dir.join("student_norm.json"), &norm)?;
     let text: String = lines.iter().map(|l| format!("{l}\n")).collect();
-    write_atomic(&dir.join("metrics.jsonl"), text.as_bytes())?;
-    let state = serde_json::to_vec(&RngState::of(rng)).expect("rng state serialises");
-    write_atomic(&dir.join(PIECE_DONE), &state)
+    write_atomic(&dir.join("metrics.jsonl"), text.as_bytes())
 }
 
 /// Loads the piece of `dir` into `student` and `critic` and moves `rng` to its position, if the
